@@ -1,0 +1,1 @@
+"""Fusion: strapdown mechanization, INS error model, discretization, the tightly-coupled filter."""

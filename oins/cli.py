@@ -1,0 +1,151 @@
+"""The ``oins`` command line.
+
+Bad input (scenario files, options, data files) gives one clear line on stderr and exit
+status 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+from typing import Callable, Sequence
+
+from oins import __version__
+from oins.errors import OinsError
+
+log = logging.getLogger("oins")
+
+
+def _tqdm_progress(desc: str) -> Callable[[float], None]:
+    """A progress callback (fraction 0..1) drawing a tqdm bar on stderr."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=100, desc=desc, unit="%", leave=False, disable=None, file=sys.stderr,
+               bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed}<{remaining}")
+
+    def update(frac: float) -> None:
+        target = int(round(100 * min(max(frac, 0.0), 1.0)))
+        if target > bar.n:
+            bar.update(target - bar.n)
+        if target >= 100:
+            bar.close()
+
+    return update
+
+
+def _cmd_scenarios(args) -> int:
+    from oins.scenarios.schema import builtin_names, load_scenario
+
+    for name in builtin_names():
+        sc = load_scenario(name)
+        print(f"{name:12s} {sc.description}")
+    return 0
+
+
+def _cmd_trajectory(args) -> int:
+    from oins import io
+    from oins.scenarios.schema import load_scenario
+    from oins.scenarios.trajectory import TRUTH_COLUMNS, generate
+
+    sc = load_scenario(args.scenario)
+    spec = sc.route.spec()
+    tr = generate(spec, duration_s=args.duration, progress=_tqdm_progress("trajectory"))
+    every = 1 if args.rate is None else max(1, int(round(1.0 / (args.rate * spec.time_step_s))))
+    io.write_csv(args.out, TRUTH_COLUMNS, tr.table(every))
+    print(f"wrote {args.out}: {len(tr.t_s[::every])} rows, {tr.t_s[-1]:.1f} s, {tr.distance_m() / 1000:.3f} km")
+    return 0
+
+
+def _cmd_fly(args) -> int:
+    from oins.scenarios.runner import fly
+    from oins.scenarios.schema import load_scenario
+
+    sc = load_scenario(args.scenario)
+    metrics = fly(sc, args.out, seed=args.seed, duration_s=args.duration, progress=_tqdm_progress,
+                  truth_rate_hz=args.truth_rate)
+    out = Path(args.out)
+    print(f"flew '{sc.name}' (seed {metrics['seed']}): {metrics['duration_s']:.1f} s, "
+          f"{metrics['distance_m'] / 1000:.2f} km in {metrics['timing']['wall_s']:.1f} s wall")
+    print(f"report: {out / 'metrics.json'}")
+    return 0
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return v
+
+
+def _nonneg_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
+    return v
+
+
+#: Sub-command registry: name -> (help, add-arguments function, handler). Subsystems add theirs.
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="oins", description="Optical-inertial navigation simulator")
+    p.add_argument("--version", action="version", version=f"oins {__version__}")
+    p.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+
+    s = sub.add_parser("scenarios", help="list the built-in scenarios")
+    s.set_defaults(func=_cmd_scenarios)
+
+    s = sub.add_parser("trajectory", help="write the truth trajectory of a scenario")
+    s.add_argument("scenario", help="built-in scenario name or path to a TOML file")
+    s.add_argument("--out", required=True, type=Path, help="output CSV")
+    s.add_argument("--rate", type=_positive_float, default=None, help="output rate, Hz (default: every step)")
+    s.add_argument("--duration", type=_positive_float, default=None, help="stop after S seconds")
+    s.set_defaults(func=_cmd_trajectory)
+
+    s = sub.add_parser("fly", help="run the whole pipeline on a scenario")
+    s.add_argument("scenario", help="built-in scenario name or path to a TOML file")
+    s.add_argument("--out", required=True, type=Path, help="output folder")
+    s.add_argument("--seed", type=_nonneg_int, default=None, help="random seed (default: the scenario's)")
+    s.add_argument("--duration", type=_positive_float, default=None, help="stop after S seconds")
+    s.add_argument("--truth-rate", type=_positive_float, default=10.0, help="truth.csv rate, Hz (default 10)")
+    s.set_defaults(func=_cmd_fly)
+
+    for register in EXTRA_COMMANDS:
+        register(sub)
+    return p
+
+
+#: Functions ``register(subparsers)`` that add further sub-commands (render, dataset, ...).
+EXTRA_COMMANDS: list[Callable] = []
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    level = logging.WARNING - 10 * min(args.verbose, 2)
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return args.func(args)
+    except OinsError as exc:
+        print(f"oins: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"oins: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("oins: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

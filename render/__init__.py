@@ -1,0 +1,1 @@
+"""Rendering: camera model and off-screen renderer (pyrender on OSMesa), colour and depth frames."""

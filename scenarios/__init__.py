@@ -1,0 +1,1 @@
+"""Scenarios: TOML scenario files, the waypoint trajectory generator (truth), the pipeline runner."""

@@ -1,0 +1,103 @@
+"""Pipeline runner behind ``oins fly``: truth, then each subsystem's stage, then metrics.
+
+A stage is a function ``stage(ctx: RunContext) -> None`` that reads what earlier stages
+left on the context, writes its files into ``ctx.out_dir`` (atomically, via
+:mod:`oins.io`) and adds its figures to ``ctx.metrics``. Stages run in the order of
+:data:`STAGES`; a stage whose scenario section is absent returns without doing anything.
+"""
+
+from __future__ import annotations
+
+import time
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from oins import io
+from oins.errors import ValidationError
+from oins.scenarios.schema import Scenario
+from oins.scenarios.trajectory import TRUTH_COLUMNS, Trajectory, generate
+
+ProgressFactory = Callable[[str], Callable[[float], None]]
+
+
+def _no_progress(_desc: str) -> Callable[[float], None]:
+    return lambda _frac: None
+
+
+@dataclass
+class RunContext:
+    """What a run knows: the scenario, the seed, the output folder, and results so far."""
+
+    scenario: Scenario
+    seed: int
+    out_dir: Path
+    duration_s: float | None = None
+    truth_rate_hz: float = 10.0
+    progress: ProgressFactory = _no_progress
+    truth: Trajectory | None = None
+    metrics: dict[str, Any] = field(default_factory=dict)
+    products: dict[str, Any] = field(default_factory=dict)
+
+    def rng(self, stream: str) -> np.random.Generator:
+        """An independent generator for one named stream (e.g. ``"imu"``), fixed by the seed.
+
+        Streams do not share state, so adding a subsystem never changes another's noise.
+        """
+        return np.random.default_rng([self.seed, zlib.crc32(stream.encode())])
+
+
+def stage_truth(ctx: RunContext) -> None:
+    """Fly the route; write ``truth.csv`` at ``truth_rate_hz``."""
+    spec = ctx.scenario.route.spec()
+    ctx.truth = generate(spec, duration_s=ctx.duration_s, progress=ctx.progress("trajectory"))
+    every = max(1, int(round(1.0 / (ctx.truth_rate_hz * spec.time_step_s))))
+    io.write_csv(ctx.out_dir / "truth.csv", TRUTH_COLUMNS, ctx.truth.table(every))
+    ctx.metrics["duration_s"] = float(ctx.truth.t_s[-1])
+    ctx.metrics["distance_m"] = ctx.truth.distance_m()
+
+
+#: The pipeline, in order. Subsystems append their stages here.
+STAGES: list[tuple[str, Callable[[RunContext], None]]] = [("truth", stage_truth)]
+
+
+def fly(
+    scenario: Scenario,
+    out_dir: str | Path,
+    seed: int | None = None,
+    duration_s: float | None = None,
+    progress: ProgressFactory | None = None,
+    truth_rate_hz: float = 10.0,
+) -> dict[str, Any]:
+    """Run the whole pipeline on ``scenario``; returns the metrics also written to ``metrics.json``."""
+    if duration_s is not None and not duration_s > 0:
+        raise ValidationError("--duration", "a positive number of seconds", duration_s)
+    if not truth_rate_hz > 0:
+        raise ValidationError("truth_rate_hz", "> 0", truth_rate_hz)
+    ctx = RunContext(
+        scenario=scenario,
+        seed=scenario.seed if seed is None else seed,
+        out_dir=Path(out_dir),
+        duration_s=duration_s,
+        truth_rate_hz=truth_rate_hz,
+        progress=progress or _no_progress,
+    )
+    ctx.out_dir.mkdir(parents=True, exist_ok=True)
+    ctx.metrics.update({"scenario": scenario.name, "seed": ctx.seed})
+    t0 = time.perf_counter()
+    stage_s = {}
+    for name, stage in STAGES:
+        ts = time.perf_counter()
+        stage(ctx)
+        stage_s[name] = time.perf_counter() - ts
+    wall = time.perf_counter() - t0
+    ctx.metrics["timing"] = {
+        "wall_s": wall,
+        "realtime_factor": ctx.metrics.get("duration_s", 0.0) / wall if wall > 0 else float("inf"),
+        "stages_s": stage_s,
+    }
+    io.write_json(ctx.out_dir / "metrics.json", ctx.metrics)
+    return ctx.metrics

@@ -1,0 +1,173 @@
+"""Scenario files (TOML) and their validation into typed models.
+
+A scenario is one TOML file. Top-level keys: ``name``, ``description``, ``seed``; one
+table per subsystem: ``[route]`` (here), and ``[imu]``, ``[gnss]``, ``[camera]``,
+``[terrain]``, ``[[faults]]``, ``[filter]`` added by their subsystems. Unknown keys and
+out-of-range values raise :class:`oins.errors.ScenarioError` naming the file, the key and
+what was expected.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import math
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Literal
+
+import pydantic
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from oins import earth
+from oins.errors import ScenarioError
+
+KMH_TO_MPS = 1000.0 / 3600.0
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Waypoint(_Strict):
+    """One waypoint: geodetic latitude/longitude in degrees, height above the ellipsoid in m."""
+
+    lat_deg: float = Field(ge=-90.0, le=90.0)
+    lon_deg: float = Field(ge=-180.0, le=180.0)
+    h_m: float = Field(ge=-500.0, le=30000.0)
+
+
+class Route(_Strict):
+    """``[route]``: waypoints and flight envelope."""
+
+    waypoints: list[Waypoint] = Field(min_length=2)
+    ground_speed_mps: float | None = Field(default=None, gt=0.0, le=400.0)
+    ground_speed_kmh: float | None = Field(default=None, gt=0.0, le=1440.0)
+    max_bank_deg: float = Field(default=15.0, gt=0.0, le=60.0)
+    max_roll_rate_deg_s: float = Field(default=5.0, gt=0.0, le=90.0)
+    max_pitch_deg: float = Field(default=15.0, gt=0.0, le=45.0)
+    max_pitch_rate_deg_s: float = Field(default=2.0, gt=0.0, le=30.0)
+    ellipsoid: Literal["WGS84", "PZ90.11"] = "WGS84"
+    time_step_s: float = Field(default=0.01, gt=0.0, le=1.0)
+    start_time_utc: dt.datetime = dt.datetime(2018, 9, 13, 8, 0, 0, tzinfo=dt.timezone.utc)
+
+    @model_validator(mode="after")
+    def _one_speed(self):
+        if (self.ground_speed_mps is None) == (self.ground_speed_kmh is None):
+            raise ValueError("give exactly one of ground_speed_mps or ground_speed_kmh")
+        return self
+
+    @field_validator("start_time_utc")
+    @classmethod
+    def _utc(cls, v: dt.datetime) -> dt.datetime:
+        if v.tzinfo is None:
+            return v.replace(tzinfo=dt.timezone.utc)
+        return v.astimezone(dt.timezone.utc)
+
+    @field_validator("waypoints")
+    @classmethod
+    def _distinct(cls, v: list[Waypoint]) -> list[Waypoint]:
+        for i in range(1, len(v)):
+            if (v[i].lat_deg, v[i].lon_deg) == (v[i - 1].lat_deg, v[i - 1].lon_deg):
+                raise ValueError(f"waypoints {i - 1} and {i} are at the same position")
+        return v
+
+    @property
+    def speed_mps(self) -> float:
+        return self.ground_speed_mps if self.ground_speed_mps is not None else self.ground_speed_kmh * KMH_TO_MPS
+
+    def spec(self):
+        """The route in SI units for :func:`oins.scenarios.trajectory.generate`."""
+        from oins.scenarios.trajectory import RouteSpec
+
+        return RouteSpec(
+            waypoints_rad_m=tuple((math.radians(w.lat_deg), math.radians(w.lon_deg), w.h_m) for w in self.waypoints),
+            speed_mps=self.speed_mps,
+            max_bank_rad=math.radians(self.max_bank_deg),
+            max_roll_rate_radps=math.radians(self.max_roll_rate_deg_s),
+            max_pitch_rad=math.radians(self.max_pitch_deg),
+            max_pitch_rate_radps=math.radians(self.max_pitch_rate_deg_s),
+            time_step_s=self.time_step_s,
+            ellipsoid=earth.get_ellipsoid(self.ellipsoid),
+        )
+
+
+# --- subsystem sections (added by their issues) -------------------------------------
+
+
+class Scenario(_Strict):
+    """A whole scenario file."""
+
+    name: str = Field(min_length=1)
+    description: str = ""
+    seed: int = Field(default=0, ge=0)
+    route: Route
+
+
+def _format_loc(loc: tuple) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out
+
+
+def _format_error(source: str, err: pydantic.ValidationError) -> str:
+    first = err.errors()[0]
+    key = _format_loc(first["loc"]) or "(top level)"
+    msg = first["msg"]
+    if first["type"] == "extra_forbidden":
+        msg = "unknown key"
+    elif first["type"] == "missing":
+        msg = "required key is missing"
+    text = f"{source}: key '{key}': {msg}"
+    if first["type"] not in ("missing",) and "input" in first and not isinstance(first["input"], dict):
+        text += f" (got {first['input']!r})"
+    more = len(err.errors()) - 1
+    if more:
+        text += f" [and {more} more problem{'s' if more > 1 else ''}]"
+    return text
+
+
+def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
+    """Validate a scenario dict (as read from TOML); errors name ``source`` and the key."""
+    try:
+        return Scenario.model_validate(data)
+    except pydantic.ValidationError as exc:
+        raise ScenarioError(_format_error(source, exc)) from None
+
+
+BUILTIN_PACKAGE = "oins.scenarios"
+
+
+def builtin_names() -> list[str]:
+    """Names of the built-in scenarios."""
+    files = resources.files(BUILTIN_PACKAGE).joinpath("builtin")
+    return sorted(p.name[:-5] for p in files.iterdir() if p.name.endswith(".toml"))
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Load a built-in scenario by name, or a TOML file by path."""
+    text: str
+    source = str(name_or_path)
+    path = Path(name_or_path)
+    if str(name_or_path) in builtin_names() and not path.exists():
+        res = resources.files(BUILTIN_PACKAGE).joinpath("builtin", f"{name_or_path}.toml")
+        text = res.read_text(encoding="utf-8")
+        source = f"built-in scenario '{name_or_path}'"
+    else:
+        if not path.is_file():
+            raise ScenarioError(
+                f"{source}: no such scenario file, and not a built-in name (built-ins: {', '.join(builtin_names())})"
+            )
+        try:
+            text = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ScenarioError(f"{source}: cannot read: {exc}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{source}: malformed TOML: {exc}") from None
+    return parse_scenario(data, source)

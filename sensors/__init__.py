@@ -1,0 +1,1 @@
+"""Sensor models: IMU, GNSS, barometric and radar altimeters."""

@@ -1,0 +1,1 @@
+"""Vision front end: Harris detection, descriptors, matching, tracks, geometry, detector evaluation."""
