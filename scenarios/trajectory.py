@@ -57,6 +57,7 @@ _ROLL_GAIN_PER_S = 1.5  # commanded roll rate per rad of bank error
 _PITCH_GAIN_PER_S = 1.0  # commanded pitch rate per rad of flight-path error
 _XTRACK_L1_M = 2000.0  # cross-track capture distance
 _XTRACK_MAX_RAD = 30.0 * DEG
+_VERTICAL_MARGIN_M = 3000.0  # reach a waypoint's height this far before it
 
 
 @dataclass(frozen=True)
@@ -192,6 +193,7 @@ def generate(
     spec: RouteSpec,
     duration_s: float | None = None,
     progress: Callable[[float], None] | None = None,
+    oversample: int = 1,
 ) -> Trajectory:
     """Fly the route and return its truth.
 
@@ -202,18 +204,27 @@ def generate(
         Stop after this many seconds (default: at the last waypoint).
     progress : callable, optional
         Called with the fraction of the route done (0..1) now and then.
+    oversample : int, optional
+        Integrate and sample at ``spec.time_step_s / oversample`` (default 1: the scenario
+        step). Guidance still runs at the same instants (every ``oversample`` times more
+        sub-steps), so the controls stay piecewise constant between scenario-step nodes and
+        ``traj.t_s[::oversample]`` are the scenario-step instants. Used by the IMU model to
+        integrate rates inside a step (:mod:`oins.sensors.imu`). ``oversample=1`` gives
+        exactly the historical output.
     """
     ell = spec.ellipsoid
     a, e2 = ell.a_m, ell.e2
-    dt = spec.time_step_s
+    if not (isinstance(oversample, int) and oversample >= 1):
+        raise ValidationError("oversample", "an integer >= 1", oversample)
+    dt = spec.time_step_s / oversample
     V = spec.speed_mps
     legs = build_legs(spec)
     total_len = sum(leg.length_m for leg in legs)
     if duration_s is not None and duration_s <= 0:
         raise ValidationError("duration_s", "> 0", duration_s)
     t_max = duration_s if duration_s is not None else 10.0 * total_len / V + 3600.0
-    n_max = int(math.floor(t_max / dt + 1e-9)) + 1
-    guidance_every = max(1, int(round(1.0 / (spec.guidance_rate_hz * dt))))
+    n_max = (int(math.floor(t_max / spec.time_step_s + 1e-9))) * oversample + 1
+    guidance_every = max(1, int(round(1.0 / (spec.guidance_rate_hz * spec.time_step_s)))) * oversample
 
     lat, lon, h = spec.waypoints_rad_m[0]
     psi = math.radians(legs[0].azi_start_deg)
@@ -272,9 +283,11 @@ def generate(
             # keep |bank| within its limit at the end of the hold
             hold = guidance_every * dt
             p = max((-spec.max_bank_rad - gam) / hold, min((spec.max_bank_rad - gam) / hold, p))
-            # vertical: constant gradient towards the next waypoint's height
+            # vertical: constant gradient to reach the next waypoint's height 3 km before it,
+            # then hold it (gradient dh / 1 km, a time constant of about 1000 m / V)
             dh = leg.h_end_m - h
-            theta_cmd = max(-spec.max_pitch_rad, min(spec.max_pitch_rad, math.atan2(dh, max(remaining, 2000.0))))
+            run = max(remaining - _VERTICAL_MARGIN_M, 1000.0)
+            theta_cmd = max(-spec.max_pitch_rad, min(spec.max_pitch_rad, math.atan2(dh, run)))
             if abs(dh) < 0.5 and abs(theta) < 1e-9:
                 theta_cmd = theta
             q = max(-spec.max_pitch_rate_radps, min(spec.max_pitch_rate_radps, _PITCH_GAIN_PER_S * (theta_cmd - theta)))

@@ -1,0 +1,36 @@
+"""Shared fixtures: scenario truths are expensive, so they are built once per session."""
+
+import os
+
+import pytest
+
+os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
+
+
+@pytest.fixture(scope="session")
+def seed_male():
+    from oins.scenarios.schema import load_scenario
+
+    return load_scenario("seed-male")
+
+
+@pytest.fixture(scope="session")
+def seed_male_truth(seed_male):
+    """Whole seed-male route truth at 0.01 s (about 7 s to build)."""
+    from oins.scenarios.trajectory import generate
+
+    return generate(seed_male.route.spec())
+
+
+@pytest.fixture(scope="session")
+def demo_scenario():
+    from oins.scenarios.schema import load_scenario
+
+    return load_scenario("demo")
+
+
+@pytest.fixture(scope="session")
+def demo_truth(demo_scenario):
+    from oins.scenarios.trajectory import generate
+
+    return generate(demo_scenario.route.spec())

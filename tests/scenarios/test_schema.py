@@ -1,0 +1,70 @@
+"""Scenario files: built-ins load, bad files give one clear message naming file and key."""
+
+import math
+
+import pytest
+
+from oins.errors import ScenarioError
+from oins.scenarios.schema import builtin_names, load_scenario
+
+GOOD = """
+name = "t"
+[route]
+ground_speed_kmh = 110.0
+waypoints = [
+    { lat_deg = 45.0, lon_deg = 45.0, h_m = 4000.0 },
+    { lat_deg = 45.1, lon_deg = 45.1, h_m = 4000.0 },
+]
+"""
+
+
+def test_builtins_load():
+    names = builtin_names()
+    assert {"demo", "seed-male"} <= set(names)
+    sm = load_scenario("seed-male")
+    wps = [(w.lat_deg, w.lon_deg, w.h_m) for w in sm.route.waypoints]
+    assert wps == [(45, 45, 4000), (45.5, 45.5, 4000), (45, 46, 4000), (45.5, 46.5, 4000)]
+    assert sm.route.speed_mps == pytest.approx(30.556, abs=1e-3)
+    assert sm.route.ellipsoid == "PZ90.11" and sm.route.time_step_s == 0.01
+    assert sm.route.max_bank_deg == 15 and sm.route.max_pitch_deg == 15
+    spec = sm.route.spec()
+    assert spec.max_bank_rad == pytest.approx(math.radians(15))
+    assert sm.route.start_time_utc.tzinfo is not None
+
+
+def test_good_file(tmp_path):
+    p = tmp_path / "ok.toml"
+    p.write_text(GOOD)
+    sc = load_scenario(p)
+    assert sc.name == "t" and sc.route.ellipsoid == "WGS84"
+
+
+BAD = {
+    "unknown_key": (GOOD.replace("[route]", "[route]\nbogus = 1"), "route.bogus", "unknown key"),
+    "lat_91": (GOOD.replace("lat_deg = 45.1", "lat_deg = 91.0"), "route.waypoints[1].lat_deg", "less than or equal to 90"),
+    "negative_speed": (GOOD.replace("110.0", "-5.0"), "route.ground_speed_kmh", "greater than 0"),
+    "one_waypoint": (GOOD.replace("    { lat_deg = 45.1, lon_deg = 45.1, h_m = 4000.0 },\n", ""), "route.waypoints", "at least 2"),
+    "malformed": (GOOD.replace("[route]", "[route"), None, "malformed TOML"),
+    "no_speed": (GOOD.replace("ground_speed_kmh = 110.0\n", ""), "route", "exactly one of ground_speed"),
+    "top_level_unknown": ("colour = 3\n" + GOOD, "colour", "unknown key"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_bad_files_name_file_and_key(tmp_path, case):
+    text, key, fragment = BAD[case]
+    p = tmp_path / f"{case}.toml"
+    p.write_text(text)
+    with pytest.raises(ScenarioError) as exc:
+        load_scenario(p)
+    msg = str(exc.value)
+    assert str(p) in msg
+    assert fragment in msg
+    if key:
+        assert f"'{key}'" in msg
+    assert "\n" not in msg
+
+
+def test_missing_file_lists_builtins():
+    with pytest.raises(ScenarioError, match="not a built-in name.*seed-male"):
+        load_scenario("no-such-scenario")

@@ -1,0 +1,82 @@
+"""The command line: exit codes, outputs, clean errors without tracebacks."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from oins import io
+from oins.cli import main
+from oins.scenarios.trajectory import TRUTH_COLUMNS
+
+
+def test_version_and_scenarios(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0
+    assert "oins" in capsys.readouterr().out
+    assert main(["scenarios"]) == 0
+    out = capsys.readouterr().out
+    assert "seed-male" in out and "demo" in out
+
+
+def test_trajectory_command(tmp_path):
+    out = tmp_path / "truth.csv"
+    assert main(["trajectory", "demo", "--out", str(out), "--rate", "1", "--duration", "20"]) == 0
+    cols, data = io.read_csv(out)
+    assert tuple(cols) == TRUTH_COLUMNS
+    assert data.shape == (21, len(TRUTH_COLUMNS))
+    assert np.allclose(np.diff(data[:, 0]), 1.0)
+
+
+def test_fly_writes_truth_and_metrics(tmp_path):
+    out = tmp_path / "run"
+    assert main(["fly", "demo", "--out", str(out), "--duration", "10", "--seed", "3"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["scenario"] == "demo" and m["seed"] == 3
+    assert m["duration_s"] == pytest.approx(10.0)
+    assert m["distance_m"] == pytest.approx(10.0 * 110 / 3.6, rel=1e-6)
+    assert m["timing"]["wall_s"] > 0 and m["timing"]["realtime_factor"] > 0
+    assert (out / "truth.csv").exists()
+    assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_same_seed_same_outputs(tmp_path):
+    for d in ("a", "b"):
+        assert main(["fly", "demo", "--out", str(tmp_path / d), "--duration", "5"]) == 0
+    for f in (tmp_path / "a").iterdir():
+        if f.name != "metrics.json":
+            assert f.read_bytes() == (tmp_path / "b" / f.name).read_bytes(), f.name
+    ma = json.loads((tmp_path / "a" / "metrics.json").read_text())
+    mb = json.loads((tmp_path / "b" / "metrics.json").read_text())
+    ma.pop("timing"), mb.pop("timing")
+    assert ma == mb
+
+
+BAD_FILES = {
+    "unknown_key": "name='x'\n[route]\nground_speed_kmh=1\nfoo=2\nwaypoints=[{lat_deg=1,lon_deg=1,h_m=0},{lat_deg=2,lon_deg=1,h_m=0}]\n",
+    "lat_91": "name='x'\n[route]\nground_speed_kmh=1\nwaypoints=[{lat_deg=91,lon_deg=1,h_m=0},{lat_deg=2,lon_deg=1,h_m=0}]\n",
+    "negative_speed": "name='x'\n[route]\nground_speed_kmh=-1\nwaypoints=[{lat_deg=1,lon_deg=1,h_m=0},{lat_deg=2,lon_deg=1,h_m=0}]\n",
+    "one_waypoint": "name='x'\n[route]\nground_speed_kmh=1\nwaypoints=[{lat_deg=1,lon_deg=1,h_m=0}]\n",
+    "malformed": "name='x'\n[route\n",
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_FILES))
+def test_bad_scenario_exit_2_one_line(tmp_path, case):
+    p = tmp_path / f"{case}.toml"
+    p.write_text(BAD_FILES[case])
+    r = subprocess.run([sys.executable, "-m", "oins.cli", "fly", str(p), "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True)
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and str(p) in lines[0]
+
+
+def test_bad_option_exit_2(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["fly", "demo", "--out", "x", "--duration", "-3"])
+    assert e.value.code == 2
