@@ -1,0 +1,183 @@
+"""Detector and descriptor evaluation against exact correspondences.
+
+Metrics of one image pair, given keypoints ``kp1`` (N1, 2), ``kp2`` (N2, 2) px and a
+correspondence model (:class:`HomographyWarp` for synthetic warps, :class:`DepthWarp`
+for rendered frames with depth and poses)::
+
+    shared     keypoints whose true correspondence lies inside the other image and is
+               visible there (not occluded); only these count
+    repeatability (symmetric, as in SuperPoint, DeTone et al. 2018)
+               = (n1_rep + n2_rep) / (N1_shared + N2_shared), where a keypoint is
+               repeated if a keypoint of the other image lies within ``eps_px`` (3 px) of
+               its true correspondence (nearest neighbour, both directions)
+    localization error
+               mean distance of those nearest neighbours over the repeated keypoints of
+               both directions, px
+    matching score
+               correct mutual-nearest-neighbour descriptor matches (error <= eps_px) divided
+               by the mean number of shared keypoints, (N1_shared + N2_shared) / 2
+    MMA@t      mean matching accuracy: share of the mutual-NN matches whose error is <= t px
+               (t = 1, 3, 5; Dusmanu et al. 2019)
+
+Over a dataset, each metric is averaged over the pairs (pairs without shared keypoints
+are skipped for that metric).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from oins.vision.geometry import project
+from oins.vision.matching import match
+
+MMA_THRESHOLDS_PX = (1.0, 3.0, 5.0)
+
+
+@dataclass
+class HomographyWarp:
+    """Correspondences of a homography ``H`` (image 1 px -> image 2 px) between images of sizes (W, H)."""
+
+    H: np.ndarray
+    size1_wh: tuple[int, int]
+    size2_wh: tuple[int, int]
+
+    @staticmethod
+    def _apply(H, uv):
+        q = np.column_stack([uv, np.ones(len(uv))]) @ H.T
+        return q[:, :2] / q[:, 2:]
+
+    @staticmethod
+    def _inside(uv, size_wh):
+        w, h = size_wh
+        return (uv[:, 0] >= -0.5) & (uv[:, 0] <= w - 0.5) & (uv[:, 1] >= -0.5) & (uv[:, 1] <= h - 0.5)
+
+    def forward(self, uv1: np.ndarray):
+        uv2 = self._apply(np.asarray(self.H, float), np.asarray(uv1, float).reshape(-1, 2))
+        return uv2, self._inside(uv2, self.size2_wh)
+
+    def backward(self, uv2: np.ndarray):
+        uv1 = self._apply(np.linalg.inv(np.asarray(self.H, float)), np.asarray(uv2, float).reshape(-1, 2))
+        return uv1, self._inside(uv1, self.size1_wh)
+
+
+def _bilinear(img: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Bilinear samples of a (H, W) float image at (N, 2) px (NaN outside)."""
+    h, w = img.shape
+    u, v = uv[:, 0], uv[:, 1]
+    ok = (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
+    out = np.full(len(uv), np.nan)
+    u0 = np.clip(np.floor(u[ok]).astype(int), 0, w - 2)
+    v0 = np.clip(np.floor(v[ok]).astype(int), 0, h - 2)
+    a = u[ok] - u0
+    b = v[ok] - v0
+    d = img.astype(np.float64)
+    out[ok] = ((1 - a) * (1 - b) * d[v0, u0] + a * (1 - b) * d[v0, u0 + 1]
+               + (1 - a) * b * d[v0 + 1, u0] + a * b * d[v0 + 1, u0 + 1])
+    return out
+
+
+@dataclass
+class DepthWarp:
+    """Correspondences between two rendered frames from their depth maps and poses.
+
+    ``depth`` maps are (H, W) float m along the optical axis (z_c); poses are
+    ``cam_pos_w`` (3,) m and ``C_wc`` (3, 3) in one world frame (e.g. ECEF); ``K`` (3, 3).
+    A point is visible in the other frame when it projects inside it and the other
+    frame's depth there agrees within ``rel_tol`` (relative) -- otherwise it is occluded.
+    """
+
+    depth1: np.ndarray
+    pose1: tuple[np.ndarray, np.ndarray]
+    depth2: np.ndarray
+    pose2: tuple[np.ndarray, np.ndarray]
+    K: np.ndarray
+    rel_tol: float = 0.01
+
+    def _map(self, uv, d_src, pose_src, d_dst, pose_dst):
+        uv = np.asarray(uv, float).reshape(-1, 2)
+        z = _bilinear(d_src, uv)
+        Kinv = np.linalg.inv(self.K)
+        x_c = (np.column_stack([uv, np.ones(len(uv))]) @ Kinv.T) * z[:, None]
+        p_src, C_src = pose_src
+        X = np.asarray(p_src, float) + x_c @ np.asarray(C_src, float).T
+        p_dst, C_dst = pose_dst
+        uv2, z2 = project(X, p_dst, C_dst, self.K)
+        zz = _bilinear(d_dst, uv2)
+        valid = np.isfinite(z) & (z > 0) & np.isfinite(zz) & (z2 > 0)
+        valid &= np.abs(zz - np.where(np.isfinite(z2), z2, np.inf)) <= self.rel_tol * np.abs(z2)
+        return uv2, valid
+
+    def forward(self, uv1):
+        return self._map(uv1, self.depth1, self.pose1, self.depth2, self.pose2)
+
+    def backward(self, uv2):
+        return self._map(uv2, self.depth2, self.pose2, self.depth1, self.pose1)
+
+
+def _nn(src_true: np.ndarray, dst: np.ndarray):
+    if len(dst) == 0 or len(src_true) == 0:
+        return np.full(len(src_true), np.inf), np.full(len(src_true), -1)
+    d, i = cKDTree(dst).query(src_true)
+    return d, i
+
+
+def evaluate_pair(kp1: np.ndarray, kp2: np.ndarray, warp, desc1: np.ndarray | None = None,
+                  desc2: np.ndarray | None = None, eps_px: float = 3.0,
+                  mma_thresholds_px=MMA_THRESHOLDS_PX) -> dict:
+    """Metrics of one pair (see module docstring); descriptors optional (then no matching metrics).
+
+    Returns a dict with ``n1``, ``n2`` (shared counts), ``repeatability``,
+    ``localization_error_px``, and with descriptors ``n_matches``, ``matching_score``,
+    ``mma`` ({threshold: share}). Undefined ratios are NaN.
+    """
+    kp1 = np.asarray(kp1, float).reshape(-1, 2)
+    kp2 = np.asarray(kp2, float).reshape(-1, 2)
+    w12, v1 = warp.forward(kp1)
+    w21, v2 = warp.backward(kp2)
+    s1 = np.nonzero(v1)[0]
+    s2 = np.nonzero(v2)[0]
+    d12, _ = _nn(w12[s1], kp2[s2])
+    d21, _ = _nn(w21[s2], kp1[s1])
+    rep1 = d12 <= eps_px
+    rep2 = d21 <= eps_px
+    n_shared = len(s1) + len(s2)
+    out = {
+        "n1": int(len(s1)), "n2": int(len(s2)),
+        "repeatability": float((rep1.sum() + rep2.sum()) / n_shared) if n_shared else float("nan"),
+        "localization_error_px": float(np.concatenate([d12[rep1], d21[rep2]]).mean())
+        if (rep1.sum() + rep2.sum()) else float("nan"),
+    }
+    if desc1 is not None and desc2 is not None:
+        desc1 = np.asarray(desc1)
+        desc2 = np.asarray(desc2)
+        m = match(desc1[s1], desc2[s2], ratio=1.0, mutual=True) if len(s1) and len(s2) else None
+        if m is None or len(m) == 0:
+            err = np.zeros(0)
+        else:
+            err = np.linalg.norm(w12[s1][m.i1] - kp2[s2][m.i2], axis=1)
+        out["n_matches"] = int(len(err))
+        out["matching_score"] = float((err <= eps_px).sum() / (0.5 * n_shared)) if n_shared else float("nan")
+        out["mma"] = {f"{t:g}": (float((err <= t).mean()) if len(err) else float("nan")) for t in mma_thresholds_px}
+    return out
+
+
+def aggregate(results: list[dict]) -> dict:
+    """Mean of each metric over pairs (NaN-skipping); ``pairs`` = number of pairs."""
+    out: dict = {"pairs": len(results)}
+    if not results:
+        return out
+    for key in ("repeatability", "localization_error_px", "matching_score", "n1", "n2", "n_matches"):
+        vals = np.array([r[key] for r in results if key in r], float)
+        if len(vals):
+            vals = vals[np.isfinite(vals)]
+            out[key] = float(vals.mean()) if len(vals) else float("nan")
+    if any("mma" in r for r in results):
+        out["mma"] = {}
+        for t in results[0].get("mma", {}):
+            vals = np.array([r["mma"][t] for r in results if "mma" in r], float)
+            vals = vals[np.isfinite(vals)]
+            out["mma"][t] = float(vals.mean()) if len(vals) else float("nan")
+    return out
