@@ -1,0 +1,217 @@
+"""Single-point positioning (weighted least squares, GPS + GLONASS) with DOP and RAIM FDE.
+
+Model per satellite i of system s (pseudoranges already corrected for the satellite clock,
+ionosphere and troposphere; satellite positions in the receive-time ECEF frame)::
+
+    pr_i = | r_sat_i - x | + b_s + e_i,   e_i ~ N(0, sigma_i^2)
+
+Unknowns: ``x`` (ECEF, m) and one clock ``b_s`` (m) per system present (so the GLONASS
+clock absorbs the GPS-GLONASS time offset and the receiver's inter-system bias). Gauss-
+Newton from the previous fix (or the Earth's centre).
+
+RAIM (residual-based, weighted): the test statistic ``T = r^T W r`` is chi-square with
+``m - n`` degrees of freedom under no fault; a fault is declared when ``T`` exceeds the
+``1 - pfa`` quantile. Exclusion removes the satellite with the largest standardised
+residual ``|r_i| / sqrt((R - H P H^T)_ii)`` and repeats the fix and the test (at most
+``max_exclusions`` times, while redundancy remains).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.stats import chi2
+
+from oins import earth
+from oins.errors import ValidationError
+
+
+@dataclass
+class EpochFix:
+    """One epoch's solution."""
+
+    valid: bool
+    pos_m: np.ndarray  #: (3,) ECEF
+    clocks_m: dict  #: system id -> clock, m
+    used: np.ndarray  #: (m,) bool, satellites in the final fix
+    residuals_m: np.ndarray  #: (m,) post-fit residuals of all input satellites (NaN if unusable)
+    gdop: float = np.nan
+    pdop: float = np.nan
+    hdop: float = np.nan
+    vdop: float = np.nan
+    test_statistic: float = np.nan
+    threshold: float = np.nan
+    fault_detected: bool = False  #: the test failed on the full set
+    excluded: list = field(default_factory=list)  #: indices of excluded satellites
+    fault_remaining: bool = False  #: the test still fails after exclusion (or no redundancy to retest)
+
+
+def _design(sat_pos, x, clocks_idx, n_clk):
+    d = sat_pos - x[:3]
+    rng = np.linalg.norm(d, axis=1)
+    H = np.zeros((len(rng), 3 + n_clk))
+    H[:, :3] = -d / rng[:, None]
+    H[np.arange(len(rng)), 3 + clocks_idx] = 1.0
+    return rng, H
+
+
+def wls(sat_pos_m, pr_m, sigma_m, system_id, x0=None, max_iter: int = 10, tol_m: float = 1e-4):
+    """Weighted least-squares fix. Returns (state (3 + n_clk,), systems (n_clk,), H, residuals, P) or None."""
+    systems = np.unique(system_id)
+    idx = np.searchsorted(systems, system_id)
+    n_unk = 3 + len(systems)
+    if len(pr_m) < n_unk:
+        return None
+    x = np.zeros(n_unk)
+    if x0 is not None:
+        x[:3] = x0
+    w = 1.0 / np.asarray(sigma_m) ** 2
+    for _ in range(max_iter):
+        rng, H = _design(sat_pos_m, x, idx, len(systems))
+        r = pr_m - (rng + x[3 + idx])
+        A = H.T @ (H * w[:, None])
+        try:
+            dx = np.linalg.solve(A, H.T @ (w * r))
+        except np.linalg.LinAlgError:
+            return None
+        x = x + dx
+        if np.linalg.norm(dx[:3]) < tol_m:
+            break
+    rng, H = _design(sat_pos_m, x, idx, len(systems))
+    r = pr_m - (rng + x[3 + idx])
+    try:
+        P = np.linalg.inv(H.T @ (H * w[:, None]))
+    except np.linalg.LinAlgError:
+        return None
+    return x, systems, H, r, P
+
+
+def dops(H, pos_m, ellipsoid: earth.Ellipsoid = earth.WGS84):
+    """(GDOP, PDOP, HDOP, VDOP) of the unit-weight geometry ``H`` (m, 3 + n_clk) at ``pos_m``."""
+    Q = np.linalg.inv(H.T @ H)
+    lat, lon, _ = earth.ecef_to_geodetic(*pos_m, ellipsoid)
+    C = np.asarray(earth.C_en(lat, lon))
+    Qn = C.T @ Q[:3, :3] @ C
+    return (float(np.sqrt(np.trace(Q))), float(np.sqrt(np.trace(Qn))), float(np.sqrt(Qn[0, 0] + Qn[1, 1])),
+            float(np.sqrt(Qn[2, 2])))
+
+
+def solve_epoch(sat_pos_m, pr_m, sigma_m, system_id, x0=None, raim: bool = True, pfa: float = 1e-4,
+                max_exclusions: int = 1, ellipsoid: earth.Ellipsoid = earth.WGS84) -> EpochFix:
+    """Fix one epoch from (m,) satellites; NaN pseudoranges are skipped.
+
+    Parameters: sat_pos_m (m,3) ECEF; pr_m (m,) corrected pseudoranges; sigma_m (m,) 1-sigma;
+    system_id (m,) int; x0 (3,) a-priori position; pfa false-alarm probability of the test.
+    """
+    if not 0.0 < pfa < 1.0:
+        raise ValidationError("pfa", "a probability in (0, 1)", pfa)
+    pr_m = np.asarray(pr_m, dtype=float)
+    m = len(pr_m)
+    usable = np.isfinite(pr_m) & np.isfinite(np.asarray(sigma_m, dtype=float))
+    used = usable.copy()
+    resid_all = np.full(m, np.nan)
+    fix = EpochFix(False, np.full(3, np.nan), {}, used, resid_all)
+
+    def run(mask, x0):
+        sol = wls(sat_pos_m[mask], pr_m[mask], np.asarray(sigma_m)[mask], np.asarray(system_id)[mask], x0)
+        if sol is None:
+            return None
+        x, systems, H, r, P = sol
+        w = 1.0 / np.asarray(sigma_m)[mask] ** 2
+        dof = int(mask.sum()) - H.shape[1]
+        T = float(np.sum(w * r * r))
+        return x, systems, H, r, P, dof, T
+
+    out = run(used, x0)
+    if out is None:
+        return fix
+    x, systems, H, r, P, dof, T = out
+    thr = float(chi2.ppf(1.0 - pfa, dof)) if dof > 0 else np.nan
+    fix.test_statistic, fix.threshold = T, thr
+    if raim and dof > 0 and T > thr:
+        fix.fault_detected = True
+        for _ in range(max_exclusions):
+            if dof < 1:
+                break
+            sig = np.asarray(sigma_m)[used]
+            Cr = np.diag(sig**2) - H @ P @ H.T
+            std_res = np.abs(r) / np.sqrt(np.maximum(np.diag(Cr), 1e-12))
+            worst = np.flatnonzero(used)[int(np.argmax(std_res))]
+            trial = used.copy()
+            trial[worst] = False
+            out2 = run(trial, x[:3])
+            if out2 is None:
+                break
+            used = trial
+            fix.excluded.append(int(worst))
+            x, systems, H, r, P, dof, T = out2
+            thr = float(chi2.ppf(1.0 - pfa, dof)) if dof > 0 else np.nan
+            if dof > 0 and T <= thr:
+                break
+        fix.fault_remaining = not (dof > 0 and T <= thr)
+    fix.valid = True
+    fix.pos_m = x[:3]
+    fix.clocks_m = {int(s): float(x[3 + k]) for k, s in enumerate(systems)}
+    fix.used = used
+    resid_all[used] = r
+    fix.residuals_m = resid_all
+    fix.gdop, fix.pdop, fix.hdop, fix.vdop = dops(H, x[:3], ellipsoid)
+    return fix
+
+
+@dataclass
+class SppTrack:
+    """SPP over all epochs: arrays (N,...)."""
+
+    t_s: np.ndarray
+    valid: np.ndarray
+    pos_m: np.ndarray  #: (N,3) ECEF
+    n_used: np.ndarray
+    pdop: np.ndarray
+    hdop: np.ndarray
+    vdop: np.ndarray
+    fault_detected: np.ndarray
+    excluded: list  #: per epoch, list of satellite column indices excluded
+    test_statistic: np.ndarray
+    threshold: np.ndarray
+
+
+def spp_track(meas, pfa: float = 1e-4, raim: bool = True, ellipsoid: earth.Ellipsoid | None = None) -> SppTrack:
+    """SPP at every epoch of a :class:`oins.sensors.gnss.receiver.GnssMeasurements`."""
+    ell = ellipsoid or earth.get_ellipsoid(meas.datum)
+    n = len(meas.t_s)
+    pos = np.full((n, 3), np.nan)
+    valid = np.zeros(n, dtype=bool)
+    n_used = np.zeros(n, dtype=int)
+    pdop, hdop, vdop, ts, th = (np.full(n, np.nan) for _ in range(5))
+    fd = np.zeros(n, dtype=bool)
+    excl = []
+    prc = meas.pr_corrected_m
+    x0 = None
+    for k in range(n):
+        ok = meas.tracked[k]
+        cols = np.flatnonzero(ok)
+        if len(cols) < 4:
+            excl.append([])
+            continue
+        f = solve_epoch(meas.sat_pos_m[k, cols], prc[k, cols], meas.sigma_pr_m[k, cols], meas.system[cols], x0,
+                        raim, pfa, ellipsoid=ell)
+        excl.append([int(cols[i]) for i in f.excluded])
+        if not f.valid:
+            continue
+        valid[k] = True
+        pos[k] = f.pos_m
+        x0 = f.pos_m
+        n_used[k] = int(f.used.sum())
+        pdop[k], hdop[k], vdop[k] = f.pdop, f.hdop, f.vdop
+        fd[k] = f.fault_detected
+        ts[k], th[k] = f.test_statistic, f.threshold
+    return SppTrack(meas.t_s, valid, pos, n_used, pdop, hdop, vdop, fd, excl, ts, th)
+
+
+def enu_errors(pos_m, truth_pos_m, ellipsoid: earth.Ellipsoid):
+    """(N,3) ENU errors of fixes ``pos_m`` (N,3) against ``truth_pos_m`` (N,3), both ECEF."""
+    lat, lon, _ = earth.ecef_to_geodetic(truth_pos_m[:, 0], truth_pos_m[:, 1], truth_pos_m[:, 2], ellipsoid)
+    C = earth.C_en(lat, lon)
+    return np.einsum("nji,nj->ni", C, pos_m - truth_pos_m)
