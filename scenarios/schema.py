@@ -94,6 +94,8 @@ class Route(_Strict):
 
 # --- subsystem sections (added by their issues) -------------------------------------
 
+from oins.sensors.imu_config import ImuSection  # noqa: E402  [imu] (issue 3)
+
 
 class Scenario(_Strict):
     """A whole scenario file."""
@@ -102,6 +104,7 @@ class Scenario(_Strict):
     description: str = ""
     seed: int = Field(default=0, ge=0)
     route: Route
+    imu: ImuSection | None = None
 
 
 def _format_loc(loc: tuple) -> str:
