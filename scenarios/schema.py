@@ -95,6 +95,7 @@ class Route(_Strict):
 # --- subsystem sections (added by their issues) -------------------------------------
 
 from oins.sensors.imu_config import ImuSection  # noqa: E402  [imu] (issue 3)
+from oins.sensors.gnss.config import Gnss, GnssFault  # noqa: E402  [gnss], GNSS [[faults]] (issue 4)
 
 
 class Scenario(_Strict):
@@ -105,6 +106,8 @@ class Scenario(_Strict):
     seed: int = Field(default=0, ge=0)
     route: Route
     imu: ImuSection | None = None
+    gnss: Gnss | None = None
+    faults: list[GnssFault] = Field(default_factory=list)
 
 
 def _format_loc(loc: tuple) -> str:

@@ -6,7 +6,7 @@ scenario start; ``end_s`` omitted means "until the end of the flight".
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal, Union
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -100,3 +100,6 @@ class GnssSpoofingFault(_Fault):
 
 
 GNSS_FAULTS = (GnssWaveFault, GnssStepFault, GnssJammingFault, GnssSpoofingFault)
+
+#: A GNSS ``[[faults]]`` entry, told apart by its ``kind``.
+GnssFault = Annotated[Union[GnssWaveFault, GnssStepFault, GnssJammingFault, GnssSpoofingFault], Field(discriminator="kind")]
