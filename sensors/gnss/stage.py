@@ -1,0 +1,122 @@
+"""The ``gnss`` stage of ``oins fly``: receiver simulation, SPP + RAIM, files and metrics.
+
+Writes into the run folder:
+
+- ``gnss.csv``: one row per epoch and satellite above the elevation mask, columns
+  :data:`GNSS_COLUMNS` (``system`` 1 = GPS, 2 = GLONASS; ``flags`` bits of
+  :mod:`oins.sensors.gnss.receiver`: 1 tracked, 2 airframe-masked, 4 C/N0 below the
+  tracking threshold, 8 wave/step fault active, 16 spoofed; ``pr_m``/``pr_rate_mps`` are
+  NaN when not tracked; ``truth_*`` are the error components the simulation put in).
+- ``gnss_truth.csv``: per epoch, the true antenna ECEF position/velocity, receiver clock,
+  jammer J/S and spoofing offset (:data:`TRUTH_COLUMNS`).
+- ``spp.csv``: per epoch, the SPP + RAIM fix and its error (:data:`SPP_COLUMNS`).
+"""
+
+from __future__ import annotations
+
+
+import numpy as np
+
+from oins import earth, io
+from oins.fusion import spp
+from oins.sensors.gnss import timescale
+from oins.sensors.gnss.almanac import GLONASS, GPS, load_almanacs
+from oins.sensors.gnss.faults import gnss_faults
+from oins.sensors.gnss.receiver import FLAG_AIRFRAME_MASKED, ReceiverTruth, simulate
+
+GNSS_COLUMNS = (
+    "t_s", "gps_week", "gps_tow_s", "system", "prn", "channel", "pr_m", "pr_rate_mps", "cn0_dbhz", "el_deg",
+    "az_deg", "sat_x_m", "sat_y_m", "sat_z_m", "sat_vx_mps", "sat_vy_mps", "sat_vz_mps", "sat_clock_m",
+    "iono_corr_m", "tropo_corr_m", "sigma_pr_m", "sigma_rate_mps", "flags",
+    "truth_iono_m", "truth_tropo_m", "truth_multipath_m", "truth_noise_m", "truth_fault_m",
+)
+_GNSS_FMT = ["%.2f", "%d", "%.3f", "%d", "%d", "%d", "%.4f", "%.4f", "%.2f", "%.4f", "%.4f", "%.3f", "%.3f", "%.3f",
+             "%.4f", "%.4f", "%.4f", "%.4f", "%.4f", "%.4f", "%.4f", "%.5f", "%d", "%.4f", "%.4f", "%.4f", "%.4f",
+             "%.4f"]
+TRUTH_COLUMNS = (
+    "t_s", "rx_x_m", "rx_y_m", "rx_z_m", "rx_vx_mps", "rx_vy_mps", "rx_vz_mps", "clock_bias_m", "clock_drift_mps",
+    "glonass_isb_m", "js_db", "spoof_e_m", "spoof_n_m", "spoof_u_m", "n_tracked_gps", "n_tracked_glonass",
+)
+SPP_COLUMNS = (
+    "t_s", "valid", "x_m", "y_m", "z_m", "lat_deg", "lon_deg", "h_m", "err_e_m", "err_n_m", "err_u_m", "n_used",
+    "pdop", "hdop", "vdop", "raim_alarm", "n_excluded", "test_statistic", "threshold",
+)
+
+
+def gnss_table(meas) -> np.ndarray:
+    """Rows of :data:`GNSS_COLUMNS` for every (epoch, satellite) above the elevation mask."""
+    k, j = np.nonzero(meas.visible)
+    week, tow = timescale.gps_seconds_to_week_tow(meas.t_gps_s[k])
+    e = meas.errors
+    cols = [
+        meas.t_s[k], week, tow, meas.system[j], meas.prn[j], meas.channel[j], meas.pr_m[k, j], meas.rate_mps[k, j],
+        meas.cn0_dbhz[k, j], np.degrees(meas.el_rad[k, j]), np.degrees(meas.az_rad[k, j]),
+        *meas.sat_pos_m[k, j].T, *meas.sat_vel_mps[k, j].T, meas.sat_clock_m[k, j], meas.iono_corr_m[k, j],
+        meas.tropo_corr_m[k, j], meas.sigma_pr_m[k, j], meas.sigma_rate_mps[k, j], meas.flags[k, j],
+        e["iono"][k, j], e["tropo"][k, j], e["multipath"][k, j], e["code_noise"][k, j], e["fault"][k, j],
+    ]
+    return np.column_stack(cols)
+
+
+def summarize(meas, track, ellipsoid, faults=()) -> dict:
+    """The ``metrics["gnss"]`` figures of a run."""
+    err = spp.enu_errors(track.pos_m, meas.rx_pos_m, ellipsoid)
+    ok = track.valid
+    h = np.hypot(err[ok, 0], err[ok, 1])
+    v = np.abs(err[ok, 2])
+    in_view = meas.visible & ((meas.flags & FLAG_AIRFRAME_MASKED) == 0)
+    out = {
+        "epochs": int(len(meas.t_s)),
+        "mean_in_view_gps": float(np.mean(np.sum(in_view[:, meas.system == 1], axis=1))),
+        "mean_in_view_glonass": float(np.mean(np.sum(in_view[:, meas.system == 2], axis=1))),
+        "mean_tracked_gps": float(np.mean(meas.count_tracked(GPS))),
+        "mean_tracked_glonass": float(np.mean(meas.count_tracked(GLONASS))),
+        "mean_pdop": float(np.nanmean(track.pdop)) if ok.any() else None,
+        "spp_valid_fraction": float(np.mean(ok)),
+        "spp_horizontal_error_95_m": float(np.percentile(h, 95)) if ok.any() else None,
+        "spp_vertical_error_95_m": float(np.percentile(v, 95)) if ok.any() else None,
+        "raim_alarm_fraction": float(np.mean(track.fault_detected)),
+        "faults": [f.kind for f in gnss_faults(faults)],
+    }
+    if meas.spoofed is not None and meas.spoofed.any():
+        s = meas.spoofed & ok
+        d = err[s] - meas.spoof_offset_enu_m[s]
+        out["spoofed_epochs"] = int(meas.spoofed.sum())
+        out["spp_minus_false_trajectory_horizontal_95_m"] = float(np.percentile(np.hypot(d[:, 0], d[:, 1]), 95)) if s.any() else None
+    return out
+
+
+def stage_gnss(ctx) -> None:
+    """Simulate the receiver along the truth, fix SPP + RAIM, write the files, add ``metrics["gnss"]``."""
+    cfg = ctx.scenario.gnss
+    if cfg is None or ctx.truth is None:
+        return
+    truth = ctx.truth
+    route = ctx.scenario.route
+    duration = float(truth.t_s[-1])
+    epochs = np.arange(0.0, duration + 1e-9, 1.0 / cfg.rate_hz)
+    rt = ReceiverTruth.from_trajectory(truth, epochs)
+    almanacs = load_almanacs(cfg.almanac_paths(), reference=route.start_time_utc)
+    t0 = timescale.utc_to_gps_seconds(route.start_time_utc)
+    meas = simulate(cfg, almanacs, rt, t0, ctx.rng, ctx.scenario.faults, duration)
+    track = spp.spp_track(meas, cfg.raim_pfa, cfg.raim, truth.ellipsoid)
+    ctx.products["gnss"] = meas
+    ctx.products["spp"] = track
+
+    io.write_csv(ctx.out_dir / "gnss.csv", GNSS_COLUMNS, gnss_table(meas), fmt=_GNSS_FMT)
+    io.write_csv(ctx.out_dir / "gnss_truth.csv", TRUTH_COLUMNS, np.column_stack([
+        meas.t_s, meas.rx_pos_m, meas.rx_vel_mps, meas.clock_bias_m, meas.clock_drift_mps,
+        np.full(len(meas.t_s), meas.isb_m), np.where(np.isfinite(meas.js_db), meas.js_db, np.nan),
+        meas.spoof_offset_enu_m, meas.count_tracked(GPS), meas.count_tracked(GLONASS),
+    ]), fmt="%.6f")
+    err = spp.enu_errors(track.pos_m, meas.rx_pos_m, truth.ellipsoid)
+    lat, lon, hgt = earth.ecef_to_geodetic(track.pos_m[:, 0], track.pos_m[:, 1], track.pos_m[:, 2], truth.ellipsoid)
+    io.write_csv(ctx.out_dir / "spp.csv", SPP_COLUMNS, np.column_stack([
+        track.t_s, track.valid, track.pos_m, np.degrees(lat), np.degrees(lon), hgt, err, track.n_used, track.pdop,
+        track.hdop, track.vdop, track.fault_detected, [len(x) for x in track.excluded], track.test_statistic,
+        track.threshold,
+    ]), fmt="%.9g")
+    ctx.metrics["gnss"] = summarize(meas, track, truth.ellipsoid, ctx.scenario.faults)
+
+
+__all__ = ["stage_gnss", "gnss_table", "summarize", "GNSS_COLUMNS", "TRUTH_COLUMNS", "SPP_COLUMNS"]
