@@ -341,8 +341,8 @@ class Strapdown:
         return NavSolution(rec_t[:ir], rec[:, 0], rec[:, 1], rec[:, 2], rec[:, 3:6].copy(), q)
 
 
-def errors_against_truth(sol: NavSolution, traj, stride: int = 1):
-    """Errors of a solution against the truth sampled at the same epochs.
+def errors_against_truth(sol: NavSolution, traj, stride: int = 1, ellipsoid: earth.Ellipsoid | None = None):
+    """Errors of a solution against the truth (a Trajectory or another NavSolution) at the same epochs.
 
     ``traj`` must be sampled at the solution's epochs times ``stride`` (i.e.
     ``traj.t_s[::stride]`` == ``sol.t_s`` for the first ``len(sol)`` epochs).
@@ -354,12 +354,15 @@ def errors_against_truth(sol: NavSolution, traj, stride: int = 1):
     idx = np.arange(len(sol)) * stride
     lat = traj.lat_rad[idx]
     h = traj.h_m[idx]
-    m_m, n_m = earth.radii_of_curvature(lat, traj.ellipsoid)
+    m_m, n_m = earth.radii_of_curvature(lat, ellipsoid or traj.ellipsoid)
     dlon = (sol.lon_rad - traj.lon_rad[idx] + np.pi) % (2 * np.pi) - np.pi
     east = dlon * (n_m + h) * np.cos(lat)
     north = (sol.lat_rad - lat) * (m_m + h)
     C_hat = sol.C_nb
-    C = C_nb_from_euler(traj.roll_rad[idx], traj.pitch_rad[idx], traj.heading_rad[idx])
+    if hasattr(traj, "roll_rad"):
+        C = C_nb_from_euler(traj.roll_rad[idx], traj.pitch_rad[idx], traj.heading_rad[idx])
+    else:  # another NavSolution as the reference
+        C = dcm_from_quat(traj.q_nb_wxyz[idx])
     from oins.rotations import rotvec_from_dcm
 
     phi = -rotvec_from_dcm(np.einsum("kij,klj->kil", C_hat, C))

@@ -63,6 +63,10 @@ def stage_truth(ctx: RunContext) -> None:
 #: The pipeline, in order. Subsystems append their stages here.
 STAGES: list[tuple[str, Callable[[RunContext], None]]] = [("truth", stage_truth)]
 
+from oins.scenarios.inertial import stage_inertial  # noqa: E402  (issue 3)
+
+STAGES.append(("inertial", stage_inertial))
+
 from oins.sensors.gnss.stage import stage_gnss  # noqa: E402  (issue 4)
 
 STAGES.append(("gnss", stage_gnss))
