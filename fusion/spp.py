@@ -3,7 +3,12 @@
 Model per satellite i of system s (pseudoranges already corrected for the satellite clock,
 ionosphere and troposphere; satellite positions in the receive-time ECEF frame)::
 
-    pr_i = | r_sat_i - x | + b_s + e_i,   e_i ~ N(0, sigma_i^2)
+    pr_i = | r_sat_i - x | + b_s + e_i,   e ~ N(0, R)
+
+``R`` is the receiver's measurement covariance: diagonal (independent errors) or full
+(independent errors plus the common scale errors of the iono / tropo models, see
+:func:`oins.sensors.gnss.receiver.pseudorange_covariance`); the fix is then the
+generalised least-squares one.
 
 Unknowns: ``x`` (ECEF, m) and one clock ``b_s`` (m) per system present (so the GLONASS
 clock absorbs the GPS-GLONASS time offset and the receiver's inter-system bias). Gauss-
@@ -12,7 +17,7 @@ Newton from the previous fix (or the Earth's centre).
 RAIM (residual-based, weighted): the test statistic ``T = r^T W r`` is chi-square with
 ``m - n`` degrees of freedom under no fault; a fault is declared when ``T`` exceeds the
 ``1 - pfa`` quantile. Exclusion removes the satellite with the largest standardised
-residual ``|r_i| / sqrt((R - H P H^T)_ii)`` and repeats the fix and the test (at most
+residual (Baarda's w-test, :func:`w_test`) and repeats the fix and the test (at most
 ``max_exclusions`` times, while redundancy remains).
 """
 
@@ -56,8 +61,16 @@ def _design(sat_pos, x, clocks_idx, n_clk):
     return rng, H
 
 
-def wls(sat_pos_m, pr_m, sigma_m, system_id, x0=None, max_iter: int = 10, tol_m: float = 1e-4):
-    """Weighted least-squares fix. Returns (state (3 + n_clk,), systems (n_clk,), H, residuals, P) or None."""
+def _as_cov(sigma_or_cov) -> np.ndarray:
+    a = np.asarray(sigma_or_cov, dtype=float)
+    return np.diag(a**2) if a.ndim == 1 else a
+
+
+def wls(sat_pos_m, pr_m, cov, system_id, x0=None, max_iter: int = 10, tol_m: float = 1e-4):
+    """Weighted (generalised) least-squares fix with measurement covariance ``cov`` (m,m) or sigmas (m,).
+
+    Returns (state (3 + n_clk,), systems (n_clk,), H, residuals, P) or None when singular / too few.
+    """
     systems = np.unique(system_id)
     idx = np.searchsorted(systems, system_id)
     n_unk = 3 + len(systems)
@@ -66,13 +79,15 @@ def wls(sat_pos_m, pr_m, sigma_m, system_id, x0=None, max_iter: int = 10, tol_m:
     x = np.zeros(n_unk)
     if x0 is not None:
         x[:3] = x0
-    w = 1.0 / np.asarray(sigma_m) ** 2
+    try:
+        W = np.linalg.inv(_as_cov(cov))
+    except np.linalg.LinAlgError:
+        return None
     for _ in range(max_iter):
         rng, H = _design(sat_pos_m, x, idx, len(systems))
         r = pr_m - (rng + x[3 + idx])
-        A = H.T @ (H * w[:, None])
         try:
-            dx = np.linalg.solve(A, H.T @ (w * r))
+            dx = np.linalg.solve(H.T @ W @ H, H.T @ W @ r)
         except np.linalg.LinAlgError:
             return None
         x = x + dx
@@ -81,7 +96,7 @@ def wls(sat_pos_m, pr_m, sigma_m, system_id, x0=None, max_iter: int = 10, tol_m:
     rng, H = _design(sat_pos_m, x, idx, len(systems))
     r = pr_m - (rng + x[3 + idx])
     try:
-        P = np.linalg.inv(H.T @ (H * w[:, None]))
+        P = np.linalg.inv(H.T @ W @ H)
     except np.linalg.LinAlgError:
         return None
     return x, systems, H, r, P
@@ -97,36 +112,48 @@ def dops(H, pos_m, ellipsoid: earth.Ellipsoid = earth.WGS84):
             float(np.sqrt(Qn[2, 2])))
 
 
-def solve_epoch(sat_pos_m, pr_m, sigma_m, system_id, x0=None, raim: bool = True, pfa: float = 1e-4,
+def w_test(H, r, R, P) -> np.ndarray:
+    """Baarda's standardised residuals (m,): ``|e_i^T W r| / sqrt(e_i^T W C_r W e_i)``, ``W = R^-1``,
+    ``C_r = R - H P H^T`` (the covariance of the post-fit residuals)."""
+    W = np.linalg.inv(R)
+    Cr = R - H @ P @ H.T
+    num = W @ r
+    den = np.einsum("ij,jk,ki->i", W, Cr, W)
+    return np.abs(num) / np.sqrt(np.maximum(den, 1e-300))
+
+
+def solve_epoch(sat_pos_m, pr_m, cov, system_id, x0=None, raim: bool = True, pfa: float = 1e-4,
                 max_exclusions: int = 1, ellipsoid: earth.Ellipsoid = earth.WGS84) -> EpochFix:
     """Fix one epoch from (m,) satellites; NaN pseudoranges are skipped.
 
-    Parameters: sat_pos_m (m,3) ECEF; pr_m (m,) corrected pseudoranges; sigma_m (m,) 1-sigma;
-    system_id (m,) int; x0 (3,) a-priori position; pfa false-alarm probability of the test.
+    Parameters: sat_pos_m (m,3) ECEF; pr_m (m,) corrected pseudoranges; cov (m,m) their
+    covariance, or (m,) 1-sigmas; system_id (m,) int; x0 (3,) a-priori position; pfa the
+    false-alarm probability of the chi-square test (per epoch).
     """
     if not 0.0 < pfa < 1.0:
         raise ValidationError("pfa", "a probability in (0, 1)", pfa)
     pr_m = np.asarray(pr_m, dtype=float)
+    R_all = _as_cov(cov)
+    system_id = np.asarray(system_id)
     m = len(pr_m)
-    usable = np.isfinite(pr_m) & np.isfinite(np.asarray(sigma_m, dtype=float))
-    used = usable.copy()
+    used = np.isfinite(pr_m) & np.isfinite(np.diag(R_all))
     resid_all = np.full(m, np.nan)
     fix = EpochFix(False, np.full(3, np.nan), {}, used, resid_all)
 
     def run(mask, x0):
-        sol = wls(sat_pos_m[mask], pr_m[mask], np.asarray(sigma_m)[mask], np.asarray(system_id)[mask], x0)
+        R = R_all[np.ix_(mask, mask)]
+        sol = wls(sat_pos_m[mask], pr_m[mask], R, system_id[mask], x0)
         if sol is None:
             return None
         x, systems, H, r, P = sol
-        w = 1.0 / np.asarray(sigma_m)[mask] ** 2
         dof = int(mask.sum()) - H.shape[1]
-        T = float(np.sum(w * r * r))
-        return x, systems, H, r, P, dof, T
+        T = float(r @ np.linalg.solve(R, r))
+        return x, systems, H, r, P, R, dof, T
 
     out = run(used, x0)
     if out is None:
         return fix
-    x, systems, H, r, P, dof, T = out
+    x, systems, H, r, P, R, dof, T = out
     thr = float(chi2.ppf(1.0 - pfa, dof)) if dof > 0 else np.nan
     fix.test_statistic, fix.threshold = T, thr
     if raim and dof > 0 and T > thr:
@@ -134,10 +161,7 @@ def solve_epoch(sat_pos_m, pr_m, sigma_m, system_id, x0=None, raim: bool = True,
         for _ in range(max_exclusions):
             if dof < 1:
                 break
-            sig = np.asarray(sigma_m)[used]
-            Cr = np.diag(sig**2) - H @ P @ H.T
-            std_res = np.abs(r) / np.sqrt(np.maximum(np.diag(Cr), 1e-12))
-            worst = np.flatnonzero(used)[int(np.argmax(std_res))]
+            worst = np.flatnonzero(used)[int(np.argmax(w_test(H, r, R, P)))]
             trial = used.copy()
             trial[worst] = False
             out2 = run(trial, x[:3])
@@ -145,7 +169,7 @@ def solve_epoch(sat_pos_m, pr_m, sigma_m, system_id, x0=None, raim: bool = True,
                 break
             used = trial
             fix.excluded.append(int(worst))
-            x, systems, H, r, P, dof, T = out2
+            x, systems, H, r, P, R, dof, T = out2
             thr = float(chi2.ppf(1.0 - pfa, dof)) if dof > 0 else np.nan
             if dof > 0 and T <= thr:
                 break
@@ -195,7 +219,7 @@ def spp_track(meas, pfa: float = 1e-4, raim: bool = True, ellipsoid: earth.Ellip
         if len(cols) < 4:
             excl.append([])
             continue
-        f = solve_epoch(meas.sat_pos_m[k, cols], prc[k, cols], meas.sigma_pr_m[k, cols], meas.system[cols], x0,
+        f = solve_epoch(meas.sat_pos_m[k, cols], prc[k, cols], meas.covariance(k, cols), meas.system[cols], x0,
                         raim, pfa, ellipsoid=ell)
         excl.append([int(cols[i]) for i in f.excluded])
         if not f.valid:

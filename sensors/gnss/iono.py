@@ -12,9 +12,10 @@ with ``P = 86400 s`` (a day-time bump from 08:00 to 20:00 local time). The slant
 semicircles). The delay is on L1; GLONASS L1 (1602 MHz) scales by ``(f_L1 / f)^2``.
 
 Truth: the model times ``(1 + e_c(t) + e_s(t))`` with Gauss-Markov relative errors, a
-common one (TEC scale, tau 30 min) and one per satellite (pierce-point structure, 10 min),
-of total rms ``residual`` (seed: about 25 % left after a single-frequency model). The
-receiver's correction is the model itself.
+common one (TEC scale, tau 30 min, 85 % of the variance) and one per satellite (pierce-point
+structure, 10 min), of total rms ``residual`` (seed: about 25 % left after a
+single-frequency model). The receiver's correction is the model itself; its error
+covariance is ``diag((s_ind I_i)^2) + s_c^2 I I^T`` (see :func:`residual_split`).
 """
 
 from __future__ import annotations
@@ -31,8 +32,9 @@ F_GLO_L1_HZ = 1602.0e6
 F_GLO_STEP_HZ = 0.5625e6
 PEAK_LOCAL_TIME_S = 50400.0
 PERIOD_S = 86400.0
-#: share of the residual variance that is common to all satellites
-COMMON_SHARE = 0.75
+#: share of the residual variance that is common to all satellites (a TEC scale error: the
+#: dominant error of Klobuchar-type models)
+COMMON_SHARE = 0.85
 
 
 def glonass_l1_hz(channel):
@@ -68,8 +70,14 @@ class KlobucharIono:
         return self.obliquity(el_rad) * self.zenith_delay_m(t_local) * scale
 
 
+def residual_split(residual: float) -> tuple[float, float]:
+    """(common, independent) rms relative errors of a model with total rms relative error ``residual``."""
+    return residual * math.sqrt(COMMON_SHARE), residual * math.sqrt(1.0 - COMMON_SHARE)
+
+
 def iono_relative_errors(n_epochs: int, n_sats: int, dt_s: float, residual: float, rng: np.random.Generator) -> np.ndarray:
     """Relative model errors (n_epochs, n_sats): truth = model * (1 + e)."""
-    common = gauss_markov((n_epochs, 1), dt_s, 1800.0, rng) * residual * math.sqrt(COMMON_SHARE)
-    per_sat = gauss_markov((n_epochs, n_sats), dt_s, 600.0, rng) * residual * math.sqrt(1.0 - COMMON_SHARE)
+    s_c, s_i = residual_split(residual)
+    common = gauss_markov((n_epochs, 1), dt_s, 1800.0, rng) * s_c
+    per_sat = gauss_markov((n_epochs, n_sats), dt_s, 600.0, rng) * s_i
     return common + per_sat

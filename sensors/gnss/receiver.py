@@ -112,6 +112,13 @@ class GnssMeasurements:
     spoof_offset_enu_m: np.ndarray | None = None
     spoofed: np.ndarray | None = None
     datum: str = "WGS84"
+    iono_common: float = 0.0  #: rms relative common (scale) error of the iono model
+    tropo_common: float = 0.0
+
+    def covariance(self, k: int, cols) -> np.ndarray:
+        """(m, m) covariance of the corrected pseudoranges of satellites ``cols`` at epoch ``k``."""
+        return pseudorange_covariance(self.sigma_pr_m[k, cols], self.iono_corr_m[k, cols], self.tropo_corr_m[k, cols],
+                                      self.iono_common, self.tropo_common)
 
     @property
     def pr_corrected_m(self) -> np.ndarray:
@@ -150,11 +157,28 @@ def geometry(system, rec, t_gps_s, rx_pos_m, rx_vel_mps, datum):
 
 
 def pseudorange_sigma_m(cfg: Gnss, el_rad, cn0, chip_rate_hz, iono_m, tropo_m):
-    """The receiver's 1-sigma of a corrected pseudorange, m (noise + multipath + model residuals + SIS)."""
+    """The receiver's 1-sigma of the satellite-independent error of a corrected pseudorange, m.
+
+    Code noise, multipath, the independent parts of the iono / tropo model residuals and the
+    signal-in-space error. The common parts (model scale errors) are in
+    :func:`pseudorange_covariance`.
+    """
     code = signal.code_sigma_m(cn0, chip_rate_hz, cfg.dll_bandwidth_hz, cfg.correlator_spacing_chips)
     mp = multipath.sigma_m(el_rad, cfg.multipath_zenith_m, cfg.multipath_low_m)
-    return np.sqrt(code**2 + mp**2 + (cfg.iono_residual * iono_m) ** 2 + (cfg.tropo_residual * tropo_m) ** 2
-                   + cfg.sis_sigma_m**2)
+    _, si = iono.residual_split(cfg.iono_residual)
+    _, st = tropo.residual_split(cfg.tropo_residual)
+    return np.sqrt(code**2 + mp**2 + (si * iono_m) ** 2 + (st * tropo_m) ** 2 + cfg.sis_sigma_m**2)
+
+
+def pseudorange_covariance(sigma_m, iono_corr_m, tropo_corr_m, iono_common: float, tropo_common: float):
+    """(m, m) covariance of corrected pseudoranges of one epoch.
+
+    ``diag(sigma^2) + iono_common^2 I I^T + tropo_common^2 T T^T`` with ``I, T`` the
+    receiver's model delays (m,): the model scale errors are common to all satellites.
+    """
+    i = np.asarray(iono_corr_m, dtype=float)
+    t = np.asarray(tropo_corr_m, dtype=float)
+    return np.diag(np.asarray(sigma_m, dtype=float) ** 2) + iono_common**2 * np.outer(i, i) + tropo_common**2 * np.outer(t, t)
 
 
 def simulate(cfg: Gnss, almanacs: dict[str, Almanac], truth: ReceiverTruth, t0_gps_s: float,
@@ -278,5 +302,6 @@ def simulate(cfg: Gnss, almanacs: dict[str, Almanac], truth: ReceiverTruth, t0_g
         sat_clock_m=sat_clock_alm_m, iono_corr_m=iono_model, tropo_corr_m=tropo_model, sigma_pr_m=sigma,
         sigma_rate_mps=rate_sigma, errors=errors, rx_pos_m=rx_pos, rx_vel_mps=rx_vel, clock_bias_m=bias,
         clock_drift_mps=drift, isb_m=cfg.glonass_isb_m, js_db=js, spoof_offset_enu_m=off_enu, spoofed=spoofed,
-        datum=datum,
+        datum=datum, iono_common=iono.residual_split(cfg.iono_residual)[0],
+        tropo_common=tropo.residual_split(cfg.tropo_residual)[0],
     )

@@ -86,20 +86,41 @@ def summarize(meas, track, ellipsoid, faults=()) -> dict:
     return out
 
 
+def rng_streams(seed: int):
+    """``stream name -> Generator`` with the same streams as :meth:`RunContext.rng`."""
+    import zlib
+
+    return lambda stream: np.random.default_rng([seed, zlib.crc32(stream.encode())])
+
+
+def simulate_scenario(scenario, truth, rng_factory, epoch_step_s: float | None = None, cfg=None):
+    """Receiver measurements and SPP track of ``scenario`` along ``truth`` (a Trajectory).
+
+    ``epoch_step_s`` defaults to ``1 / cfg.rate_hz``; ``cfg`` defaults to the scenario's
+    ``[gnss]`` (or the default section when it has none). Returns (measurements, track).
+    """
+    from oins.sensors.gnss.config import Gnss
+
+    cfg = cfg or scenario.gnss or Gnss()
+    route = scenario.route
+    duration = float(truth.t_s[-1])
+    step = epoch_step_s or 1.0 / cfg.rate_hz
+    epochs = np.arange(0.0, duration + 1e-9, step)
+    rt = ReceiverTruth.from_trajectory(truth, epochs)
+    almanacs = load_almanacs(cfg.almanac_paths(), reference=route.start_time_utc)
+    t0 = timescale.utc_to_gps_seconds(route.start_time_utc)
+    meas = simulate(cfg, almanacs, rt, t0, rng_factory, scenario.faults, duration)
+    track = spp.spp_track(meas, cfg.raim_pfa, cfg.raim, truth.ellipsoid)
+    return meas, track
+
+
 def stage_gnss(ctx) -> None:
     """Simulate the receiver along the truth, fix SPP + RAIM, write the files, add ``metrics["gnss"]``."""
     cfg = ctx.scenario.gnss
     if cfg is None or ctx.truth is None:
         return
     truth = ctx.truth
-    route = ctx.scenario.route
-    duration = float(truth.t_s[-1])
-    epochs = np.arange(0.0, duration + 1e-9, 1.0 / cfg.rate_hz)
-    rt = ReceiverTruth.from_trajectory(truth, epochs)
-    almanacs = load_almanacs(cfg.almanac_paths(), reference=route.start_time_utc)
-    t0 = timescale.utc_to_gps_seconds(route.start_time_utc)
-    meas = simulate(cfg, almanacs, rt, t0, ctx.rng, ctx.scenario.faults, duration)
-    track = spp.spp_track(meas, cfg.raim_pfa, cfg.raim, truth.ellipsoid)
+    meas, track = simulate_scenario(ctx.scenario, truth, ctx.rng)
     ctx.products["gnss"] = meas
     ctx.products["spp"] = track
 
@@ -119,4 +140,4 @@ def stage_gnss(ctx) -> None:
     ctx.metrics["gnss"] = summarize(meas, track, truth.ellipsoid, ctx.scenario.faults)
 
 
-__all__ = ["stage_gnss", "gnss_table", "summarize", "GNSS_COLUMNS", "TRUTH_COLUMNS", "SPP_COLUMNS"]
+__all__ = ["stage_gnss", "simulate_scenario", "rng_streams", "gnss_table", "summarize", "GNSS_COLUMNS", "TRUTH_COLUMNS", "SPP_COLUMNS"]

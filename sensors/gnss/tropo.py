@@ -55,8 +55,14 @@ def delay_m(lat_rad, h_m, el_rad):
     return zenith_delay_m(lat_rad, h_m) * mapping(el_rad)
 
 
+def residual_split(residual: float) -> tuple[float, float]:
+    """(common, independent) rms relative errors of a model with total rms relative error ``residual``."""
+    return residual * math.sqrt(COMMON_SHARE), residual * math.sqrt(1.0 - COMMON_SHARE)
+
+
 def tropo_relative_errors(n_epochs: int, n_sats: int, dt_s: float, residual: float, rng: np.random.Generator) -> np.ndarray:
     """Relative model errors (n_epochs, n_sats): truth = model * (1 + e)."""
-    common = gauss_markov((n_epochs, 1), dt_s, 3600.0, rng) * residual * math.sqrt(COMMON_SHARE)
-    per_sat = gauss_markov((n_epochs, n_sats), dt_s, 900.0, rng) * residual * math.sqrt(1.0 - COMMON_SHARE)
+    s_c, s_i = residual_split(residual)
+    common = gauss_markov((n_epochs, 1), dt_s, 3600.0, rng) * s_c
+    per_sat = gauss_markov((n_epochs, n_sats), dt_s, 900.0, rng) * s_i
     return common + per_sat
