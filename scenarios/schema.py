@@ -96,6 +96,9 @@ class Route(_Strict):
 
 from oins.sensors.imu_config import ImuSection  # noqa: E402  [imu] (issue 3)
 from oins.sensors.gnss.config import Gnss, GnssFault  # noqa: E402  [gnss], GNSS [[faults]] (issue 4)
+from oins.terrain.config import TerrainConfig  # noqa: E402  [terrain] (issue 5)
+from oins.render.config import CameraConfig  # noqa: E402  [camera] (issue 5)
+from oins.vision.config import VisionConfig  # noqa: E402  [vision] (issue 6)
 
 
 class Scenario(_Strict):
@@ -108,6 +111,9 @@ class Scenario(_Strict):
     imu: ImuSection | None = None
     gnss: Gnss | None = None
     faults: list[GnssFault] = Field(default_factory=list)
+    terrain: TerrainConfig | None = None
+    camera: CameraConfig | None = None
+    vision: VisionConfig | None = None
 
 
 def _format_loc(loc: tuple) -> str:

@@ -1,0 +1,134 @@
+"""Land cover of the procedural terrain: where water, forest, villages, roads and field parcels are.
+
+All functions are pure functions of plane coordinates (metres, float64) and the seed.
+Smooth fields (forest, village, road signed distances) are evaluated on a coarse grid and
+interpolated; sharp geometry (parcel borders, houses, stripes) is evaluated per texel.
+
+Classes (``uint8`` codes in the class map returned by :func:`oins.terrain.texture.build_texture`):
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from oins.terrain import noise
+from oins.terrain.heightfield import fraction_threshold
+
+WATER, FIELD, FOREST, VILLAGE, ROAD, SNOW = 0, 1, 2, 3, 4, 5
+CLASS_NAMES = {WATER: "water", FIELD: "field", FOREST: "forest", VILLAGE: "village", ROAD: "road", SNOW: "snow"}
+
+#: Parcel (field) cell size of the jittered Voronoi grid, m.
+PARCEL_CELL_M = 230.0
+#: Village block size and house lattice, m.
+VILLAGE_BLOCK_M = 240.0
+HOUSE_CELL_M = 24.0
+STREET_EVERY_M = 120.0
+STREET_WIDTH_M = 6.0
+
+
+def _signed_line_distance(f, fx, fy):
+    return f / np.maximum(np.hypot(fx, fy), 1e-9)
+
+
+def smooth_fields(x, y, seed: int, relief, forest_fraction: float, village_fraction: float) -> dict[str, np.ndarray]:
+    """Coarse land-cover fields at plane points (float64 arrays, m).
+
+    Returns ``forest_v`` (forest where > 0), ``village_v`` (village where > 0), ``road_a_d``
+    and ``road_b_d`` (signed distances to two road networks, m; roads where ``|d| < w/2``).
+    """
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    out = {}
+    xw, yw = noise.warp(x, y, seed + 101, 1500.0, 500.0, octaves=2)
+    f = noise.fbm(xw, yw, seed + 103, 2600.0, octaves=4) + 0.25 * (np.asarray(relief) - 0.3)
+    out["forest_v"] = f + fraction_threshold(forest_fraction) if forest_fraction < 1.0 else np.full(x.shape, 1.0)
+    if forest_fraction <= 0.0:
+        out["forest_v"] = np.full(x.shape, -1.0)
+    v = noise.fbm(x, y, seed + 107, 3500.0, octaves=3)
+    out["village_v"] = v + fraction_threshold(village_fraction) if village_fraction > 0 else np.full(x.shape, -1.0)
+    eps = 2.0
+    for key, s, wl, warp_m in (("road_a_d", seed + 109, 7000.0, 300.0), ("road_b_d", seed + 113, 11000.0, 150.0)):
+        def g(a, b, s=s, wl=wl, warp_m=warp_m):
+            aw, bw = noise.warp(a, b, s + 1, 4000.0, warp_m, octaves=2)
+            return noise.fbm(aw, bw, s, wl, octaves=2)
+
+        g0 = g(x, y)
+        out[key] = _signed_line_distance(g0, (g(x + eps, y) - g0) / eps, (g(x, y + eps) - g0) / eps)
+    return out
+
+
+def parcels(x, y, seed: int, x_min: float, y_min: float, x_max: float, y_max: float):
+    """Field parcels: a jittered-grid Voronoi partition of the plane.
+
+    Parameters
+    ----------
+    x, y : (H, W) float64, plane coordinates of the texels, m.
+    x_min .. y_max : bounds of the points (to gather the cell sites once).
+
+    Returns
+    -------
+    parcel_id : (H, W) uint64 hash of the parcel (stable across tiles)
+    border_m : (H, W) float64, half the gap between nearest and second-nearest site
+        distances, m (~distance to the parcel border)
+    """
+    c = PARCEL_CELL_M
+    i0 = int(math.floor(x_min / c)) - 2
+    j0 = int(math.floor(y_min / c)) - 2
+    i1 = int(math.floor(x_max / c)) + 2
+    j1 = int(math.floor(y_max / c)) + 2
+    ii, jj = np.meshgrid(np.arange(i0, i1 + 1), np.arange(j0, j1 + 1), indexing="xy")
+    sx = (ii + 0.1 + 0.8 * noise.hash_uniform(ii, jj, seed + 201)) * c
+    sy = (jj + 0.1 + 0.8 * noise.hash_uniform(ii, jj, seed + 203)) * c
+    sid = noise.hash_cells(ii, jj, seed + 205)
+    ci = np.floor(x / c).astype(np.int64) - i0
+    cj = np.floor(y / c).astype(np.int64) - j0
+    d1 = np.full(x.shape, np.inf)
+    d2 = np.full(x.shape, np.inf)
+    best = np.zeros(x.shape, dtype=np.uint64)
+    for dj in (-1, 0, 1):
+        for di in (-1, 0, 1):
+            a = ci + di
+            b = cj + dj
+            d = np.hypot(x - sx[b, a], y - sy[b, a])
+            closer = d < d1
+            d2 = np.where(closer, d1, np.minimum(d2, d))
+            best = np.where(closer, sid[b, a], best)
+            d1 = np.where(closer, d, d1)
+    return best, 0.5 * (d2 - d1)
+
+
+def houses(x, y, seed: int):
+    """Houses and streets inside villages (evaluate only on village texels).
+
+    Parameters
+    ----------
+    x, y : (N,) float64 plane coordinates, m.
+
+    Returns
+    -------
+    house : (N,) bool, roof : (N,) int (roof colour index 0..3), street : (N,) bool,
+    shade : (N,) float64 in [0, 1] (1 = sunlit roof half, 0.7 = shaded half).
+    """
+    bx = np.floor(x / VILLAGE_BLOCK_M).astype(np.int64)
+    by = np.floor(y / VILLAGE_BLOCK_M).astype(np.int64)
+    theta = noise.hash_uniform(bx, by, seed + 301) * (0.5 * math.pi)
+    cx = (bx + 0.5) * VILLAGE_BLOCK_M
+    cy = (by + 0.5) * VILLAGE_BLOCK_M
+    c, s = np.cos(theta), np.sin(theta)
+    lx = c * (x - cx) + s * (y - cy) + 1000.0
+    ly = -s * (x - cx) + c * (y - cy) + 1000.0
+    street = (np.mod(lx, STREET_EVERY_M) < STREET_WIDTH_M) | (np.mod(ly, STREET_EVERY_M) < STREET_WIDTH_M)
+    hi = np.floor(lx / HOUSE_CELL_M).astype(np.int64) + 1009 * bx
+    hj = np.floor(ly / HOUSE_CELL_M).astype(np.int64) + 1013 * by
+    u = noise.hash_uniform(hi, hj, seed + 303)
+    w = noise.hash_uniform(hi, hj, seed + 305)
+    ox = np.mod(lx, HOUSE_CELL_M) - 0.5 * HOUSE_CELL_M
+    oy = np.mod(ly, HOUSE_CELL_M) - 0.5 * HOUSE_CELL_M
+    half_a = 3.5 + 4.0 * w
+    half_b = 3.0 + 2.5 * u
+    house = (u < 0.6) & (np.abs(ox) < half_a) & (np.abs(oy) < half_b) & ~street
+    roof = (noise.hash_cells(hi, hj, seed + 307) & np.uint64(3)).astype(np.intp)
+    shade = np.where(oy > 0, 1.0, 0.72)
+    return house, roof, street, shade

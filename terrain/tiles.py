@@ -1,0 +1,316 @@
+"""Terrain tiles along the route: the terrain plane, geodetic anchoring, meshes, an LRU tile cache.
+
+The terrain plane
+    Procedural fields live on a plane: a transverse Mercator projection (pyproj, on the
+    route's ellipsoid) centred on the terrain origin (``[terrain] origin_lat_deg/lon_deg``,
+    default the first waypoint rounded to 0.1 deg). Plane x points east, y north, metres.
+    The plane is only the domain of the noise and the tile grid: every mesh vertex is put
+    at the exact geodetic latitude/longitude that the projection gives for its plane
+    point, at the model height, and converted to ECEF in float64. Earth curvature is
+    therefore exact across the swath (the projection's scale error only stretches the
+    texture pattern, by < 1e-4 within 100 km).
+Tiles
+    Square cells of ``tile_size_m`` in the plane, indexed ``(ix, iy)`` (tile covers
+    ``[ix s, (ix + 1) s) x [iy s, (iy + 1) s)``). A tile is a function of the seed, the
+    configuration and its index only. Its vertices are stored in a local ENU frame ``t``
+    at the tile centre (``origin_e_m`` ECEF float64, ``C_et`` ENU->ECEF), small enough that
+    float32 in OpenGL and open3d loses < 0.2 mm.
+Cache
+    :class:`TerrainModel` keeps the ``max_tiles`` most recently used tiles; a 200 km route
+    is never one mesh.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import OrderedDict
+from dataclasses import dataclass, field
+
+import numpy as np
+import pyproj
+
+from oins import earth
+from oins.errors import ValidationError
+from oins.terrain.config import TerrainConfig
+from oins.terrain.heightfield import ProceduralHeightfield
+from oins.terrain.texture import build_texture
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Tile:
+    """One terrain tile: mesh in its local ENU frame, texture, geodetic anchoring.
+
+    Attributes
+    ----------
+    index : (ix, iy)
+    x0_m, y0_m, size_m : south-west corner and edge in the terrain plane, m
+    origin_e_m : (3,) float64 ECEF of the tile centre at h = 0, m
+    C_et : (3, 3) float64, tile frame (ENU at the centre) -> ECEF
+    vertices_t_m : (V, 3) float64 vertex positions in the tile frame, m
+    lat_rad, lon_rad, h_m : (V,) float64 exact geodetic coordinates of the vertices
+    faces : (F, 3) int32, counter-clockwise seen from above
+    uv : (V, 2) float32 texture coordinates (u east, v north, 0..1)
+    texture : (n, n, 3) uint8, row 0 = north edge (None until needed)
+    classes : (n, n) uint8 land-cover codes (None with the texture)
+    """
+
+    index: tuple[int, int]
+    x0_m: float
+    y0_m: float
+    size_m: float
+    origin_e_m: np.ndarray
+    C_et: np.ndarray
+    vertices_t_m: np.ndarray
+    lat_rad: np.ndarray
+    lon_rad: np.ndarray
+    h_m: np.ndarray
+    faces: np.ndarray
+    uv: np.ndarray
+    texture: np.ndarray | None
+    classes: np.ndarray | None
+    bbox_t_m: np.ndarray = field(init=False)  # (2, 3) min / max corner in the tile frame
+
+    def __post_init__(self):
+        self.bbox_t_m = np.stack([self.vertices_t_m.min(axis=0), self.vertices_t_m.max(axis=0)])
+
+    def vertices_e_m(self) -> np.ndarray:
+        """(V, 3) float64 ECEF vertex positions, m."""
+        return self.origin_e_m + self.vertices_t_m @ self.C_et.T
+
+    def nbytes(self) -> int:
+        tex = 0 if self.texture is None else self.texture.nbytes + self.classes.nbytes
+        return int(self.vertices_t_m.nbytes + self.faces.nbytes + self.uv.nbytes + tex + 3 * self.lat_rad.nbytes)
+
+
+def auto_texel_m(config: TerrainConfig, camera_gsd_m: float | None) -> float:
+    """Texel size, m: ``config.texel_m`` if set, else the largest power of two <= the camera's
+    ground sample distance (clamped to 1..16 m and to a divisor of the tile), else 2 m."""
+    if config.texel_m is not None:
+        return float(config.texel_m)
+    if camera_gsd_m is None or not camera_gsd_m > 0:
+        t = 2.0
+    else:
+        t = 2.0 ** math.floor(math.log2(min(max(camera_gsd_m, 1.0), 16.0)))
+    while t > 0.25 and abs(config.tile_size_m / t - round(config.tile_size_m / t)) > 1e-9:
+        t /= 2.0
+    return t
+
+
+def grid_faces(n: int) -> np.ndarray:
+    """Triangles of an n x n vertex grid (row-major, rows northwards, columns eastwards), CCW from above."""
+    r, c = np.meshgrid(np.arange(n - 1), np.arange(n - 1), indexing="ij")
+    v00 = (r * n + c).ravel()
+    v10 = v00 + 1
+    v01 = v00 + n
+    v11 = v01 + 1
+    return np.concatenate([np.stack([v00, v10, v11], 1), np.stack([v00, v11, v01], 1)]).astype(np.int32)
+
+
+class TerrainModel:
+    """The terrain of a scenario: plane projection, height model, texture, tile cache.
+
+    Parameters
+    ----------
+    config : TerrainConfig
+    seed : int
+        Terrain seed (the scenario seed unless ``[terrain] seed`` is given).
+    ellipsoid : oins.earth.Ellipsoid
+    origin_lat_rad, origin_lon_rad : float
+        Centre of the terrain plane.
+    """
+
+    def __init__(self, config: TerrainConfig, seed: int, ellipsoid: earth.Ellipsoid = earth.WGS84,
+                 origin_lat_rad: float = math.radians(45.0), origin_lon_rad: float = math.radians(45.0),
+                 camera_gsd_m: float | None = None):
+        self.config = config
+        self.texel_m = auto_texel_m(config, camera_gsd_m)
+        self.seed = int(seed)
+        self.ellipsoid = ellipsoid
+        self.origin_lat_rad = float(origin_lat_rad)
+        self.origin_lon_rad = float(origin_lon_rad)
+        geod = f"+a={ellipsoid.a_m!r} +rf={1.0 / ellipsoid.f!r}"
+        tmerc = pyproj.CRS.from_proj4(
+            f"+proj=tmerc +lat_0={math.degrees(origin_lat_rad)!r} +lon_0={math.degrees(origin_lon_rad)!r} "
+            f"+k=1 +x_0=0 +y_0=0 {geod} +units=m +no_defs")
+        lonlat = pyproj.CRS.from_proj4(f"+proj=longlat {geod} +no_defs")
+        self._fwd = pyproj.Transformer.from_crs(lonlat, tmerc, always_xy=True)
+        self._inv = pyproj.Transformer.from_crs(tmerc, lonlat, always_xy=True)
+        self.lonlat_crs = lonlat
+        self.dem = None
+        self.orthophoto = None
+        if config.source == "dem":
+            from oins.terrain.dem import DemHeightfield, load_dem
+
+            self.dem = load_dem(config.dem_path)
+            self.heightfield = DemHeightfield(self.dem, self, fallback_m=config.base_height_m)
+            lo, hi = self.dem.height_range_m()
+            self.height_range_m = (min(lo, config.base_height_m), max(hi, config.base_height_m))
+            self._water = False
+        else:
+            self.heightfield = ProceduralHeightfield(self.seed, config)
+            self.height_range_m = (config.base_height_m, config.base_height_m + config.relief_m)
+            self._water = True
+        if config.orthophoto_path:
+            from oins.terrain.dem import load_orthophoto
+
+            self.orthophoto = load_orthophoto(config.orthophoto_path)
+        self._tiles: OrderedDict[tuple[int, int], Tile] = OrderedDict()
+        self.tiles_built = 0
+        self.tiles_evicted = 0
+        self._nseg = int(round(config.tile_size_m / config.mesh_spacing_m))
+
+    @classmethod
+    def from_scenario(cls, scenario, seed: int | None = None, camera_gsd_m: float | None = None) -> "TerrainModel":
+        """The terrain of a scenario (``scenario.terrain``, default section if absent).
+
+        ``camera_gsd_m`` (ground sample distance of the camera at the flight height) sets the
+        texel size when ``[terrain] texel_m`` is not given (see :func:`auto_texel_m`).
+        """
+        cfg = getattr(scenario, "terrain", None) or TerrainConfig()
+        tseed = cfg.seed if cfg.seed is not None else (scenario.seed if seed is None else seed)
+        ell = earth.get_ellipsoid(scenario.route.ellipsoid)
+        if cfg.origin_lat_deg is not None:
+            lat0, lon0 = cfg.origin_lat_deg, cfg.origin_lon_deg
+        else:
+            w = scenario.route.waypoints[0]
+            lat0, lon0 = round(w.lat_deg, 1), round(w.lon_deg, 1)
+        return cls(cfg, tseed, ell, math.radians(lat0), math.radians(lon0), camera_gsd_m=camera_gsd_m)
+
+    # -- plane <-> geodetic -----------------------------------------------------------------
+    def plane_to_geodetic(self, x_m, y_m):
+        """Terrain-plane points (m) to geodetic (lat_rad, lon_rad) arrays."""
+        lon, lat = self._inv.transform(np.asarray(x_m, dtype=np.float64), np.asarray(y_m, dtype=np.float64))
+        return np.radians(lat), np.radians(lon)
+
+    def geodetic_to_plane(self, lat_rad, lon_rad):
+        """Geodetic (rad) to terrain-plane (x_m, y_m) arrays."""
+        x, y = self._fwd.transform(np.degrees(np.asarray(lon_rad, dtype=np.float64)),
+                                   np.degrees(np.asarray(lat_rad, dtype=np.float64)))
+        return np.asarray(x), np.asarray(y)
+
+    def height_m(self, x_m, y_m) -> np.ndarray:
+        """Model height above the ellipsoid at plane points, m (float64)."""
+        return self.heightfield.height_m(np.asarray(x_m, dtype=np.float64), np.asarray(y_m, dtype=np.float64))
+
+    def height_at(self, lat_rad, lon_rad) -> np.ndarray:
+        """Model height above the ellipsoid at geodetic points, m (the analytic surface, not the mesh)."""
+        return self.height_m(*self.geodetic_to_plane(lat_rad, lon_rad))
+
+    # -- tiles --------------------------------------------------------------------------------
+    def tile_index(self, x_m, y_m):
+        """Tile indices ``(ix, iy)`` (int arrays) of plane points."""
+        s = self.config.tile_size_m
+        return np.floor(np.asarray(x_m) / s).astype(np.int64), np.floor(np.asarray(y_m) / s).astype(np.int64)
+
+    def cached_indices(self) -> list[tuple[int, int]]:
+        return list(self._tiles.keys())
+
+    def tile(self, ix: int, iy: int, texture: bool = True) -> Tile:
+        """The tile ``(ix, iy)``, built on first use, kept in the LRU cache.
+
+        ``texture=False`` skips the texture (ray casting needs only the mesh); it is built
+        when a later call asks for it.
+        """
+        key = (int(ix), int(iy))
+        t = self._tiles.get(key)
+        if t is not None:
+            self._tiles.move_to_end(key)
+            if texture and t.texture is None:
+                t.texture, t.classes = self.build_texture(*key)
+            return t
+        t = self.build_tile(*key, texture=texture)
+        self._tiles[key] = t
+        self.tiles_built += 1
+        while len(self._tiles) > self.config.max_tiles:
+            self._tiles.popitem(last=False)
+            self.tiles_evicted += 1
+        return t
+
+    def build_texture(self, ix: int, iy: int):
+        """Texture (n, n, 3) uint8 and class map (n, n) uint8 of tile ``(ix, iy)``."""
+        s = self.config.tile_size_m
+        x0, y0 = ix * s, iy * s
+        rgb, cls = build_texture(self.heightfield, self.seed, self.config, x0, y0, s, self.texel_m, water=self._water)
+        if self.orthophoto is not None:
+            from oins.terrain.dem import drape_orthophoto
+
+            drape_orthophoto(rgb, self.orthophoto, self, x0, y0, s, self.texel_m)
+        return rgb, cls
+
+    def build_tile(self, ix: int, iy: int, texture: bool = True) -> Tile:
+        """Build tile ``(ix, iy)`` (no caching)."""
+        cfg = self.config
+        s = cfg.tile_size_m
+        n = self._nseg + 1
+        sp = cfg.mesh_spacing_m
+        x0 = ix * s
+        y0 = iy * s
+        k = np.arange(n, dtype=np.int64)
+        xs = (ix * self._nseg + k) * sp  # exact on shared edges
+        ys = (iy * self._nseg + k) * sp
+        X, Y = np.meshgrid(xs.astype(np.float64), ys.astype(np.float64))  # rows northwards
+        X = X.ravel()
+        Y = Y.ravel()
+        lat, lon = self.plane_to_geodetic(X, Y)
+        h = self.height_m(X, Y)
+        xe, ye, ze = earth.geodetic_to_ecef(lat, lon, h, self.ellipsoid)
+        latc, lonc = self.plane_to_geodetic(x0 + 0.5 * s, y0 + 0.5 * s)
+        origin = np.array(earth.geodetic_to_ecef(latc, lonc, 0.0, self.ellipsoid), dtype=np.float64)
+        C_et = earth.C_en(float(latc), float(lonc))
+        local = (np.stack([xe, ye, ze], axis=1) - origin) @ C_et
+        uv = np.stack([(X - x0) / s, (Y - y0) / s], axis=1).astype(np.float32)
+        rgb, cls = self.build_texture(ix, iy) if texture else (None, None)
+        log.debug("built tile %s", (ix, iy))
+        return Tile((ix, iy), float(x0), float(y0), float(s), origin, C_et, local, lat, lon, h, grid_faces(n), uv,
+                    rgb, cls)
+
+    # -- which tiles a camera sees -----------------------------------------------------------
+    def view_footprint_plane(self, cam_pos_e_m, C_ec, camera, max_range_m: float | None = None):
+        """Plane bounding box ``(x_min, x_max, y_min, y_max)`` of the ground a camera can see, m.
+
+        Rays through 9 points along each image edge are intersected with horizontal planes
+        at the lowest and highest terrain heights (at the nadir point's tangent plane);
+        rays that miss are clipped at ``max_range_m`` (default 8 x height above ground).
+        A margin of one mesh cell plus the curvature drop is added.
+        """
+        cam = np.asarray(cam_pos_e_m, dtype=np.float64)
+        lat, lon, hc = earth.ecef_to_geodetic(*cam, ellipsoid=self.ellipsoid)
+        C_en = earth.C_en(float(lat), float(lon))
+        up = C_en[:, 2]
+        w, hgt = camera.width_px, camera.height_px
+        t = np.linspace(0.0, 1.0, 9)
+        us = np.concatenate([t * w, np.full(9, w), (1 - t) * w, np.zeros(9)]) - 0.5
+        vs = np.concatenate([np.zeros(9), t * hgt, np.full(9, hgt), (1 - t) * hgt]) - 0.5
+        d_c = camera.pixel_rays(np.stack([us, vs], axis=1))
+        d_e = d_c @ np.asarray(C_ec, dtype=np.float64).T
+        h_lo, h_hi = self.height_range_m
+        agl = max(float(hc) - h_lo, 1.0)
+        rmax = max_range_m if max_range_m is not None else 8.0 * agl
+        pts = [cam - up * (float(hc) - 0.5 * (h_lo + h_hi))]
+        down = -(d_e @ up)
+        for h in (h_lo, h_hi):
+            drop = float(hc) - h
+            with np.errstate(divide="ignore", invalid="ignore"):
+                rng = np.where(down > 1e-6, drop / down, np.inf)
+            rng = np.clip(rng, 0.0, rmax)
+            pts.append(cam + d_e * rng[:, None])
+        P = np.concatenate([np.atleast_2d(p) for p in pts])
+        plat, plon, _ = earth.ecef_to_geodetic(P[:, 0], P[:, 1], P[:, 2], self.ellipsoid)
+        x, y = self.geodetic_to_plane(plat, plon)
+        ext = max(np.ptp(x), np.ptp(y))
+        margin = self.config.mesh_spacing_m + ext**2 / (2.0 * 6.3e6) + 0.02 * ext
+        return float(x.min() - margin), float(x.max() + margin), float(y.min() - margin), float(y.max() + margin)
+
+    def tiles_for_view(self, cam_pos_e_m, C_ec, camera, max_range_m: float | None = None) -> list[tuple[int, int]]:
+        """Indices of the tiles that may be visible from a camera pose (see :meth:`view_footprint_plane`)."""
+        x0, x1, y0, y1 = self.view_footprint_plane(cam_pos_e_m, C_ec, camera, max_range_m)
+        i0, j0 = self.tile_index(x0, y0)
+        i1, j1 = self.tile_index(x1, y1)
+        n = (int(i1) - int(i0) + 1) * (int(j1) - int(j0) + 1)
+        if n > self.config.max_tiles:
+            raise ValidationError("terrain.max_tiles", f">= {n} tiles for this view (or a lower camera range)",
+                                  self.config.max_tiles)
+        return [(i, j) for j in range(int(j0), int(j1) + 1) for i in range(int(i0), int(i1) + 1)]
