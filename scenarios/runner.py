@@ -71,6 +71,10 @@ from oins.sensors.gnss.stage import stage_gnss  # noqa: E402  (issue 4)
 
 STAGES.append(("gnss", stage_gnss))
 
+from oins.vision.stage import stage_vision  # noqa: E402  (issue 6)
+
+STAGES.append(("vision", stage_vision))
+
 
 def fly(
     scenario: Scenario,

@@ -41,7 +41,9 @@ class HarrisParams:
     ksize : Sobel aperture (1, 3, 5 or 7).
     window : ``"box"`` (as OpenCV) or ``"gaussian"`` (sigma = block_size / 4).
     threshold_rel : keep corners with ``R > threshold_rel * max(R)``.
-    threshold_abs : additional absolute floor on ``R`` (same unit as the response).
+    threshold_abs : absolute floor on ``R`` (response of 8-bit images, see :func:`structure_tensor`):
+        the default 1e-8 is the peak response of a 5-grey-level step corner (a 1-level corner
+        gives 1.6e-11, a 16-level one 1.1e-6), so quantisation ripples on water give no corners.
     nms_radius_px : non-maximum suppression radius, px.
     subpixel : ``"quadratic"`` (fit of R on 3x3), ``"cornersubpix"`` (OpenCV's gradient
         method) or ``"none"``.
@@ -56,7 +58,7 @@ class HarrisParams:
     ksize: int = 3
     window: str = "box"
     threshold_rel: float = 0.001
-    threshold_abs: float = 0.0
+    threshold_abs: float = 1e-8
     nms_radius_px: int = 3
     subpixel: str = "quadratic"
     border_px: int = 16

@@ -1,0 +1,319 @@
+"""The front end on rendered frames: render, track, measure, and score against truth.
+
+For each frame time the scenario is rendered from the true camera pose, the tracker
+(:class:`oins.vision.tracks.Tracker`) runs on the grey image, and each tracked point
+becomes a measurement ``(t_s, track_id, u_px, v_px, sigma_px)`` for the filter. For
+evaluation only, each measured pixel is ray cast into the terrain mesh (the truth of the
+measured point), and scored:
+
+``match_precision``
+    share of accepted matches (a track's observation in this frame paired with its
+    previous one) whose pixel lies within 1 px of the true correspondence: the previous
+    observation's ray-cast point projected into this frame;
+``track error``
+    distance between a track's pixel and the projection of the point it was born on
+    (ray cast at its first observation), so drift along a track counts;
+``mean_tracks``
+    tracked points (seen at least twice) per frame, frames after the first.
+
+Truth comes from :class:`oins.terrain.raycast.TerrainRaycaster` when it is available, else
+from the rendered depth map (bilinear), which agrees with ray casting to millimetres.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterable, Protocol
+
+import numpy as np
+
+from oins.vision.evaluation import _bilinear
+from oins.vision.geometry import project
+
+log = logging.getLogger(__name__)
+
+#: Columns of ``features.csv``.
+FEATURE_COLUMNS = (
+    "t_s", "frame", "track_id", "u_px", "v_px", "sigma_px", "n_obs",
+    "true_x_e_m", "true_y_e_m", "true_z_e_m", "true_hit", "match_err_px", "track_err_px",
+)
+
+MATCH_OK_PX = 1.0
+
+
+class FrontEnd(Protocol):
+    """What a front end must do to be scored: ``step(image, t_s, predict=None) -> (ids (N,), uv (N, 2))``.
+
+    ``image`` is (H, W, 3) uint8 RGB; ``predict`` (optional) maps pixels (N, 2) seen at
+    times (N,) to their predicted position in this frame.
+    """
+
+    def step(self, image: np.ndarray, t_s: float, predict=None): ...
+
+
+class TrackerFrontEnd:
+    """Adapter of our :class:`oins.vision.tracks.Tracker` to :class:`FrontEnd`."""
+
+    def __init__(self, tracker):
+        self.tracker = tracker
+
+    def step(self, image, t_s, predict=None):
+        ft = self.tracker.step(image, t_s, predict=predict)
+        return ft.ids, ft.uv
+
+
+@dataclass
+class FramePose:
+    t_s: float
+    cam_pos_e_m: np.ndarray
+    C_ec: np.ndarray
+    centre_range_m: float
+
+
+class PlanePredictor:
+    """Predicts where pixels of earlier frames appear now, from the camera poses (INS) alone.
+
+    A pixel of frame j is intersected with the local horizontal plane through the point
+    seen at the centre of frame j (at the range measured there, as a radar altimeter
+    would) and projected into the current frame. Parallax of the relief is not modelled;
+    at 4000 m it moves a point by a fraction of a pixel between frames.
+    """
+
+    def __init__(self, K: np.ndarray):
+        self.K = np.asarray(K, float)
+        self.Kinv = np.linalg.inv(self.K)
+        self.poses: dict[float, FramePose] = {}
+
+    def add(self, pose: FramePose) -> None:
+        self.poses[pose.t_s] = pose
+
+    def forget_before(self, t_s: float) -> None:
+        for t in [t for t in self.poses if t < t_s]:
+            del self.poses[t]
+
+    def __call__(self, now: FramePose) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        def predict(uv: np.ndarray, t_last: np.ndarray) -> np.ndarray:
+            out = np.array(uv, float, copy=True)
+            for t in np.unique(t_last):
+                p = self.poses.get(float(t))
+                if p is None or not np.isfinite(p.centre_range_m) or p.centre_range_m <= 0:
+                    continue
+                sel = t_last == t
+                d = (np.column_stack([uv[sel], np.ones(sel.sum())]) @ self.Kinv.T) @ p.C_ec.T
+                centre = p.cam_pos_e_m + p.C_ec[:, 2] * p.centre_range_m
+                up = centre / np.linalg.norm(centre)
+                s = ((centre - p.cam_pos_e_m) @ up) / (d @ up)
+                X = p.cam_pos_e_m + s[:, None] * d
+                q, z = project(X, now.cam_pos_e_m, now.C_ec, self.K)
+                good = np.isfinite(q).all(axis=1) & (z > 0) & (s > 0)
+                idx = np.nonzero(sel)[0]
+                out[idx[good]] = q[good]
+            return out
+
+        return predict
+
+
+def centre_range(depth_m: np.ndarray) -> float:
+    """Range along the optical axis at the image centre (median of the central 5x5 depths), m."""
+    h, w = depth_m.shape
+    c = depth_m[h // 2 - 2:h // 2 + 3, w // 2 - 2:w // 2 + 3]
+    c = c[c > 0]
+    return float(np.median(c)) if len(c) else float("nan")
+
+
+class TruthCaster:
+    """Ground-truth 3-D points of pixels: the mesh ray caster if available, else the depth map."""
+
+    def __init__(self, renderer=None, camera=None):
+        self.camera = camera
+        self._rc = None
+        if renderer is not None:
+            try:
+                from oins.terrain.raycast import TerrainRaycaster  # noqa: F401
+
+                self._rc = _make_raycaster(renderer)
+            except Exception as exc:  # not there (yet) or not constructible: depth maps still work
+                log.info("ray caster unavailable (%s); truth from depth maps", exc)
+                self._rc = None
+
+    @property
+    def source(self) -> str:
+        return "raycast" if self._rc is not None else "depth"
+
+    def cast(self, frame, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """ECEF points (N, 3) m and hit flags (N,) of pixels ``uv`` (N, 2) of a rendered frame."""
+        uv = np.asarray(uv, float).reshape(-1, 2)
+        if len(uv) == 0:
+            return np.zeros((0, 3)), np.zeros(0, bool)
+        if self._rc is not None:
+            pts, hit = self._rc.cast(frame.cam_pos_e_m, frame.C_ec, uv, self.camera)
+            return np.asarray(pts, float), np.asarray(hit, bool)
+        z = _bilinear(frame.depth_m, uv)
+        # bilinear depth across an edge with "no terrain" (0) is not a point
+        h, w = frame.depth_m.shape
+        ui = np.clip(np.rint(uv[:, 0]).astype(int), 0, w - 1)
+        vi = np.clip(np.rint(uv[:, 1]).astype(int), 0, h - 1)
+        hit = np.isfinite(z) & (z > 0) & (frame.depth_m[vi, ui] > 0)
+        rays = np.column_stack([uv, np.ones(len(uv))]) @ np.linalg.inv(frame.K).T
+        pts = frame.cam_pos_e_m + (rays * np.where(hit, z, np.nan)[:, None]) @ frame.C_ec.T
+        return pts, hit
+
+
+def _make_raycaster(renderer):
+    from oins.terrain.raycast import TerrainRaycaster
+
+    for build in (lambda: TerrainRaycaster(renderer.terrain), lambda: TerrainRaycaster.from_terrain(renderer.terrain)):
+        try:
+            return build()
+        except (TypeError, AttributeError):
+            continue
+    raise TypeError("TerrainRaycaster takes neither a TerrainModel nor has from_terrain")
+
+
+@dataclass
+class FrontEndResult:
+    """Measurements (rows of :data:`FEATURE_COLUMNS`) and scores of a front-end run."""
+
+    table: np.ndarray
+    metrics: dict[str, Any] = field(default_factory=dict)
+
+    def column(self, name: str) -> np.ndarray:
+        return self.table[:, FEATURE_COLUMNS.index(name)]
+
+
+def _to_gray(rgb):
+    import cv2
+
+    return cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
+
+
+def run_frontend(frames: Iterable, frontend, camera, truth_caster: TruthCaster, sigma_px: float = 0.3,
+                 predict: bool = True, progress: Callable[[float], None] | None = None,
+                 n_frames: int | None = None) -> FrontEndResult:
+    """Run ``frontend`` over rendered frames and score it against the truth.
+
+    Parameters
+    ----------
+    frames : iterable of :class:`oins.render.renderer.Frame` (with ``t_s`` set)
+    frontend : a :class:`FrontEnd` (e.g. :class:`TrackerFrontEnd`)
+    camera : the :class:`oins.render.camera.PinholeCamera` that rendered them
+    truth_caster : :class:`TruthCaster`
+    sigma_px : pixel noise reported with every measurement
+    predict : give the front end the pose-based :class:`PlanePredictor`
+    """
+    K = camera.K
+    predictor = PlanePredictor(K)
+    births: dict[int, np.ndarray] = {}  # track id -> ECEF point at birth
+    last_pt: dict[int, np.ndarray] = {}  # track id -> ECEF point of its latest observation
+    count: dict[int, int] = {}  # track id -> observations so far
+    rows = []
+    n_tracked = []
+    n_points = []
+    match_err_all = []
+    track_err_all = []
+    ms = []
+    k = -1
+    for k, fr in enumerate(frames):
+        pose = FramePose(float(fr.t_s), np.asarray(fr.cam_pos_e_m, float), np.asarray(fr.C_ec, float),
+                         centre_range(fr.depth_m))
+        t0 = time.perf_counter()
+        pred = predictor(pose) if (predict and predictor.poses) else None
+        ids, uv = frontend.step(fr.rgb, pose.t_s, predict=pred)
+        ms.append(1e3 * (time.perf_counter() - t0))
+        predictor.add(pose)
+        predictor.forget_before(pose.t_s - 60.0)
+        ids = np.asarray(ids, np.int64).reshape(-1)
+        uv = np.asarray(uv, float).reshape(-1, 2)
+        pts, hit = truth_caster.cast(fr, uv)
+        seen = np.array([i in births for i in ids.tolist()], bool)
+        match_err = np.full(len(ids), np.nan)
+        track_err = np.full(len(ids), np.nan)
+        n_obs = np.ones(len(ids))
+        if seen.any():
+            prev = np.stack([last_pt[i] for i in ids[seen].tolist()])
+            born = np.stack([births[i] for i in ids[seen].tolist()])
+            q_prev, _ = project(prev, pose.cam_pos_e_m, pose.C_ec, K)
+            q_born, _ = project(born, pose.cam_pos_e_m, pose.C_ec, K)
+            match_err[seen] = np.linalg.norm(uv[seen] - q_prev, axis=1)
+            track_err[seen] = np.linalg.norm(uv[seen] - q_born, axis=1)
+        for j, (i, p, h) in enumerate(zip(ids.tolist(), pts, hit)):
+            count[i] = count.get(i, 0) + 1
+            n_obs[j] = count[i]
+            if i not in births:
+                births[i] = p if h else np.full(3, np.nan)
+            last_pt[i] = p if h else np.full(3, np.nan)
+        n_tracked.append(int(seen.sum()))
+        n_points.append(len(ids))
+        match_err_all.append(match_err[seen])
+        track_err_all.append(track_err[seen])
+        rows.append(np.column_stack([
+            np.full(len(ids), pose.t_s), np.full(len(ids), k), ids, uv, np.full(len(ids), sigma_px), n_obs,
+            pts, hit.astype(float), match_err, track_err]))
+        if progress is not None and n_frames:
+            progress((k + 1) / n_frames)
+    if progress is not None:
+        progress(1.0)
+    table = np.concatenate(rows) if rows else np.zeros((0, len(FEATURE_COLUMNS)))
+    me = np.concatenate(match_err_all) if match_err_all else np.zeros(0)
+    te = np.concatenate(track_err_all) if track_err_all else np.zeros(0)
+    me_f = me[np.isfinite(me)]
+    te_f = te[np.isfinite(te)]
+    metrics = {
+        "frames": k + 1,
+        "mean_tracks": float(np.mean(n_tracked[1:])) if len(n_tracked) > 1 else 0.0,
+        "min_tracks": int(np.min(n_tracked[1:])) if len(n_tracked) > 1 else 0,
+        "mean_points": float(np.mean(n_points)) if n_points else 0.0,
+        "matches": int(len(me)),
+        "match_precision": float(np.mean(me_f <= MATCH_OK_PX)) if len(me_f) else float("nan"),
+        "wrong_matches": int(np.sum(me_f > MATCH_OK_PX)),
+        "median_match_err_px": float(np.median(me_f)) if len(me_f) else float("nan"),
+        "median_track_err_px": float(np.median(te_f)) if len(te_f) else float("nan"),
+        "p95_track_err_px": float(np.percentile(te_f, 95)) if len(te_f) else float("nan"),
+        "tracks": int(len(births)),
+        "mean_track_length": float(np.mean(list(count.values()))) if count else 0.0,
+        "ms_per_frame": float(np.mean(ms)) if ms else 0.0,
+        "truth": truth_caster.source,
+    }
+    metrics = {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in metrics.items()}
+    return FrontEndResult(table=table, metrics=metrics)
+
+
+def frame_times(truth, rate_hz: float, max_frames: int = 0) -> np.ndarray:
+    """Frame times (s) at ``rate_hz`` over the trajectory, at most ``max_frames`` (0 = all)."""
+    dt = 1.0 / rate_hz
+    n = int(np.floor((truth.t_s[-1] - truth.t_s[0]) / dt + 1e-9)) + 1
+    if max_frames:
+        n = min(n, max_frames)
+    return truth.t_s[0] + dt * np.arange(n)
+
+
+def run_scenario_frontend(scenario, truth, config=None, renderer=None, frontend=None, seed: int | None = None,
+                          progress: Callable[[float], None] | None = None) -> FrontEndResult:
+    """Render ``scenario`` along ``truth`` and run (and score) a front end on it.
+
+    ``config`` is the ``[vision]`` section (default: the scenario's, else defaults);
+    ``frontend`` defaults to our tracker built from it.
+    """
+    from oins.vision.config import VisionConfig
+
+    cfg = config or getattr(scenario, "vision", None) or VisionConfig()
+    own = renderer is None
+    if own:
+        from oins.render.renderer import ScenarioRenderer
+
+        renderer = ScenarioRenderer(scenario, seed=seed)
+    try:
+        rate = cfg.frame_rate_hz or renderer.camera_config.frame_rate_hz
+        times = frame_times(truth, rate, cfg.max_frames)
+        fe = frontend or TrackerFrontEnd(cfg.tracker())
+        caster = TruthCaster(renderer, renderer.camera)
+        frames = (renderer.render_time(truth, float(t)) for t in times)
+        res = run_frontend(frames, fe, renderer.camera, caster, sigma_px=cfg.sigma_px, predict=cfg.predict,
+                           progress=progress, n_frames=len(times))
+        res.metrics["frame_rate_hz"] = float(rate)
+        return res
+    finally:
+        if own:
+            renderer.close()
