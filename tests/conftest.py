@@ -34,3 +34,19 @@ def demo_truth(demo_scenario):
     from oins.scenarios.trajectory import generate
 
     return generate(demo_scenario.route.spec())
+
+
+@pytest.fixture(scope="session")
+def seed_male_truth_x2(seed_male):
+    """Whole seed-male route truth sampled twice per 0.01 s step (for IMU increments; about 12 s)."""
+    from oins.scenarios.trajectory import generate
+
+    return generate(seed_male.route.spec(), oversample=2)
+
+
+@pytest.fixture(scope="session")
+def seed_male_ideal_imu(seed_male_truth_x2):
+    """Ideal 100 Hz IMU increments of the whole seed-male route."""
+    from oins.sensors.imu import simulate
+
+    return simulate(seed_male_truth_x2, oversample=2)

@@ -1,0 +1,126 @@
+"""Strapdown mechanization: round trip of ideal IMU data, Schuler oscillation, vertical modes."""
+
+import math
+
+import numpy as np
+import pytest
+
+from oins import earth
+from oins.errors import InputError, ValidationError
+from oins.fusion.strapdown import Strapdown, errors_against_truth, mechanization_rhs, state_from_truth
+from oins.rotations import quat_from_dcm
+from oins.fusion.strapdown import NavState
+
+ARCSEC = math.pi / (180 * 3600)
+
+
+@pytest.fixture(scope="module")
+def round_trip(seed_male_truth_x2, seed_male_ideal_imu):
+    fine, imu = seed_male_truth_x2, seed_male_ideal_imu
+    sd = Strapdown(fine.ellipsoid, "external")
+    sol = sd.run(state_from_truth(fine), imu.t_s, imu.dtheta_rad, imu.dv_mps,
+                 h_ext_m=fine.h_m[::2], v_u_ext_mps=fine.v_n_mps[::2, 2])
+    return sol, errors_against_truth(sol, fine, stride=2)
+
+
+def test_ideal_imu_round_trip_30_min(round_trip):
+    sol, err = round_trip
+    i30 = int(np.searchsorted(sol.t_s, 1800.0))
+    assert abs(sol.t_s[i30] - 1800.0) < 1e-6
+    assert err["horizontal_m"][i30] < 1.0
+    assert np.max(np.linalg.norm(err["attitude_rad"][: i30 + 1], axis=1)) < 1.0 * ARCSEC
+    assert np.max(np.abs(err["v_n_mps"][: i30 + 1])) < 1e-3
+
+
+def test_ideal_imu_round_trip_whole_route(round_trip, seed_male_truth_x2):
+    sol, err = round_trip
+    assert sol.t_s[-1] == pytest.approx(seed_male_truth_x2.t_s[-1])
+    assert sol.t_s[-1] > 1.8 * 3600
+    assert err["horizontal_m"][-1] < 10.0
+    assert np.max(err["horizontal_m"]) < 10.0
+
+
+def test_free_vertical_channel_first_30_min(seed_male_truth_x2, seed_male_ideal_imu):
+    fine, imu = seed_male_truth_x2, seed_male_ideal_imu
+    k = 180000
+    sol = Strapdown(fine.ellipsoid, "free").run(state_from_truth(fine), imu.t_s[: k + 1], imu.dtheta_rad[:k],
+                                                 imu.dv_mps[:k], record_every=1000)
+    err = errors_against_truth(sol, fine, stride=2000)
+    assert np.max(np.abs(err["up_m"])) < 1.0
+    assert err["horizontal_m"][-1] < 1.0
+
+
+def _stationary(lat, T, n, ell=earth.WGS84):
+    g = float(earth.gravity_somigliana(lat, 0.0, ell))
+    w_b = earth.omega_ie_n(lat, ell)  # body = ENU (level, heading north)
+    t = np.arange(n + 1) * T
+    return t, np.tile(w_b * T, (n, 1)), np.tile(np.array([0.0, 0.0, g]) * T, (n, 1))
+
+
+def _schuler_period_min(vertical):
+    lat = math.radians(45.0)
+    T = 0.1
+    n = int(3.2 * 5063 / T)
+    t, dth, dv = _stationary(lat, T, n)
+    s0 = NavState(lat, 0.0, 0.0, np.array([0.0, 0.1, 0.0]), quat_from_dcm(np.eye(3)))
+    kw = dict(h_ext_m=np.zeros(n + 1), v_u_ext_mps=np.zeros(n + 1)) if vertical == "external" else {}
+    sol = Strapdown(earth.WGS84, vertical).run(s0, t, dth, dv, record_every=10, **kw)
+    e2 = np.sum(sol.v_n_mps[:, :2] ** 2, axis=1)  # |dv|^2 = v0^2 cos^2(w_s t): minima every T_s / 2
+    i = np.flatnonzero((e2[1:-1] < e2[:-2]) & (e2[1:-1] <= e2[2:])) + 1
+    # parabolic refinement of each minimum
+    tm = []
+    for j in i:
+        y0, y1, y2 = e2[j - 1], e2[j], e2[j + 1]
+        tm.append(sol.t_s[j] + 0.5 * (y0 - y2) / (y0 - 2 * y1 + y2) * (sol.t_s[1] - sol.t_s[0]))
+    tm = np.asarray(tm)
+    assert len(tm) >= 5
+    return 2.0 * np.mean(np.diff(tm)) / 60.0, sol
+
+
+def test_schuler_period_stationary_45_deg():
+    period, sol = _schuler_period_min("external")
+    assert period == pytest.approx(84.4, abs=0.5)
+    # the amplitude stays bounded (Schuler-tuned), the position error stays ~ v0 / w_s
+    ws = 2 * math.pi / (period * 60)
+    assert np.max(np.abs(sol.v_n_mps[:, :2])) < 0.1 * 1.01
+    north = (sol.lat_rad - sol.lat_rad[0]) * earth.radii_of_curvature(sol.lat_rad[0])[0]
+    assert np.max(np.abs(north)) < 0.1 / ws * 1.05
+
+
+def test_mechanization_rhs_stationary_is_at_rest():
+    lat = math.radians(45.0)
+    g = float(earth.gravity_somigliana(lat, 0.0))
+    C = np.eye(3)
+    d = mechanization_rhs(lat, 0.3, 0.0, np.zeros(3), C, np.array([0.0, 0.0, g]), earth.omega_ie_n(lat), earth.WGS84)
+    assert d[0] == 0 and d[1] == 0 and d[2] == 0
+    np.testing.assert_allclose(d[3], 0.0, atol=1e-12)
+    np.testing.assert_allclose(d[4], 0.0, atol=1e-18)
+
+
+def test_baro_mode_bounds_the_vertical_channel():
+    lat = math.radians(45.0)
+    T = 0.1
+    n = 20000
+    t, dth, dv = _stationary(lat, T, n)
+    dv[:, 2] += 1e-3 * T  # 0.1 mg vertical accelerometer bias: free channel diverges
+    s0 = NavState(lat, 0.0, 0.0, np.zeros(3), quat_from_dcm(np.eye(3)))
+    free = Strapdown(earth.WGS84, "free").run(s0, t, dth, dv)
+    baro = Strapdown(earth.WGS84, "baro").run(s0, t, dth, dv, h_ext_m=np.zeros(n + 1))
+    assert abs(free.h_m[-1]) > 1000.0
+    # steady state of the damped loop: dh = b / k2 = 1e-3 / 1e-4 = 10 m
+    assert baro.h_m[-1] == pytest.approx(1e-3 / 1e-4, rel=0.05)
+
+
+def test_bad_inputs():
+    t, dth, dv = _stationary(0.7, 0.01, 10)
+    s0 = NavState(0.7, 0.0, 0.0, np.zeros(3), quat_from_dcm(np.eye(3)))
+    with pytest.raises(ValidationError):
+        Strapdown(earth.WGS84, "sideways")
+    with pytest.raises(ValidationError):
+        Strapdown(earth.WGS84, "external").run(s0, t, dth, dv)
+    bad = dth.copy()
+    bad[4, 1] = np.nan
+    with pytest.raises(InputError, match="sample 4"):
+        Strapdown(earth.WGS84).run(s0, t, bad, dv)
+    with pytest.raises(InputError, match=r"h_ext_m"):
+        Strapdown(earth.WGS84, "baro").run(s0, t, dth, dv, h_ext_m=np.zeros(5))
