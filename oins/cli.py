@@ -126,6 +126,15 @@ def build_parser() -> argparse.ArgumentParser:
 EXTRA_COMMANDS: list[Callable] = []
 
 
+def _register_render(sub) -> None:  # issue 5: `oins render`
+    from oins.render.cli import register
+
+    register(sub)
+
+
+EXTRA_COMMANDS.append(_register_render)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import logging
 import os
+import weakref
 import zlib
 from dataclasses import dataclass
 
@@ -56,6 +57,13 @@ class Frame:
     K: np.ndarray
     dist_coeffs: np.ndarray
     t_s: float | None = None
+
+
+def _delete_gl(gl) -> None:
+    try:
+        gl.delete()
+    except Exception:  # noqa: BLE001 - best effort at shutdown
+        pass
 
 
 def _import_pyrender(backend: str = "osmesa"):
@@ -116,6 +124,8 @@ class TileRenderer:
         except Exception as exc:  # the GL platform failing is an environment problem, say so plainly
             raise OinsError(f"cannot create an off-screen OpenGL context ({backend}): {exc}; "
                             "install libosmesa6 and set PYOPENGL_PLATFORM=osmesa") from exc
+        # delete the GL context before interpreter shutdown (pyrender's __del__ would run too late)
+        self._finalizer = weakref.finalize(self, _delete_gl, self.gl)
         self._nodes: dict = {}  # tile index -> node, in least-recently-used order
         self._remap = self._distortion_maps() if camera.distorted else None
         self.flags = pr.RenderFlags.FLAT
@@ -222,8 +232,9 @@ class TileRenderer:
         return np.ascontiguousarray(rgb), np.ascontiguousarray(depth, dtype=np.float32)
 
     def close(self):
+        """Release the OpenGL context (also done automatically at exit)."""
         if getattr(self, "gl", None) is not None:
-            self.gl.delete()
+            self._finalizer()
             self.gl = None
 
 

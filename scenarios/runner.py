@@ -71,6 +71,10 @@ from oins.sensors.gnss.stage import stage_gnss  # noqa: E402  (issue 4)
 
 STAGES.append(("gnss", stage_gnss))
 
+from oins.render.stage import stage_render  # noqa: E402  (issue 5)
+
+STAGES.append(("render", stage_render))
+
 from oins.vision.stage import stage_vision  # noqa: E402  (issue 6)
 
 STAGES.append(("vision", stage_vision))

@@ -1,0 +1,106 @@
+"""``oins render SCENARIO --time T --out frame.png [--depth depth.npy]``: render one frame."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+
+
+def write_image(path, rgb) -> None:
+    """Write an (H, W, 3) uint8 RGB image atomically; the format follows the suffix (.png, .jpg)."""
+    import cv2
+
+    from oins import io
+    from oins.errors import InputError
+
+    path = Path(path)
+    ok, buf = cv2.imencode(path.suffix, rgb[:, :, ::-1]) if path.suffix.lower() in IMAGE_SUFFIXES else (False, None)
+    if not ok:
+        raise InputError(f"{path}: cannot write an image with suffix {path.suffix!r} (use .png or .jpg)")
+    with io.atomic_path(path) as tmp:
+        tmp.write_bytes(buf.tobytes())
+
+
+def _cmd_render(args) -> int:
+    import dataclasses
+
+    import numpy as np
+
+    from oins import io
+    from oins.errors import InputError, ValidationError
+    from oins.render.renderer import ScenarioRenderer
+    from oins.scenarios.schema import load_scenario
+    from oins.scenarios.trajectory import generate
+
+    sc = load_scenario(args.scenario)
+    if Path(args.out).suffix.lower() not in IMAGE_SUFFIXES:
+        raise InputError(f"{args.out}: cannot write an image with suffix {Path(args.out).suffix!r} (use .png or .jpg)")
+    if args.time < 0:
+        raise ValidationError("--time", ">= 0 s", args.time)
+    if args.width is not None or args.height is not None:
+        from oins.render.config import CameraConfig
+
+        cam = sc.camera or CameraConfig()
+        upd = {k: v for k, v in (("width_px", args.width), ("height_px", args.height)) if v is not None}
+        sc = sc.model_copy(update={"camera": cam.model_copy(update=upd)})
+    spec = sc.route.spec()
+    # the pose is interpolated, so a coarser step than the scenario's is enough to reach T quickly
+    spec = dataclasses.replace(spec, time_step_s=max(spec.time_step_s, 0.05))
+    truth = generate(spec, duration_s=args.time + 2.0 * spec.time_step_s)
+    if args.time > truth.t_s[-1]:
+        raise InputError(f"--time {args.time} s is after the end of the flight ({truth.t_s[-1]:.1f} s)")
+    renderer = ScenarioRenderer(sc, seed=args.seed)
+    try:
+        frame = renderer.render_time(truth, args.time)
+    finally:
+        renderer.close()
+    out = Path(args.out)
+    write_image(out, frame.rgb)
+    msg = f"wrote {out}: {frame.rgb.shape[1]}x{frame.rgb.shape[0]} at t = {args.time:.3f} s"
+    if args.depth is not None:
+        with io.atomic_path(Path(args.depth)) as tmp:
+            with open(tmp, "wb") as fh:
+                np.save(fh, frame.depth_m)
+        valid = frame.depth_m[frame.depth_m > 0]
+        rng = f"{valid.min():.1f}..{valid.max():.1f} m" if valid.size else "no terrain"
+        msg += f"; depth {args.depth} ({rng})"
+    print(msg)
+    return 0
+
+
+def _nonneg_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not v >= 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative number, got {text!r}")
+    return v
+
+
+def _pos_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 16:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 16, got {text!r}")
+    return v
+
+
+def register(subparsers) -> None:
+    """Add ``oins render`` to the CLI (see ``oins.cli.EXTRA_COMMANDS``)."""
+    s = subparsers.add_parser("render", help="render one camera frame of a scenario (colour PNG, optional depth)")
+    s.add_argument("scenario", help="built-in scenario name or path to a TOML file")
+    s.add_argument("--time", type=_nonneg_float, required=True, help="scenario time of the frame, s")
+    s.add_argument("--out", required=True, type=Path, help="output image (.png or .jpg)")
+    s.add_argument("--depth", type=Path, default=None, help="also write the z-depth (H, W) float32 metres as .npy")
+    s.add_argument("--seed", type=int, default=None, help="run seed (default: the scenario's)")
+    s.add_argument("--width", type=_pos_int, default=None, help="override [camera] width_px")
+    s.add_argument("--height", type=_pos_int, default=None, help="override [camera] height_px")
+    s.set_defaults(func=_cmd_render)
