@@ -50,3 +50,19 @@ def seed_male_ideal_imu(seed_male_truth_x2):
     from oins.sensors.imu import simulate
 
     return simulate(seed_male_truth_x2, oversample=2)
+
+
+@pytest.fixture(scope="session")
+def gnss_seed_male_run():
+    """(scenario, truth, measurements, SPP track) of seed-male, nominal errors, epochs every 10 s."""
+    import dataclasses
+
+    from oins.scenarios.schema import load_scenario
+    from oins.scenarios.trajectory import generate
+    from oins.sensors.gnss.stage import rng_streams, simulate_scenario
+
+    sc = load_scenario("seed-male")
+    spec = dataclasses.replace(sc.route.spec(), time_step_s=0.1)
+    truth = generate(spec)
+    meas, track = simulate_scenario(sc, truth, rng_streams(sc.seed), epoch_step_s=10.0)
+    return sc, truth, meas, track
