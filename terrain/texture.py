@@ -29,7 +29,8 @@ _COARSE_MAX_M = 16.0
 WATER_RGB = np.array([38.0, 60.0, 78.0])
 FOREST_RGB = np.array([40.0, 60.0, 32.0])
 SNOW_RGB = np.array([232.0, 236.0, 240.0])
-ROAD_RGB = np.array([118.0, 116.0, 112.0])
+ROAD_RGB = np.array([72.0, 72.0, 74.0])  # asphalt
+ROAD_EDGE_RGB = np.array([150.0, 146.0, 132.0])  # gravel shoulders
 STREET_RGB = np.array([128.0, 124.0, 116.0])
 GARDEN_RGB = np.array([92.0, 108.0, 64.0])
 TRACK_RGB = np.array([150.0, 140.0, 110.0])
@@ -120,7 +121,10 @@ def build_texture(heightfield, seed: int, config, x0: float, y0: float, size_m: 
     forest = up(sm["forest_v"]) > 0
     village = up(sm["village_v"]) > 0
     half_road = 0.5 * config.road_width_m
-    road = (np.abs(up(sm["road_a_d"])) < half_road) | (np.abs(up(sm["road_b_d"])) < half_road * 0.8)
+    da = np.abs(up(sm["road_a_d"]))
+    db = np.abs(up(sm["road_b_d"]))
+    road = (da < half_road) | (db < half_road * 0.8)
+    shoulder = ((da < half_road + 2.5) | (db < half_road * 0.8 + 2.0)) & ~road
     # roads stop at forests only for the minor network; villages sit on both
     waterm = lake | river
 
@@ -156,6 +160,7 @@ def build_texture(heightfield, seed: int, config, x0: float, y0: float, size_m: 
         cls[vmask] = lc.VILLAGE
 
     # roads on land
+    rgb[shoulder & ~waterm & ~village] = ROAD_EDGE_RGB
     rmask = road & ~waterm
     rgb[rmask] = ROAD_RGB
     cls[rmask] = lc.ROAD
