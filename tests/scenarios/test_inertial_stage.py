@@ -1,0 +1,52 @@
+"""The ``inertial`` stage of ``oins fly``: imu.csv, free_inertial.csv, metrics, reproducibility."""
+
+import json
+
+import numpy as np
+import pytest
+
+from oins.scenarios import runner
+from oins.scenarios.runner import STAGES, fly
+from oins.sensors.imu import IMU_COLUMNS
+
+
+@pytest.fixture(autouse=True)
+def _only_truth_and_inertial(monkeypatch):
+    """Run just the stages under test (rendering and vision take tens of seconds)."""
+    monkeypatch.setattr(runner, "STAGES", [s for s in STAGES if s[0] in ("truth", "inertial")])
+
+
+def test_fly_demo_writes_imu_and_free_inertial(tmp_path, demo_scenario):
+    names = [n for n, _ in STAGES]
+    assert names.index("inertial") == names.index("truth") + 1
+    m = fly(demo_scenario, tmp_path / "a", duration_s=60.0)
+    fi = m["free_inertial"]
+    for k in ("horizontal_error_final_m", "horizontal_error_max_m", "velocity_error_final_mps"):
+        assert np.isfinite(fi[k]) and fi[k] >= 0
+    assert fi["horizontal_error_max_m"] >= fi["horizontal_error_final_m"] > 0
+    on_disk = json.loads((tmp_path / "a" / "metrics.json").read_text())
+    assert on_disk["free_inertial"] == fi
+    text = (tmp_path / "a" / "imu.csv").read_text().splitlines()
+    assert text[0] == ",".join(IMU_COLUMNS) and len(text) == 6001
+    fin = (tmp_path / "a" / "free_inertial.csv").read_text().splitlines()
+    assert fin[0].startswith("t_s,lat_deg,lon_deg") and len(fin) == 602
+    # same scenario + seed -> identical files; another seed -> other IMU errors
+    fly(demo_scenario, tmp_path / "b", duration_s=60.0)
+    assert (tmp_path / "a" / "imu.csv").read_bytes() == (tmp_path / "b" / "imu.csv").read_bytes()
+    m3 = fly(demo_scenario, tmp_path / "c", duration_s=60.0, seed=99)
+    assert m3["free_inertial"]["horizontal_error_final_m"] != fi["horizontal_error_final_m"]
+
+
+def test_no_imu_section_skips_the_stage(tmp_path, demo_scenario):
+    sc = demo_scenario.model_copy(update={"imu": None})
+    m = fly(sc, tmp_path, duration_s=5.0)
+    assert "free_inertial" not in m
+    assert not (tmp_path / "imu.csv").exists()
+
+
+def test_ideal_grade_free_inertial_is_the_truth(tmp_path, demo_scenario):
+    from oins.sensors.imu_config import ImuSection
+
+    sc = demo_scenario.model_copy(update={"imu": ImuSection(grade="ideal")})
+    m = fly(sc, tmp_path, duration_s=120.0)
+    assert m["free_inertial"]["horizontal_error_max_m"] < 0.05
