@@ -135,6 +135,16 @@ def _register_render(sub) -> None:  # issue 5: `oins render`
 EXTRA_COMMANDS.append(_register_render)
 
 
+def _register_vision(sub) -> None:  # issue 6: `oins dataset`, `oins detectors`, `oins regress`
+    from oins.vision.cli import REGISTER
+
+    for register in REGISTER:
+        register(sub)
+
+
+EXTRA_COMMANDS.append(_register_vision)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)

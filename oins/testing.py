@@ -1,21 +1,35 @@
 """Test helpers for users' own CI (and ours): synthetic images, rendered segments, front-end scores.
 
-Import in a ``conftest.py``::
+Rendered segments::
 
-    from oins.testing import *  # noqa: F401,F403  (fixtures: oins_texture, ...)
+    from oins.testing import render_segment, score_frontend
+    seg = render_segment("demo", duration_s=3.0)          # frames with their ground truth
+    scores = score_frontend(seg)                          # our front end
+    scores = score_frontend(seg, frontend=my_frontend)    # yours: step(rgb, t_s, predict=None) -> (ids, uv)
+    assert scores["match_precision"] >= 0.95
 
-Helpers
--------
-make_texture(rng, shape_hw)        procedural grey texture with corners (uint8)
-warp_homography(image, H, size)    warped copy of an image
-apply_homography(H, uv)            exact correspondences of pixels under H
+pytest fixtures (add ``pytest_plugins = ["oins.testing"]`` to your ``conftest.py``):
+
+``oins_texture``
+    an 800 x 600 procedural grey texture (session scope);
+``oins_demo_segment``
+    3 s of the built-in ``demo`` scenario rendered at 2 Hz (session scope).
+
+Synthetic helpers: :func:`make_texture`, :func:`warp_homography`, :func:`apply_homography`.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Any, Callable
+
 import cv2
 import numpy as np
-import pytest
+
+try:
+    import pytest
+except ImportError:  # pragma: no cover - the helpers work without pytest, only the fixtures need it
+    pytest = None
 
 
 def make_texture(rng: np.random.Generator, shape_hw=(600, 800)) -> np.ndarray:
@@ -49,7 +63,92 @@ def apply_homography(H: np.ndarray, uv: np.ndarray) -> np.ndarray:
     return q[:, :2] / q[:, 2:]
 
 
-@pytest.fixture(scope="session")
-def oins_texture() -> np.ndarray:
-    """A fixed 800 x 600 procedural texture (seed 42)."""
-    return make_texture(np.random.default_rng(42))
+# -- rendered segments -------------------------------------------------------------------------
+
+
+@dataclass
+class Segment:
+    """A rendered stretch of a scenario with its ground truth.
+
+    Attributes
+    ----------
+    scenario : the Scenario; truth : its Trajectory (this stretch)
+    frames : list of :class:`oins.render.renderer.Frame` (rgb, depth_m, pose, t_s)
+    camera : the PinholeCamera; caster : :class:`oins.vision.frontend.TruthCaster` (ray-cast truth)
+    """
+
+    scenario: Any
+    truth: Any
+    frames: list
+    camera: Any
+    caster: Any
+
+
+def render_segment(scenario, duration_s: float = 3.0, seed: int | None = None,
+                   frame_rate_hz: float | None = None) -> Segment:
+    """Render ``duration_s`` of a scenario (name, path or Scenario) from its start.
+
+    Frames at ``frame_rate_hz`` (default the ``[camera]`` rate, 2 Hz if there is no
+    ``[camera]`` section: camera and terrain take their defaults when absent).
+    """
+    from oins.render.renderer import ScenarioRenderer
+    from oins.scenarios.schema import load_scenario
+    from oins.scenarios.trajectory import generate
+    from oins.vision.frontend import TruthCaster, frame_times
+
+    sc = scenario if hasattr(scenario, "route") else load_scenario(scenario)
+    truth = generate(sc.route.spec(), duration_s=duration_s)
+    r = ScenarioRenderer(sc, seed=seed)
+    try:
+        rate = frame_rate_hz or r.camera_config.frame_rate_hz
+        frames = [r.render_time(truth, float(t)) for t in frame_times(truth, rate)]
+        caster = TruthCaster(r, r.camera)
+    finally:
+        r.close()
+    return Segment(sc, truth, frames, r.camera, caster)
+
+
+class _CallableFrontEnd:
+    def __init__(self, fn: Callable):
+        self.fn = fn
+
+    def step(self, image, t_s, predict=None):
+        return self.fn(image, t_s)
+
+
+def score_frontend(segment: Segment, frontend=None, config=None) -> dict:
+    """Scores of a front end on a rendered segment (``frames``, ``mean_tracks``, ``match_precision``,
+    ``median_track_err_px``, ...; see :func:`oins.vision.frontend.run_frontend`).
+
+    ``frontend``: None = ours (from ``config``, a :class:`oins.vision.config.VisionConfig`, or the
+    scenario's ``[vision]``); an object with ``step(rgb, t_s, predict=None) -> (ids, uv)``; or a
+    callable ``f(rgb, t_s) -> (ids (N,), uv (N, 2))`` keeping its own state.
+    """
+    from oins.vision.config import VisionConfig
+    from oins.vision.frontend import TrackerFrontEnd, run_frontend
+
+    cfg = config or getattr(segment.scenario, "vision", None) or VisionConfig()
+    if frontend is None:
+        fe = TrackerFrontEnd(cfg.tracker())
+    elif hasattr(frontend, "step"):
+        fe = frontend
+    elif callable(frontend):
+        fe = _CallableFrontEnd(frontend)
+    else:
+        raise TypeError("frontend must have step(image, t_s, predict=None) or be callable(image, t_s)")
+    res = run_frontend(segment.frames, fe, segment.camera, segment.caster, sigma_px=cfg.sigma_px,
+                       predict=cfg.predict)
+    return res.metrics
+
+
+if pytest is not None:
+
+    @pytest.fixture(scope="session")
+    def oins_texture() -> np.ndarray:
+        """A fixed 800 x 600 procedural texture (seed 42)."""
+        return make_texture(np.random.default_rng(42))
+
+    @pytest.fixture(scope="session")
+    def oins_demo_segment() -> Segment:
+        """3 s of the built-in ``demo`` scenario, rendered at 2 Hz with ground truth."""
+        return render_segment("demo", duration_s=3.0)

@@ -181,3 +181,66 @@ def aggregate(results: list[dict]) -> dict:
             vals = vals[np.isfinite(vals)]
             out["mma"][t] = float(vals.mean()) if len(vals) else float("nan")
     return out
+
+
+def evaluate_dataset(dataset, names: list[str], n_max: int = 500, eps_px: float = 3.0,
+                     progress=None) -> dict:
+    """Evaluate detectors over every pair of a :class:`oins.vision.dataset.Dataset`.
+
+    Correspondences come from the dataset's depth maps and poses (:class:`DepthWarp`);
+    ``correspondence_check_px`` reports how well those agree with the mesh ray-cast
+    correspondences stored for each pair (median distance, visible grid points).
+
+    Returns ``{"detectors": {name: aggregate}, "ranking": [names by repeatability],
+    "skipped": {name: reason}, "correspondence_check_px": float, "pairs": int}``.
+    """
+    from oins.vision import detectors as det
+
+    pairs = dataset.pairs
+    results: dict[str, list] = {n: [] for n in names}
+    skipped = {}
+    usable = []
+    for n in names:
+        if det.available(n):
+            usable.append(n)
+        else:
+            skipped[n] = "not in this OpenCV build"
+    checks = []
+    cache: dict[str, dict] = {}
+    total = max(len(pairs), 1)
+    for k, pair in enumerate(pairs):
+        warp = dataset.warp(pair)
+        corr = dataset.correspondences(pair)
+        vis = corr[:, 7] > 0
+        if vis.any():
+            uv2, ok = warp.forward(corr[vis, :2])
+            d = np.linalg.norm(uv2[ok] - corr[vis][ok, 2:4], axis=1)
+            if len(d):
+                checks.append(np.median(d))
+        for name in usable:
+            feats = []
+            for fr in (pair["frame1"], pair["frame2"]):
+                key = f"{name}:{fr}"
+                if key not in cache:
+                    cache[key] = det.get(name)(dataset.image(fr), n_max)
+                feats.append(cache[key])
+            (uv1, d1), (uv2_, d2) = feats
+            results[name].append(evaluate_pair(uv1, uv2_, warp, d1, d2, eps_px=eps_px))
+        # frames are used by at most the next few pairs: keep the cache small
+        if len(cache) > 8 * max(len(usable), 1):
+            for key in list(cache)[: len(cache) // 2]:
+                del cache[key]
+        if progress:
+            progress((k + 1) / total)
+    agg = {n: aggregate(results[n]) for n in usable}
+    ranking = sorted(usable, key=lambda n: -(agg[n].get("repeatability") or 0.0))
+    return {
+        "pairs": len(pairs),
+        "eps_px": eps_px,
+        "max_keypoints": n_max,
+        "correspondences": "depth maps + poses (DepthWarp)",
+        "correspondence_check_px": float(np.median(checks)) if checks else None,
+        "detectors": agg,
+        "ranking": ranking,
+        "skipped": skipped,
+    }

@@ -1,0 +1,361 @@
+"""Rendered datasets in the EuRoC / ASL layout, with exact ground truth (``oins dataset``).
+
+Layout (``DIR/``)::
+
+    mav0/cam0/data/<t_ns>.png                 colour frames (8-bit RGB PNG)
+    mav0/cam0/data.csv                        #timestamp [ns],filename
+    mav0/cam0/sensor.yaml                     intrinsics, distortion, resolution, rate, T_BS
+    mav0/cam0/depth/<t_ns>.tiff               z_c depth along the optical axis, float32 m (0 = no terrain)
+    mav0/cam0/poses.csv                       per frame: camera ECEF position and C_ec quaternion,
+                                              body geodetic position and Euler angles
+    mav0/imu0/data.csv                        ideal IMU (body axes), EuRoC columns
+    mav0/imu0/sensor.yaml                     T_BS = identity (the IMU frame is the body frame)
+    mav0/state_groundtruth_estimate0/data.csv body pose in the local ENU frame R at the first position
+    mav0/correspondences/<t1_ns>_<t2_ns>.csv  for chosen frame pairs: a pixel grid of frame 1 ray cast
+                                              into the mesh and projected into frame 2, with visibility
+    dataset.json                              what is inside (written last: its presence = complete)
+
+Timestamps are nanoseconds of UTC (the scenario's ``start_time_utc`` + t). Frames: body
+``b`` = (x right wing, y nose, z up) is EuRoC's sensor frame ``S`` of imu0 and of the
+ground truth; ``T_BS`` of cam0 maps camera (OpenCV) coordinates to body coordinates
+(``C_bc`` and the lever arm). Ground-truth frame ``R``: ENU at the first body position.
+
+Resumable: every file is written atomically; frames (PNG + depth) and pair files already
+present are kept, so an interrupted run continues where it stopped and the result is
+byte-identical to an uninterrupted one (rendering is deterministic). Stale temporary files
+of a killed run are removed on restart.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import logging
+from pathlib import Path
+from typing import Callable
+
+import cv2
+import numpy as np
+
+from oins import earth, io
+from oins.errors import DataFormatError, InputError
+from oins.rotations import C_nb_from_euler, quat_from_dcm
+
+log = logging.getLogger(__name__)
+
+FORMAT = "oins-euroc-1"
+CORR_COLUMNS = ("u1_px", "v1_px", "u2_px", "v2_px", "x_e_m", "y_e_m", "z_e_m", "visible")
+POSE_COLUMNS = ("timestamp_ns", "t_s", "cam_x_e_m", "cam_y_e_m", "cam_z_e_m", "q_ec_w", "q_ec_x", "q_ec_y", "q_ec_z",
+                "lat_deg", "lon_deg", "h_m", "roll_deg", "pitch_deg", "heading_deg")
+
+
+def timestamps_ns(start_utc: dt.datetime, t_s: np.ndarray) -> np.ndarray:
+    """Integer ns of UTC for scenario times ``t_s`` (s): ``start + t`` rounded to 1 ns."""
+    base = int(start_utc.replace(microsecond=0).timestamp()) * 1_000_000_000 + start_utc.microsecond * 1000
+    return base + np.rint(np.asarray(t_s, float) * 1e9).astype(np.int64)
+
+
+def _write_bytes(path: Path, data: bytes) -> None:
+    with io.atomic_path(path) as tmp:
+        tmp.write_bytes(data)
+
+
+def _yaml_matrix(M) -> str:
+    rows = np.asarray(M, float).ravel()
+    return "[" + ", ".join(f"{x:.17g}" for x in rows) + "]"
+
+
+def _cam_yaml(camera, rate_hz: float) -> str:
+    T = np.eye(4)
+    T[:3, :3] = camera.C_bc
+    T[:3, 3] = camera.lever_arm_b_m
+    K = camera.K
+    d = camera.dist_coeffs
+    return (
+        "%YAML:1.0\n"
+        "# oins rendered camera: OpenCV pinhole, pixel centres at integer coordinates.\n"
+        "# T_BS: camera (OpenCV x right, y down, z optical axis) -> body (x right wing, y nose, z up).\n"
+        "sensor_type: camera\n"
+        "comment: oins down-looking camera (rendered)\n"
+        "T_BS:\n"
+        "  rows: 4\n  cols: 4\n  dt: d\n"
+        f"  data: {_yaml_matrix(T)}\n"
+        f"rate_hz: {rate_hz:.17g}\n"
+        f"resolution: [{camera.width_px}, {camera.height_px}]\n"
+        "camera_model: pinhole\n"
+        f"intrinsics: [{K[0, 0]:.17g}, {K[1, 1]:.17g}, {K[0, 2]:.17g}, {K[1, 2]:.17g}]\n"
+        "distortion_model: radial-tangential\n"
+        f"distortion_coefficients: [{d[0]:.17g}, {d[1]:.17g}, {d[2]:.17g}, {d[3]:.17g}]\n"
+        f"distortion_k3: {d[4]:.17g}\n"
+        "camera_matrix: !!opencv-matrix\n  rows: 3\n  cols: 3\n  dt: d\n"
+        f"  data: {_yaml_matrix(K)}\n"
+        "dist_coeffs: !!opencv-matrix\n  rows: 1\n  cols: 5\n  dt: d\n"
+        f"  data: {_yaml_matrix(d)}\n"
+    )
+
+
+def _imu_yaml(rate_hz: float) -> str:
+    return (
+        "%YAML:1.0\n"
+        "# ideal IMU of the oins truth trajectory; the IMU frame is the body frame (x right wing, y nose, z up)\n"
+        "sensor_type: imu\n"
+        "comment: oins ideal IMU (no errors)\n"
+        "T_BS:\n  rows: 4\n  cols: 4\n  dt: d\n"
+        f"  data: {_yaml_matrix(np.eye(4))}\n"
+        f"rate_hz: {rate_hz:.17g}\n"
+        "gyroscope_noise_density: 0.0\ngyroscope_random_walk: 0.0\n"
+        "accelerometer_noise_density: 0.0\naccelerometer_random_walk: 0.0\n"
+    )
+
+
+def _clean_stale(root: Path) -> None:
+    for p in root.rglob(".*.tmp"):
+        try:
+            p.unlink()
+        except OSError:
+            pass
+
+
+def parse_pairs(text: str) -> tuple[int, ...]:
+    """``"1,2"`` -> (1, 2): frame gaps of the correspondence pairs."""
+    try:
+        gaps = tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise InputError(f"--pairs: expected comma-separated positive integers, got {text!r}") from None
+    if not gaps or min(gaps) < 1:
+        raise InputError(f"--pairs: expected comma-separated positive integers, got {text!r}")
+    return gaps
+
+
+def generate_dataset(scenario, out_dir, duration_s: float | None = None, seed: int | None = None,
+                     pair_gaps: tuple[int, ...] = (1, 2), grid_step_px: int = 16, max_frames: int = 0,
+                     progress: Callable[[float], None] | None = None, renderer=None,
+                     stop_after: int | None = None) -> dict:
+    """Render ``scenario`` into a dataset in ``out_dir`` (see the module docstring).
+
+    Parameters
+    ----------
+    duration_s : fly only this long (default: the whole route)
+    pair_gaps : correspondences between frames k and k + gap for each gap
+    grid_step_px : pixel grid spacing of the correspondences
+    max_frames : at most this many frames (0 = all)
+    stop_after : testing aid: return after rendering this many new frames (as if interrupted)
+
+    Returns
+    -------
+    the ``dataset.json`` content (or ``{"complete": False}`` when stopped early).
+    """
+    from oins.render.renderer import ScenarioRenderer
+    from oins.scenarios.trajectory import generate
+    from oins.terrain.raycast import TerrainRaycaster
+    from oins.vision.frontend import frame_times
+
+    root = Path(out_dir)
+    mav = root / "mav0"
+    root.mkdir(parents=True, exist_ok=True)
+    _clean_stale(root)
+    spec = scenario.route.spec()
+    truth = generate(spec, duration_s=duration_s)
+    own = renderer is None
+    if own:
+        renderer = ScenarioRenderer(scenario, seed=seed)
+    try:
+        camera = renderer.camera
+        rate = renderer.camera_config.frame_rate_hz
+        times = frame_times(truth, rate, max_frames)
+        start = scenario.route.start_time_utc
+        t_ns = timestamps_ns(start, times)
+        n = len(times)
+        pairs = [(k, k + g) for k in range(n) for g in pair_gaps if k + g < n]
+        total = n + len(pairs)
+        done = 0
+        new = 0
+        poses = []
+        from oins.render.pose import body_pose, camera_pose
+
+        for k, t in enumerate(times):
+            pos, C_ec = camera_pose(truth, float(t), camera)
+            poses.append((pos, C_ec))
+            png = mav / "cam0" / "data" / f"{t_ns[k]}.png"
+            tif = mav / "cam0" / "depth" / f"{t_ns[k]}.tiff"
+            if not (png.exists() and tif.exists()):
+                if stop_after is not None and new >= stop_after:
+                    return {"complete": False, "frames_written": new}
+                fr = renderer.render(pos, C_ec, t_s=float(t))
+                ok1, dbuf = cv2.imencode(".tiff", np.ascontiguousarray(fr.depth_m, np.float32))
+                ok2, ibuf = cv2.imencode(".png", np.ascontiguousarray(fr.rgb[:, :, ::-1]))
+                if not (ok1 and ok2):
+                    raise InputError(f"cannot encode frame {k} at t = {t:.3f} s")
+                _write_bytes(tif, dbuf.tobytes())
+                _write_bytes(png, ibuf.tobytes())
+                new += 1
+            done += 1
+            if progress:
+                progress(done / total)
+        # correspondences from the mesh, with visibility
+        rc = TerrainRaycaster(renderer.terrain)
+        W, H = camera.width_px, camera.height_px
+        g = np.arange(grid_step_px / 2.0 - 0.5, W - 0.5, grid_step_px)
+        h = np.arange(grid_step_px / 2.0 - 0.5, H - 0.5, grid_step_px)
+        uu, vv = np.meshgrid(g, h)
+        grid = np.column_stack([uu.ravel(), vv.ravel()])
+        from oins.render.pose import world_to_pixel
+
+        pair_files = []
+        for a, b in pairs:
+            name = f"{t_ns[a]}_{t_ns[b]}.csv"
+            pair_files.append(name)
+            path = mav / "correspondences" / name
+            if not path.exists():
+                pa, Ca = poses[a]
+                pb, Cb = poses[b]
+                X, hit = rc.cast(pa, Ca, grid, camera)
+                uv2, _ = world_to_pixel(np.where(hit[:, None], X, 0.0), pb, Cb, camera)
+                vis = np.zeros(len(grid), bool)
+                if hit.any():
+                    vis[hit] = rc.visible(X[hit], pb, Cb, camera)
+                rows = np.column_stack([grid, np.where(hit[:, None], uv2, np.nan), X, vis.astype(float)])
+                io.write_csv(path, CORR_COLUMNS, rows, fmt=["%.4f"] * 4 + ["%.4f"] * 3 + ["%d"])
+            done += 1
+            if progress:
+                progress(done / total)
+        # tables (cheap, rewritten every time, deterministic)
+        io.write_text_atomic(mav / "cam0" / "data.csv",
+                             "#timestamp [ns],filename\n" + "".join(f"{s},{s}.png\n" for s in t_ns))
+        io.write_text_atomic(mav / "cam0" / "sensor.yaml", _cam_yaml(camera, rate))
+        rows = []
+        for k, t in enumerate(times):
+            pos, C_ec = poses[k]
+            rb, _ = body_pose(truth, float(t))
+            lat, lon, hh = earth.ecef_to_geodetic(*rb, truth.ellipsoid)
+            i = int(np.clip(np.searchsorted(truth.t_s, t), 0, len(truth.t_s) - 1))
+            rows.append([t_ns[k], t, *pos, *quat_from_dcm(C_ec), np.degrees(lat), np.degrees(lon), hh,
+                         np.degrees(truth.roll_rad[i]), np.degrees(truth.pitch_rad[i]),
+                         np.degrees(truth.heading_rad[i])])
+        io.write_csv(mav / "cam0" / "poses.csv", POSE_COLUMNS, np.array(rows, dtype=object),
+                     fmt=["%d"] + ["%.9f"] + ["%.4f"] * 3 + ["%.12f"] * 4 + ["%.10f"] * 2 + ["%.4f"] + ["%.6f"] * 3)
+        _write_imu_and_truth(mav, truth, start)
+        info = {
+            "format": FORMAT,
+            "scenario": scenario.name,
+            "seed": renderer.seed,
+            "frames": n,
+            "frame_rate_hz": rate,
+            "width_px": camera.width_px,
+            "height_px": camera.height_px,
+            "K": camera.K.tolist(),
+            "dist_coeffs": camera.dist_coeffs.tolist(),
+            "start_time_utc": start.isoformat(),
+            "pairs": [{"frame1": f"{t_ns[a]}.png", "frame2": f"{t_ns[b]}.png", "correspondences": name}
+                      for (a, b), name in zip(pairs, pair_files)],
+            "grid_step_px": grid_step_px,
+            "world_frame": "ECEF (poses.csv, correspondences); ground truth: ENU at the first body position",
+        }
+        io.write_json(root / "dataset.json", info)
+        if progress:
+            progress(1.0)
+        return info
+    finally:
+        if own:
+            renderer.close()
+
+
+def _write_imu_and_truth(mav: Path, truth, start) -> None:
+    ell = truth.ellipsoid
+    ts = timestamps_ns(start, truth.t_s)
+    imu = "#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1]," \
+          "a_RS_S_x [m s^-2],a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]\n"
+    w = truth.omega_ib_b_radps
+    f = truth.f_ib_b_mps2
+    imu += "".join(f"{t},{a:.12g},{b:.12g},{c:.12g},{d:.12g},{e:.12g},{g:.12g}\n"
+                   for t, (a, b, c), (d, e, g) in zip(ts.tolist(), w.tolist(), f.tolist()))
+    io.write_text_atomic(mav / "imu0" / "data.csv", imu)
+    dt_s = float(np.median(np.diff(truth.t_s))) if len(truth.t_s) > 1 else 1.0
+    io.write_text_atomic(mav / "imu0" / "sensor.yaml", _imu_yaml(1.0 / dt_s))
+    r = np.array(earth.geodetic_to_ecef(truth.lat_rad, truth.lon_rad, truth.h_m, ell)).T.reshape(-1, 3)
+    C_en0 = earth.C_en(truth.lat_rad[0], truth.lon_rad[0])
+    p_R = (r - r[0]) @ C_en0  # rows: C_ne0 (r - r0)
+    C_en = np.stack([earth.C_en(a, b) for a, b in zip(truth.lat_rad, truth.lon_rad)])
+    C_Rb = C_en0.T @ C_en @ C_nb_from_euler(truth.roll_rad, truth.pitch_rad, truth.heading_rad)
+    q = quat_from_dcm(C_Rb)
+    v_R = np.einsum("ij,njk,nk->ni", C_en0.T, C_en, truth.v_n_mps)
+    head = ("#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], q_RS_z [], "
+            "v_RS_R_x [m s^-1], v_RS_R_y [m s^-1], v_RS_R_z [m s^-1], b_w_RS_S_x [rad s^-1], "
+            "b_w_RS_S_y [rad s^-1], b_w_RS_S_z [rad s^-1], b_a_RS_S_x [m s^-2], b_a_RS_S_y [m s^-2], "
+            "b_a_RS_S_z [m s^-2]\n")
+    body = "".join(
+        f"{t},{p[0]:.6f},{p[1]:.6f},{p[2]:.6f},{qq[0]:.12f},{qq[1]:.12f},{qq[2]:.12f},{qq[3]:.12f},"
+        f"{v[0]:.9f},{v[1]:.9f},{v[2]:.9f},0,0,0,0,0,0\n"
+        for t, p, qq, v in zip(ts.tolist(), p_R.tolist(), q.tolist(), v_R.tolist()))
+    io.write_text_atomic(mav / "state_groundtruth_estimate0" / "data.csv", head + body)
+
+
+# -- reading -----------------------------------------------------------------------------------
+
+
+class Dataset:
+    """A dataset written by :func:`generate_dataset` (read side, for ``oins detectors``)."""
+
+    def __init__(self, root):
+        self.root = Path(root)
+        meta = self.root / "dataset.json"
+        if not meta.is_file():
+            raise DataFormatError(meta, None, "no dataset.json: not an oins dataset, or its generation did not finish")
+        try:
+            self.info = json.loads(meta.read_text(encoding="utf-8"))
+        except json.JSONDecodeError as exc:
+            raise DataFormatError(meta, exc.lineno, f"malformed JSON: {exc.msg}") from None
+        if self.info.get("format") != FORMAT:
+            raise DataFormatError(meta, None, f"format {self.info.get('format')!r}, expected {FORMAT!r}")
+        self.K = np.array(self.info["K"], float)
+        from oins.rotations import dcm_from_quat
+
+        path = self.root / "mav0" / "cam0" / "poses.csv"
+        self._poses = {}
+        with open(path, encoding="utf-8") as fh:
+            header = fh.readline().strip().split(",")
+            if tuple(header) != POSE_COLUMNS:
+                raise DataFormatError(path, 1, f"columns {header}, expected {list(POSE_COLUMNS)}")
+            for line_no, line in enumerate(fh, start=2):
+                if not line.strip():
+                    continue
+                f = line.strip().split(",")
+                try:
+                    vals = np.array(f[1:], float)
+                except ValueError:
+                    raise DataFormatError(path, line_no, "non-numeric value") from None
+                # the ns timestamp stays text: it has more digits than a float keeps
+                self._poses[f"{f[0]}.png"] = (vals[1:4], dcm_from_quat(vals[4:8]))
+
+    @property
+    def pairs(self) -> list[dict]:
+        return list(self.info["pairs"])
+
+    def image(self, name: str, gray: bool = True) -> np.ndarray:
+        path = self.root / "mav0" / "cam0" / "data" / name
+        img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE if gray else cv2.IMREAD_COLOR)
+        if img is None:
+            raise DataFormatError(path, None, "cannot read image")
+        return img if gray else img[:, :, ::-1]
+
+    def depth(self, name: str) -> np.ndarray:
+        path = self.root / "mav0" / "cam0" / "depth" / (name[:-4] + ".tiff")
+        d = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if d is None:
+            raise DataFormatError(path, None, "cannot read depth map")
+        return d
+
+    def pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """Camera ECEF position (3,) m and C_ec (3, 3) of a frame."""
+        return self._poses[name]
+
+    def correspondences(self, pair: dict) -> np.ndarray:
+        """(N, 8) rows of :data:`CORR_COLUMNS` of a pair."""
+        return io.read_csv(self.root / "mav0" / "correspondences" / pair["correspondences"])[1]
+
+    def warp(self, pair: dict):
+        """A :class:`oins.vision.evaluation.DepthWarp` between the two frames of ``pair``."""
+        from oins.vision.evaluation import DepthWarp
+
+        a, b = pair["frame1"], pair["frame2"]
+        return DepthWarp(self.depth(a), self.pose(a), self.depth(b), self.pose(b), self.K)
