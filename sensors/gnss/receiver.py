@@ -12,7 +12,7 @@ af0/af1 plus a per-satellite signal-in-space error); ``I``: ionosphere (:mod:`.i
 ``n_code, n_rate``: tracking noise at the C/N0 (:mod:`.signal`). The receiver reports
 the corrections it would apply (almanac satellite clock, model ionosphere and
 troposphere) and its own 1-sigma, so that ``pr_corrected = pr + sat_clock - iono_corr -
-tropo_corr`` is ready for a position fix.
+tropo_corr`` is ready for a position fix (and ``rate + sat_clock_rate`` for a velocity fix).
 
 A satellite is *visible* above the elevation mask and, with airframe masking, above the
 antenna's horizon tilted with the body (top-mounted antenna on body z, so a bank hides low
@@ -98,6 +98,7 @@ class GnssMeasurements:
     sat_pos_m: np.ndarray  #: (N,S,3)
     sat_vel_mps: np.ndarray
     sat_clock_m: np.ndarray  #: c * dt_sv from the almanac (the receiver adds it)
+    sat_clock_rate_mps: np.ndarray  #: c * d(dt_sv)/dt from the almanac (af1)
     iono_corr_m: np.ndarray  #: the receiver's model ionosphere (it subtracts it)
     tropo_corr_m: np.ndarray
     sigma_pr_m: np.ndarray  #: the receiver's 1-sigma of the corrected pseudorange
@@ -299,9 +300,34 @@ def simulate(cfg: Gnss, almanacs: dict[str, Almanac], truth: ReceiverTruth, t0_g
     return GnssMeasurements(
         t_s=t, t_gps_s=t_gps, system=system, prn=prn, channel=channel, visible=visible, tracked=tracked, flags=flags,
         pr_m=pr * nan, rate_mps=prr * nan, cn0_dbhz=cn0, el_rad=el, az_rad=az, sat_pos_m=sat_pos, sat_vel_mps=sat_vel,
-        sat_clock_m=sat_clock_alm_m, iono_corr_m=iono_model, tropo_corr_m=tropo_model, sigma_pr_m=sigma,
+        sat_clock_m=sat_clock_alm_m, sat_clock_rate_mps=C_MPS * clk_dot, iono_corr_m=iono_model, tropo_corr_m=tropo_model, sigma_pr_m=sigma,
         sigma_rate_mps=rate_sigma, errors=errors, rx_pos_m=rx_pos, rx_vel_mps=rx_vel, clock_bias_m=bias,
         clock_drift_mps=drift, isb_m=cfg.glonass_isb_m, js_db=js, spoof_offset_enu_m=off_enu, spoofed=spoofed,
         datum=datum, iono_common=iono.residual_split(cfg.iono_residual)[0],
         tropo_common=tropo.residual_split(cfg.tropo_residual)[0],
     )
+
+
+def ins_minus_gnss(meas: GnssMeasurements, nav_t_s, lat_rad, lon_rad, h_m, v_n_mps, ellipsoid: earth.Ellipsoid):
+    """INS-predicted minus measured pseudoranges and rates (seed figures 30-31), (N,S) each, NaN if untracked.
+
+    ``dpr = |r_sat - r_INS| - (pr_corrected - b_rx - isb)`` and
+    ``drate = u . (v_sat - v_INS) - (rate - d_rx)``, the INS track interpolated at the GNSS
+    epochs and the receiver clock (true bias ``b_rx``, drift ``d_rx``, inter-system bias)
+    removed, so that the differences show the INS error projected on each line of sight
+    plus the residual GNSS errors -- the measurements of a tightly coupled filter.
+    """
+    t = meas.t_s
+    it = lambda a: np.interp(t, nav_t_s, a)  # noqa: E731
+    lat, lon, h = it(lat_rad), it(lon_rad), it(h_m)
+    v = np.stack([it(np.asarray(v_n_mps)[:, k]) for k in range(3)], -1)
+    x, y, z = earth.geodetic_to_ecef(lat, lon, h, ellipsoid)
+    r = np.stack([x, y, z], -1)
+    ve = earth.v_enu_to_ecef(v, lat, lon)
+    d = meas.sat_pos_m - r[:, None, :]
+    rho = np.linalg.norm(d, axis=-1)
+    rate = np.einsum("nsi,nsi->ns", d / rho[..., None], meas.sat_vel_mps - ve[:, None, :])
+    isb = np.where(meas.system == SYSTEM_ID[GLONASS], meas.isb_m, 0.0)
+    dpr = rho - (meas.pr_corrected_m - meas.clock_bias_m[:, None] - isb[None, :])
+    drate = rate - (meas.rate_mps + meas.sat_clock_rate_mps - meas.clock_drift_mps[:, None])
+    return dpr, drate

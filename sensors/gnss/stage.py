@@ -10,6 +10,10 @@ Writes into the run folder:
 - ``gnss_truth.csv``: per epoch, the true antenna ECEF position/velocity, receiver clock,
   jammer J/S and spoofing offset (:data:`TRUTH_COLUMNS`).
 - ``spp.csv``: per epoch, the SPP + RAIM fix and its error (:data:`SPP_COLUMNS`).
+- ``ins_minus_gnss.csv``: when the ``inertial`` stage ran (``[imu]``), the free-inertial
+  predicted minus measured pseudoranges and rates of every tracked satellite, receiver
+  clock removed (:func:`oins.sensors.gnss.receiver.ins_minus_gnss`; the seed's figures
+  30-31).
 """
 
 from __future__ import annotations
@@ -22,21 +26,24 @@ from oins.fusion import spp
 from oins.sensors.gnss import timescale
 from oins.sensors.gnss.almanac import GLONASS, GPS, load_almanacs
 from oins.sensors.gnss.faults import gnss_faults
-from oins.sensors.gnss.receiver import FLAG_AIRFRAME_MASKED, ReceiverTruth, simulate
+from oins.sensors.gnss.receiver import FLAG_AIRFRAME_MASKED, ReceiverTruth, ins_minus_gnss, simulate
 
 GNSS_COLUMNS = (
     "t_s", "gps_week", "gps_tow_s", "system", "prn", "channel", "pr_m", "pr_rate_mps", "cn0_dbhz", "el_deg",
     "az_deg", "sat_x_m", "sat_y_m", "sat_z_m", "sat_vx_mps", "sat_vy_mps", "sat_vz_mps", "sat_clock_m",
+    "sat_clock_rate_mps",
     "iono_corr_m", "tropo_corr_m", "sigma_pr_m", "sigma_rate_mps", "flags",
     "truth_iono_m", "truth_tropo_m", "truth_multipath_m", "truth_noise_m", "truth_fault_m",
 )
 _GNSS_FMT = ["%.2f", "%d", "%.3f", "%d", "%d", "%d", "%.4f", "%.4f", "%.2f", "%.4f", "%.4f", "%.3f", "%.3f", "%.3f",
-             "%.4f", "%.4f", "%.4f", "%.4f", "%.4f", "%.4f", "%.4f", "%.5f", "%d", "%.4f", "%.4f", "%.4f", "%.4f",
+             "%.4f", "%.4f", "%.4f", "%.4f", "%.6f", "%.4f", "%.4f", "%.4f", "%.5f", "%d", "%.4f", "%.4f", "%.4f", "%.4f",
              "%.4f"]
 TRUTH_COLUMNS = (
     "t_s", "rx_x_m", "rx_y_m", "rx_z_m", "rx_vx_mps", "rx_vy_mps", "rx_vz_mps", "clock_bias_m", "clock_drift_mps",
     "glonass_isb_m", "js_db", "spoof_e_m", "spoof_n_m", "spoof_u_m", "n_tracked_gps", "n_tracked_glonass",
 )
+#: Columns of ``ins_minus_gnss.csv`` (written when the free-inertial solution exists; seed figures 30-31).
+INS_MINUS_GNSS_COLUMNS = ("t_s", "system", "prn", "dpr_m", "drate_mps")
 SPP_COLUMNS = (
     "t_s", "valid", "x_m", "y_m", "z_m", "lat_deg", "lon_deg", "h_m", "err_e_m", "err_n_m", "err_u_m", "n_used",
     "pdop", "hdop", "vdop", "raim_alarm", "n_excluded", "test_statistic", "threshold",
@@ -51,7 +58,8 @@ def gnss_table(meas) -> np.ndarray:
     cols = [
         meas.t_s[k], week, tow, meas.system[j], meas.prn[j], meas.channel[j], meas.pr_m[k, j], meas.rate_mps[k, j],
         meas.cn0_dbhz[k, j], np.degrees(meas.el_rad[k, j]), np.degrees(meas.az_rad[k, j]),
-        *meas.sat_pos_m[k, j].T, *meas.sat_vel_mps[k, j].T, meas.sat_clock_m[k, j], meas.iono_corr_m[k, j],
+        *meas.sat_pos_m[k, j].T, *meas.sat_vel_mps[k, j].T, meas.sat_clock_m[k, j], meas.sat_clock_rate_mps[k, j],
+        meas.iono_corr_m[k, j],
         meas.tropo_corr_m[k, j], meas.sigma_pr_m[k, j], meas.sigma_rate_mps[k, j], meas.flags[k, j],
         e["iono"][k, j], e["tropo"][k, j], e["multipath"][k, j], e["code_noise"][k, j], e["fault"][k, j],
     ]
@@ -138,6 +146,15 @@ def stage_gnss(ctx) -> None:
         track.threshold,
     ]), fmt="%.9g")
     ctx.metrics["gnss"] = summarize(meas, track, truth.ellipsoid, ctx.scenario.faults)
+    nav = ctx.products.get("free_inertial")
+    if nav is not None:
+        dpr, drate = ins_minus_gnss(meas, nav.t_s, nav.lat_rad, nav.lon_rad, nav.h_m, nav.v_n_mps, truth.ellipsoid)
+        k, j = np.nonzero(meas.tracked)
+        io.write_csv(ctx.out_dir / "ins_minus_gnss.csv", INS_MINUS_GNSS_COLUMNS, np.column_stack([
+            meas.t_s[k], meas.system[j], meas.prn[j], dpr[k, j], drate[k, j]]), fmt=["%.2f", "%d", "%d", "%.4f", "%.5f"])
+        ctx.products["ins_minus_gnss"] = (dpr, drate)
+        ctx.metrics["gnss"]["ins_minus_gnss_max_abs_pr_m"] = float(np.nanmax(np.abs(dpr))) if k.size else None
+        ctx.metrics["gnss"]["ins_minus_gnss_max_abs_rate_mps"] = float(np.nanmax(np.abs(drate))) if k.size else None
 
 
 __all__ = ["stage_gnss", "simulate_scenario", "rng_streams", "gnss_table", "summarize", "GNSS_COLUMNS", "TRUTH_COLUMNS", "SPP_COLUMNS"]

@@ -181,3 +181,22 @@ def test_deterministic_for_a_seed(demo_truth_coarse):
     assert np.array_equal(a.pr_m, b.pr_m, equal_nan=True) and np.array_equal(ta.pos_m, tb.pos_m)
     assert not np.array_equal(a.pr_m, c.pr_m, equal_nan=True)
     assert (a.flags & FLAG_TRACKED).any()
+
+
+def test_ins_minus_gnss_projects_the_ins_error(demo_truth_coarse):
+    from oins.sensors.gnss.receiver import ins_minus_gnss
+
+    cfg = Gnss(**QUIET)
+    tr = demo_truth_coarse
+    rt = ReceiverTruth.from_trajectory(tr, np.arange(0.0, 30.0, 1.0))
+    m = simulate(cfg, default_almanacs(), rt, T0, rng_streams(3))
+    # an "INS" 100 m east of the truth and 2 m/s too fast northwards
+    m_e, n_e = earth.radii_of_curvature(tr.lat_rad, tr.ellipsoid)
+    lon = tr.lon_rad + 100.0 / ((n_e + tr.h_m) * np.cos(tr.lat_rad))
+    v = tr.v_n_mps + np.array([0.0, 2.0, 0.0])
+    dpr, drate = ins_minus_gnss(m, tr.t_s, tr.lat_rad, lon, tr.h_m, v, tr.ellipsoid)
+    u_e = np.cos(m.el_rad) * np.sin(m.az_rad)
+    u_n = np.cos(m.el_rad) * np.cos(m.az_rad)
+    ok = m.tracked
+    np.testing.assert_allclose(dpr[ok], -100.0 * u_e[ok], atol=0.05)
+    np.testing.assert_allclose(drate[ok], -2.0 * u_n[ok], atol=0.02)
