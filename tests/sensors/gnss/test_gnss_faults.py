@@ -1,6 +1,5 @@
 """Faults: wave-structure errors and steps, jamming, spoofing; the gnss stage of ``oins fly``."""
 
-import dataclasses
 import json
 
 import numpy as np

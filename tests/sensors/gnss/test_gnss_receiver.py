@@ -1,6 +1,5 @@
 """Receiver model: visibility, SPP accuracy on seed-male, error magnitudes, geometry, clock, faults."""
 
-import dataclasses
 import datetime as dt
 import math
 
