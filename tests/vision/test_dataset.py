@@ -1,0 +1,158 @@
+"""`oins dataset` (EuRoC layout, read back by evo and OpenCV, resumable after a kill) and `oins detectors`."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import tomllib
+from importlib import resources
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from oins.cli import main
+from oins.scenarios.schema import load_scenario
+from oins.vision.dataset import Dataset, generate_dataset
+from oins.vision.evaluation import evaluate_dataset
+
+pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
+
+DURATION = "9.5"  # 20 frames at 2 Hz
+
+
+def _toml(path: Path) -> Path:
+    data = tomllib.loads(resources.files("oins.scenarios").joinpath("builtin", "demo.toml").read_text())
+    lines = [f'name = "dataset-test"', f"seed = {data['seed']}", "", "[route]"]
+    r = data["route"]
+    for k in ("ellipsoid", "ground_speed_kmh", "max_bank_deg", "time_step_s"):
+        lines.append(f"{k} = {json.dumps(r[k])}")
+    lines.append("waypoints = [" + ", ".join(
+        "{ lat_deg = %r, lon_deg = %r, h_m = %r }" % (w["lat_deg"], w["lon_deg"], w["h_m"]) for w in r["waypoints"])
+        + "]")
+    lines += ["", "[camera]", "width_px = 320", "height_px = 240", "frame_rate_hz = 2.0", "preview_frames = 0"]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _hashes(root: Path) -> dict:
+    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory):
+    d = tmp_path_factory.mktemp("dataset")
+    toml = _toml(d / "sc.toml")
+    full = d / "full"
+    info = generate_dataset(load_scenario(toml), full, duration_s=float(DURATION))
+    return d, toml, full, info
+
+
+def test_layout_and_counts(work):
+    _, _, full, info = work
+    assert info["frames"] == 20 and len(info["pairs"]) == 19 + 18
+    mav = full / "mav0"
+    assert len(list((mav / "cam0" / "data").glob("*.png"))) == 20
+    assert len(list((mav / "cam0" / "depth").glob("*.tiff"))) == 20
+    for f in ("cam0/data.csv", "cam0/sensor.yaml", "imu0/data.csv", "imu0/sensor.yaml",
+              "state_groundtruth_estimate0/data.csv", "cam0/poses.csv"):
+        assert (mav / f).is_file(), f
+    lines = (mav / "cam0" / "data.csv").read_text().splitlines()
+    assert lines[0] == "#timestamp [ns],filename" and len(lines) == 21
+    t0, name0 = lines[1].split(",")
+    assert name0 == f"{t0}.png"
+    # 2 Hz: 0.5 s apart in ns
+    assert int(lines[2].split(",")[0]) - int(t0) == 500_000_000
+
+
+def test_evo_reads_the_ground_truth(work):
+    from evo.tools import file_interface
+
+    _, _, full, _ = work
+    traj = file_interface.read_euroc_csv_trajectory(str(full / "mav0" / "state_groundtruth_estimate0" / "data.csv"))
+    assert traj.num_poses == 951  # 9.5 s at 100 Hz, both ends
+    # 110 km/h in a straight line for 9.5 s, level
+    dist = np.linalg.norm(traj.positions_xyz[-1] - traj.positions_xyz[0])
+    assert dist == pytest.approx(110 / 3.6 * 9.5, rel=1e-3)
+    np.testing.assert_allclose(traj.positions_xyz[:, 2], 0.0, atol=0.05)
+    np.testing.assert_allclose(traj.timestamps[1] - traj.timestamps[0], 0.01, atol=1e-6)
+
+
+def test_opencv_reads_images_and_intrinsics(work):
+    _, _, full, info = work
+    ds = Dataset(full)
+    name = ds.pairs[0]["frame1"]
+    img = cv2.imread(str(full / "mav0" / "cam0" / "data" / name), cv2.IMREAD_COLOR)
+    assert img.shape == (240, 320, 3) and img.dtype == np.uint8
+    fs = cv2.FileStorage(str(full / "mav0" / "cam0" / "sensor.yaml"), cv2.FILE_STORAGE_READ)
+    K = fs.getNode("camera_matrix").mat()
+    np.testing.assert_allclose(K, np.array(info["K"]))
+    intr = [fs.getNode("intrinsics").at(i).real() for i in range(4)]
+    np.testing.assert_allclose(intr, [K[0, 0], K[1, 1], K[0, 2], K[1, 2]])
+    T = np.array([fs.getNode("T_BS").getNode("data").at(i).real() for i in range(16)]).reshape(4, 4)
+    np.testing.assert_allclose(T[:3, :3], np.diag([1.0, -1.0, -1.0]))  # nadir camera mount
+    assert fs.getNode("resolution").at(0).real() == 320
+    depth = ds.depth(name)
+    assert depth.dtype == np.float32 and 3000 < np.median(depth) < 4000
+
+
+def test_mesh_correspondences_agree_with_depth_maps(work):
+    _, _, full, _ = work
+    ds = Dataset(full)
+    for pair in ds.pairs[:3]:
+        c = ds.correspondences(pair)
+        vis = c[:, 7] > 0
+        assert vis.mean() > 0.8  # 0.5-1 s apart, most of the frame is seen by both
+        uv2, ok = ds.warp(pair).forward(c[vis, :2])
+        d = np.linalg.norm(uv2[ok] - c[vis][ok, 2:4], axis=1)
+        assert ok.mean() > 0.95 and np.median(d) < 0.05
+
+
+def test_killed_half_way_then_rerun_gives_identical_files(work):
+    d, toml, full, _ = work
+    part = d / "part"
+    env = dict(os.environ, PYOPENGL_PLATFORM=os.environ.get("PYOPENGL_PLATFORM", "osmesa"))
+    proc = subprocess.Popen([sys.executable, "-m", "oins.cli", "dataset", str(toml), "--out", str(part),
+                             "--duration", DURATION], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    frames = part / "mav0" / "cam0" / "data"
+    deadline = time.monotonic() + 120
+    try:
+        while time.monotonic() < deadline and proc.poll() is None:
+            if frames.is_dir() and len(list(frames.glob("*.png"))) >= 6:
+                break
+            time.sleep(0.02)
+        assert proc.poll() is None, "the generator finished before it could be killed"
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.wait()
+    n_done = len(list(frames.glob("*.png")))
+    assert 6 <= n_done < 20
+    assert not (part / "dataset.json").exists()
+    # what is there is whole: every PNG written decodes
+    for p in frames.glob("*.png"):
+        assert cv2.imread(str(p)) is not None
+    generate_dataset(load_scenario(toml), part, duration_s=float(DURATION))
+    assert _hashes(part) == _hashes(full)
+
+
+def test_detectors_rank_on_the_dataset(work, tmp_path):
+    _, _, full, _ = work
+    ds = Dataset(full)
+    rep = evaluate_dataset(ds, ["harris", "orb", "akaze"], n_max=300)
+    assert set(rep["ranking"]) | set(rep["skipped"]) == {"harris", "orb", "akaze"}
+    h = rep["detectors"]["harris"]
+    assert rep["pairs"] == 37 and h["pairs"] == 37
+    assert h["repeatability"] > 0.6 and h["mma"]["3"] > 0.9
+    assert rep["correspondence_check_px"] < 0.05  # depth-map correspondences = mesh ray casting
+    assert main(["detectors", str(full), "--detectors", "harris,orb", "--out", str(tmp_path / "rep")]) == 0
+    out = json.loads((tmp_path / "rep" / "detectors.json").read_text())
+    assert out["ranking"][0] in ("harris", "orb")
+    assert (tmp_path / "rep" / "detectors.png").stat().st_size > 1000
+    assert main(["detectors", str(tmp_path), "--out", str(tmp_path / "x")]) == 2  # not a dataset
