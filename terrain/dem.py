@@ -1,0 +1,293 @@
+"""Digital elevation models and orthophotos: GeoTIFF (rasterio + pyproj), SRTM ``.hgt``, ESRI ASCII grid.
+
+A DEM is a grid of heights with an affine geo-transform in some CRS. Heights are taken
+as metres above the terrain's ellipsoid (SRTM heights are above the EGM96 geoid; the
+difference, tens of metres, is a constant offset over a swath and is not modelled).
+Sampling is bilinear between pixel centres; points outside the grid or on void cells
+get NaN (the terrain then falls back to ``[terrain] base_height_m``).
+
+An orthophoto (an RGB GeoTIFF) is draped on the tiles where it covers the ground; the
+procedural texture remains elsewhere.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pyproj
+
+from oins.errors import DataFormatError, InputError
+
+
+@dataclass
+class DemGrid:
+    """Heights on a regular grid.
+
+    Attributes
+    ----------
+    heights_m : (H, W) float64, NaN on voids; row 0 is the first row of the file
+    transform : (6,) float64 GDAL geo-transform of pixel CORNERS:
+        ``X = t0 + col t1 + row t2``, ``Y = t3 + col t4 + row t5`` (col, row of the pixel's
+        upper-left corner; the pixel centre is at col + 0.5, row + 0.5)
+    crs : pyproj.CRS of X, Y
+    path : str
+    """
+
+    heights_m: np.ndarray
+    transform: np.ndarray
+    crs: pyproj.CRS
+    path: str = ""
+
+    def __post_init__(self):
+        t = self.transform
+        det = t[1] * t[5] - t[2] * t[4]
+        if det == 0:
+            raise DataFormatError(self.path, None, "degenerate geo-transform")
+        self._inv = np.array([[t[5], -t[2]], [-t[4], t[1]]]) / det
+        self._tf_cache: dict = {}
+
+    def height_range_m(self) -> tuple[float, float]:
+        return float(np.nanmin(self.heights_m)), float(np.nanmax(self.heights_m))
+
+    def _transformer(self, lonlat_crs: pyproj.CRS):
+        key = lonlat_crs.to_wkt()
+        tf = self._tf_cache.get(key)
+        if tf is None:
+            tf = pyproj.Transformer.from_crs(lonlat_crs, self.crs, always_xy=True)
+            self._tf_cache[key] = tf
+        return tf
+
+    def pixel_of(self, X, Y):
+        """Fractional (col, row) of pixel CENTRES (0, 0 = centre of the first pixel) at CRS coordinates."""
+        t = self.transform
+        dx = np.asarray(X, dtype=np.float64) - t[0]
+        dy = np.asarray(Y, dtype=np.float64) - t[3]
+        col = self._inv[0, 0] * dx + self._inv[0, 1] * dy - 0.5
+        row = self._inv[1, 0] * dx + self._inv[1, 1] * dy - 0.5
+        return col, row
+
+    def sample_xy(self, X, Y) -> np.ndarray:
+        """Bilinear heights at CRS coordinates (arrays); NaN outside or next to voids."""
+        col, row = self.pixel_of(X, Y)
+        return bilinear_nan(self.heights_m, col, row)
+
+    def sample(self, lat_rad, lon_rad, lonlat_crs: pyproj.CRS) -> np.ndarray:
+        """Bilinear heights, m, at geodetic points (rad) of ``lonlat_crs``."""
+        X, Y = self._transformer(lonlat_crs).transform(np.degrees(lon_rad), np.degrees(lat_rad))
+        return self.sample_xy(X, Y)
+
+
+def bilinear_nan(grid: np.ndarray, col, row) -> np.ndarray:
+    """Bilinear interpolation of ``grid`` at fractional (col, row) of pixel centres; NaN outside."""
+    col = np.asarray(col, dtype=np.float64)
+    row = np.asarray(row, dtype=np.float64)
+    H, W = grid.shape[:2]
+    ok = (col >= 0) & (col <= W - 1) & (row >= 0) & (row <= H - 1)
+    c0 = np.clip(np.floor(np.where(ok, col, 0)).astype(np.int64), 0, max(W - 2, 0))
+    r0 = np.clip(np.floor(np.where(ok, row, 0)).astype(np.int64), 0, max(H - 2, 0))
+    a = np.where(ok, col, 0) - c0
+    b = np.where(ok, row, 0) - r0
+    c1 = np.minimum(c0 + 1, W - 1)
+    r1 = np.minimum(r0 + 1, H - 1)
+    v = np.zeros(col.shape)
+    bad = ~ok
+    for rr, cc, w in ((r0, c0, (1 - a) * (1 - b)), (r0, c1, a * (1 - b)), (r1, c0, (1 - a) * b), (r1, c1, a * b)):
+        g = grid[rr, cc]
+        void = np.isnan(g)
+        bad |= void & (w > 0)  # a void neighbour with weight spoils the sample; with zero weight it does not
+        v += np.where(void, 0.0, g) * w
+    return np.where(bad, np.nan, v)
+
+
+# --- readers -------------------------------------------------------------------------------------------
+
+
+def read_geotiff(path) -> DemGrid:
+    """A single-band GeoTIFF DEM (rasterio); its nodata value becomes NaN."""
+    import rasterio
+
+    try:
+        with rasterio.open(path) as ds:
+            data = ds.read(1).astype(np.float64)
+            if ds.nodata is not None:
+                data[data == ds.nodata] = np.nan
+            t = ds.transform
+            if ds.crs is None:
+                raise DataFormatError(str(path), None, "GeoTIFF has no CRS")
+            crs = pyproj.CRS.from_user_input(ds.crs.to_wkt())
+    except rasterio.errors.RasterioIOError as exc:
+        raise DataFormatError(str(path), None, f"cannot read GeoTIFF: {exc}") from None
+    return DemGrid(data, np.array([t.c, t.a, t.b, t.f, t.d, t.e], dtype=np.float64), crs, str(path))
+
+
+_HGT_NAME = re.compile(r"^([NS])(\d{1,2})([EW])(\d{1,3})", re.IGNORECASE)
+
+
+def read_hgt(path) -> DemGrid:
+    """An SRTM ``.hgt`` tile: big-endian int16, n x n samples (1201 = 3", 3601 = 1"), -32768 = void.
+
+    The file name gives the south-west corner (e.g. ``N34W119.hgt``); samples sit ON the
+    1-degree grid lines (the first row is the north edge), so pixel centres span the tile.
+    """
+    path = Path(path)
+    m = _HGT_NAME.match(path.name)
+    if not m:
+        raise DataFormatError(str(path), None, "SRTM file name must start like N34W119 (south-west corner)")
+    lat0 = int(m.group(2)) * (1 if m.group(1).upper() == "N" else -1)
+    lon0 = int(m.group(4)) * (1 if m.group(3).upper() == "E" else -1)
+    raw = path.read_bytes()
+    n = int(round(math.sqrt(len(raw) / 2)))
+    if n < 2 or n * n * 2 != len(raw):
+        raise DataFormatError(str(path), None, f"{len(raw)} bytes is not a square grid of int16")
+    data = np.frombuffer(raw, dtype=">i2").reshape(n, n).astype(np.float64)
+    data[data == -32768] = np.nan
+    step = 1.0 / (n - 1)
+    transform = np.array([lon0 - 0.5 * step, step, 0.0, lat0 + 1 + 0.5 * step, 0.0, -step])
+    return DemGrid(data, transform, pyproj.CRS.from_epsg(4326), str(path))
+
+
+def read_ascii_grid(path, crs=None) -> DemGrid:
+    """An ESRI ASCII grid (``.asc``): header ``ncols nrows xllcorner|xllcenter yllcorner|yllcenter
+    cellsize [NODATA_value]``, then ``nrows`` rows north to south. CRS from a ``.prj`` next to
+    the file, else ``crs``, else WGS-84 longitude/latitude."""
+    path = Path(path)
+    try:
+        lines = path.read_text(encoding="ascii", errors="strict").splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DataFormatError(str(path), None, f"cannot read: {exc}") from None
+    header: dict[str, float] = {}
+    k = 0
+    while k < len(lines) and lines[k].strip() and lines[k].split()[0][0].isalpha():
+        parts = lines[k].split()
+        if len(parts) != 2:
+            raise DataFormatError(str(path), k + 1, f"header line must be 'key value', got {lines[k]!r}")
+        try:
+            header[parts[0].lower()] = float(parts[1])
+        except ValueError:
+            raise DataFormatError(str(path), k + 1, f"header value is not a number: {parts[1]!r}") from None
+        k += 1
+    for key in ("ncols", "nrows", "cellsize"):
+        if key not in header:
+            raise DataFormatError(str(path), k + 1, f"header lacks '{key}'")
+    ncols, nrows, cs = int(header["ncols"]), int(header["nrows"]), header["cellsize"]
+    if "xllcorner" in header:
+        x0 = header["xllcorner"]
+    elif "xllcenter" in header:
+        x0 = header["xllcenter"] - 0.5 * cs
+    else:
+        raise DataFormatError(str(path), k + 1, "header lacks 'xllcorner' or 'xllcenter'")
+    if "yllcorner" in header:
+        y0 = header["yllcorner"]
+    elif "yllcenter" in header:
+        y0 = header["yllcenter"] - 0.5 * cs
+    else:
+        raise DataFormatError(str(path), k + 1, "header lacks 'yllcorner' or 'yllcenter'")
+    rows = []
+    for j, line in enumerate(lines[k:], start=k + 1):
+        if not line.strip():
+            continue
+        try:
+            vals = [float(v) for v in line.split()]
+        except ValueError:
+            raise DataFormatError(str(path), j, "non-numeric value in the grid") from None
+        if len(vals) != ncols:
+            raise DataFormatError(str(path), j, f"expected {ncols} values, got {len(vals)}")
+        rows.append(vals)
+    if len(rows) != nrows:
+        raise DataFormatError(str(path), None, f"expected {nrows} rows, got {len(rows)}")
+    data = np.array(rows, dtype=np.float64)
+    if "nodata_value" in header:
+        data[data == header["nodata_value"]] = np.nan
+    prj = path.with_suffix(".prj")
+    if prj.exists():
+        crs = pyproj.CRS.from_wkt(prj.read_text())
+    crs = pyproj.CRS.from_user_input(crs) if crs is not None else pyproj.CRS.from_epsg(4326)
+    transform = np.array([x0, cs, 0.0, y0 + nrows * cs, 0.0, -cs])
+    return DemGrid(data, transform, crs, str(path))
+
+
+def load_dem(path) -> DemGrid:
+    """Read a DEM by its suffix: ``.tif``/``.tiff`` (GeoTIFF), ``.hgt`` (SRTM), ``.asc`` (ESRI ASCII)."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"{p}: DEM file not found")
+    suffix = p.suffix.lower()
+    if suffix in (".tif", ".tiff"):
+        return read_geotiff(p)
+    if suffix == ".hgt":
+        return read_hgt(p)
+    if suffix in (".asc", ".grd", ".txt"):
+        return read_ascii_grid(p)
+    raise InputError(f"{p}: unknown DEM format {suffix!r} (use .tif, .hgt or .asc)")
+
+
+class DemHeightfield:
+    """Heights of a DEM at terrain-plane points (``height_m(x, y)``), ``fallback_m`` outside it."""
+
+    def __init__(self, dem: DemGrid, terrain, fallback_m: float = 0.0):
+        self.dem = dem
+        self.terrain = terrain
+        self.fallback_m = float(fallback_m)
+
+    def height_m(self, x, y) -> np.ndarray:
+        lat, lon = self.terrain.plane_to_geodetic(x, y)
+        h = self.dem.sample(lat, lon, self.terrain.lonlat_crs)
+        return np.where(np.isnan(h), self.fallback_m, h)
+
+
+# --- orthophoto --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class Orthophoto:
+    """An RGB image with its geo-transform (as :class:`DemGrid`, image (H, W, 3) uint8)."""
+
+    rgb: np.ndarray
+    grid: DemGrid  # transform, CRS; heights_m holds the validity mask (1 valid, NaN not)
+
+
+def load_orthophoto(path) -> Orthophoto:
+    """An RGB (3-band, 8-bit) GeoTIFF; pixels equal to the nodata value in all bands are not draped."""
+    import rasterio
+
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"{p}: orthophoto file not found")
+    try:
+        with rasterio.open(p) as ds:
+            if ds.count < 3:
+                raise DataFormatError(str(p), None, f"orthophoto needs 3 bands, has {ds.count}")
+            rgb = np.moveaxis(ds.read([1, 2, 3]), 0, -1)
+            valid = np.ones(rgb.shape[:2])
+            if ds.nodata is not None:
+                valid[(rgb == ds.nodata).all(axis=2)] = np.nan
+            t = ds.transform
+            crs = pyproj.CRS.from_user_input(ds.crs.to_wkt())
+    except rasterio.errors.RasterioIOError as exc:
+        raise DataFormatError(str(p), None, f"cannot read GeoTIFF: {exc}") from None
+    rgb8 = np.clip(rgb, 0, 255).astype(np.uint8)
+    return Orthophoto(rgb8, DemGrid(valid, np.array([t.c, t.a, t.b, t.f, t.d, t.e]), crs, str(p)))
+
+
+def drape_orthophoto(texture: np.ndarray, ortho: Orthophoto, terrain, x0: float, y0: float, size_m: float,
+                     texel_m: float) -> int:
+    """Replace texels of a tile texture (in place) by the orthophoto where it covers them; returns the count."""
+    n = texture.shape[0]
+    tx = x0 + (np.arange(n) + 0.5) * texel_m
+    ty = y0 + size_m - (np.arange(n) + 0.5) * texel_m
+    X, Y = np.meshgrid(tx, ty)
+    lat, lon = terrain.plane_to_geodetic(X, Y)
+    PX, PY = ortho.grid._transformer(terrain.lonlat_crs).transform(np.degrees(lon), np.degrees(lat))
+    col, row = ortho.grid.pixel_of(PX, PY)
+    valid = np.isfinite(bilinear_nan(ortho.grid.heights_m, col, row))
+    if not valid.any():
+        return 0
+    sampled = cv2.remap(ortho.rgb, col.astype(np.float32), row.astype(np.float32), cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_REPLICATE)
+    texture[valid] = sampled[valid]
+    return int(valid.sum())
