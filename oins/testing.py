@@ -84,19 +84,38 @@ class Segment:
     caster: Any
 
 
+_SEGMENTS: dict = {}
+_SEGMENT_CACHE_SIZE = 2
+
+
 def render_segment(scenario, duration_s: float = 3.0, seed: int | None = None,
-                   frame_rate_hz: float | None = None) -> Segment:
+                   frame_rate_hz: float | None = None, cache: bool = True) -> Segment:
     """Render ``duration_s`` of a scenario (name, path or Scenario) from its start.
 
     Frames at ``frame_rate_hz`` (default the ``[camera]`` rate, 2 Hz if there is no
-    ``[camera]`` section: camera and terrain take their defaults when absent).
+    ``[camera]`` section: camera and terrain take their defaults when absent). With
+    ``cache``, the last two segments rendered in this process are reused (rendering is
+    deterministic, so a rerun would give the same frames); treat them as read-only.
     """
-    from oins.render.renderer import ScenarioRenderer
     from oins.scenarios.schema import load_scenario
+
+    sc = scenario if hasattr(scenario, "route") else load_scenario(scenario)
+    key = (sc.model_dump_json(), float(duration_s), seed, frame_rate_hz)
+    if cache and key in _SEGMENTS:
+        return _SEGMENTS[key]
+    seg = _render_segment(sc, duration_s, seed, frame_rate_hz)
+    if cache:
+        while len(_SEGMENTS) >= _SEGMENT_CACHE_SIZE:
+            del _SEGMENTS[next(iter(_SEGMENTS))]
+        _SEGMENTS[key] = seg
+    return seg
+
+
+def _render_segment(sc, duration_s, seed, frame_rate_hz) -> Segment:
+    from oins.render.renderer import ScenarioRenderer
     from oins.scenarios.trajectory import generate
     from oins.vision.frontend import TruthCaster, frame_times
 
-    sc = scenario if hasattr(scenario, "route") else load_scenario(scenario)
     truth = generate(sc.route.spec(), duration_s=duration_s)
     r = ScenarioRenderer(sc, seed=seed)
     try:
