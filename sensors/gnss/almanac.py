@@ -170,6 +170,13 @@ def _read(path) -> list[str]:
     return text.splitlines()
 
 
+def epoch_gps_s(alm: "Almanac") -> float:
+    """A representative epoch of the almanac (median reference epoch of its records), GPS seconds."""
+    import statistics
+
+    return statistics.median(r.t_oa_gps_s if alm.system == GPS else r.node_epoch_gps_s for r in alm.records)
+
+
 def _finish(system, records, path, fmt) -> Almanac:
     if not records:
         raise DataFormatError(path, None, f"no satellite records found ({fmt} format)")
@@ -184,8 +191,7 @@ def _finish(system, records, path, fmt) -> Almanac:
 
 _YUMA_KEYS = {
     "id": "prn", "health": "health", "eccentricity": "ecc", "time of applicability(s)": "toa",
-    "orbital inclination(rad)": "i0", "rate of right ascen(r/s)": "omega_dot", "sqrt(a)  (m 1/2)": "sqrt_a",
-    "sqrt(a) (m 1/2)": "sqrt_a", "right ascen at week(rad)": "omega0", "argument of perigee(rad)": "w",
+    "orbital inclination(rad)": "i0", "rate of right ascen(r/s)": "omega_dot", "sqrt(a) (m 1/2)": "sqrt_a", "right ascen at week(rad)": "omega0", "argument of perigee(rad)": "w",
     "mean anom(rad)": "m0", "af0(s)": "af0", "af1(s/s)": "af1", "week": "week",
 }
 _YUMA_FIELDS = ("prn", "health", "ecc", "toa", "i0", "omega_dot", "sqrt_a", "omega0", "w", "m0", "af0", "af1", "week")
@@ -227,9 +233,7 @@ def parse_yuma(path, reference: dt.date | dt.datetime | None = None) -> Almanac:
         key, sep, value = line.partition(":")
         if not sep:
             raise DataFormatError(path, lineno, f"expected 'key: value', found {line!r}")
-        field = _YUMA_KEYS.get(" ".join(key.lower().split()) if "sqrt" not in key.lower() else key.strip().lower())
-        if field is None:
-            field = _YUMA_KEYS.get(" ".join(key.lower().split()))
+        field = _YUMA_KEYS.get(" ".join(key.lower().split()))
         if field is None:
             raise DataFormatError(path, lineno, f"unknown YUMA key {key.strip()!r}")
         try:

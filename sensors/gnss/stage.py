@@ -18,15 +18,20 @@ Writes into the run folder:
 
 from __future__ import annotations
 
+import logging
 
 import numpy as np
 
 from oins import earth, io
 from oins.fusion import spp
 from oins.sensors.gnss import timescale
-from oins.sensors.gnss.almanac import GLONASS, GPS, load_almanacs
+from oins.sensors.gnss.almanac import GLONASS, GPS, epoch_gps_s, load_almanacs
 from oins.sensors.gnss.faults import gnss_faults
 from oins.sensors.gnss.receiver import FLAG_AIRFRAME_MASKED, ReceiverTruth, ins_minus_gnss, simulate
+
+log = logging.getLogger(__name__)
+#: An almanac further than this from the scenario start gives a warning (its orbits drift by kilometres).
+MAX_ALMANAC_AGE_DAYS = 30.0
 
 GNSS_COLUMNS = (
     "t_s", "gps_week", "gps_tow_s", "system", "prn", "channel", "pr_m", "pr_rate_mps", "cn0_dbhz", "el_deg",
@@ -117,6 +122,11 @@ def simulate_scenario(scenario, truth, rng_factory, epoch_step_s: float | None =
     rt = ReceiverTruth.from_trajectory(truth, epochs)
     almanacs = load_almanacs(cfg.almanac_paths(), reference=route.start_time_utc)
     t0 = timescale.utc_to_gps_seconds(route.start_time_utc)
+    for name, alm in almanacs.items():
+        age_d = abs(t0 - epoch_gps_s(alm)) / timescale.SECONDS_PER_DAY
+        if name in cfg.systems and age_d > MAX_ALMANAC_AGE_DAYS:
+            log.warning("%s almanac %s is %.0f days from the scenario start: satellite positions are only indicative",
+                        name, alm.source, age_d)
     meas = simulate(cfg, almanacs, rt, t0, rng_factory, scenario.faults, duration)
     track = spp.spp_track(meas, cfg.raim_pfa, cfg.raim, truth.ellipsoid)
     return meas, track

@@ -135,3 +135,14 @@ def test_oins_fly_writes_gnss_files(tmp_path):
     assert tuple(io.read_csv(tmp_path / "gnss_truth.csv")[0]) == TRUTH_COLUMNS
     assert tuple(io.read_csv(tmp_path / "spp.csv")[0]) == SPP_COLUMNS
     assert json.loads((tmp_path / "metrics.json").read_text())["gnss"]["epochs"] == 81
+
+
+def test_old_user_almanac_warns(demo_truth_coarse, caplog):
+    from oins.sensors.gnss.almanac import data_path
+
+    sc = load_scenario("demo")
+    sc = sc.model_copy(update={"gnss": sc.gnss.model_copy(update={"almanac": str(data_path("yuma_gps_week2086_2020-01-01_maast.alm"))})})
+    with caplog.at_level("WARNING"):
+        meas, _ = simulate_scenario(sc, demo_truth_coarse.slice(0, 101), rng_streams(1), epoch_step_s=5.0)
+    assert "days from the scenario start" in caplog.text
+    assert meas.count_tracked("GPS").min() >= 4
