@@ -40,7 +40,7 @@ class TerrainConfig(BaseModel):
     seed: int | None = Field(default=None, ge=0)
     tile_size_m: float = Field(default=2048.0, ge=64.0, le=20000.0)
     mesh_spacing_m: float = Field(default=32.0, ge=1.0, le=1000.0)
-    texel_m: float | None = Field(default=None, ge=0.25, le=100.0)
+    texel_m: float | None = Field(default=None, ge=0.25, le=1000.0)
     base_height_m: float = Field(default=200.0, ge=-400.0, le=8000.0)
     relief_m: float = Field(default=600.0, ge=0.0, le=8000.0)
     lake_fraction: float = Field(default=0.06, ge=0.0, le=1.0)
