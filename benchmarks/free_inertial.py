@@ -76,12 +76,13 @@ def main(argv=None) -> int:
             cases.append(("draw s=1", imu.draw_errors(grade, rng), rng))
         for label, errs, rng in cases:
             d = imu.apply_errors(ideal.t_s[: k + 1], ideal.dtheta_rad[:k], ideal.dv_mps[:k], errs, rng)
-            sol = sd.run(s0, d.t_s, d.dtheta_rad, d.dv_mps, h[: k + 1], vu[: k + 1], record_every=k)
+            every = int(round(args.cov_step / dts[0]))
+            sol_full = sd.run(s0, d.t_s, d.dtheta_rad, d.dv_mps, h[: k + 1], vu[: k + 1], record_every=every)
+            sol = type(sol_full)(*(getattr(sol_full, f)[[0, -1]] for f in
+                                   ("t_s", "lat_rad", "lon_rad", "h_m", "v_n_mps", "q_nb_wxyz")))
             err = errors_against_truth(sol, fine, stride=2 * k)
             r, p, y = _attitude_errors(sol, fine, k)
             P0 = initial_covariance(errs, g, np.zeros(3))
-            every = int(round(args.cov_step / dts[0]))
-            sol_full = sd.run(s0, d.t_s, d.dtheta_rad, d.dv_mps, h[: k + 1], vu[: k + 1], record_every=every)
             _, sig, _ = propagate_covariance(sol_full, d, P0, em.noise_psd(errs), spec.ellipsoid, "external", every)
             n, e = err["north_m"][-1], err["east_m"][-1]
             vn, ve = err["v_n_mps"][-1, 1], err["v_n_mps"][-1, 0]

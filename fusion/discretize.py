@@ -32,15 +32,18 @@ def _check(F, T):
 
 
 def phi_series(F, T: float, tol: float = 1e-16, max_order: int = 30) -> np.ndarray:
-    """Transition matrix by the series of seed eq 38, summed until a term is below ``tol`` (relative)."""
+    """Transition matrix by the series of seed eq 38, summed until a term is below ``tol``
+    relative to the first-order sum ``I + F T`` (largest entries)."""
     F = _check(F, T)
     A = F * T
-    term = np.eye(len(F))
-    out = term.copy()
-    for i in range(1, max_order + 1):
-        term = term @ A / i
+    out = np.eye(len(F)) + A
+    term = A.copy()
+    ref = np.abs(out).max()
+    for i in range(2, max_order + 1):
+        term = term @ A
+        term *= 1.0 / i
         out += term
-        if np.max(np.abs(term)) <= tol * np.max(np.abs(out)):
+        if np.abs(term).max() <= tol * ref:
             break
     return out
 
@@ -69,19 +72,26 @@ def qd_van_loan(F, GQG, T: float):
 
 
 def qd_series(F, GQG, T: float, tol: float = 1e-16, max_order: int = 30) -> np.ndarray:
-    """``Qd`` by the series ``sum_k T^(k+1)/(k+1)! A_k`` (module docstring)."""
+    """``Qd`` by the series ``sum_k T^(k+1)/(k+1)! A_k`` (module docstring).
+
+    ``A_k`` stays symmetric, so ``A_k = X + X^T`` with ``X = F A_(k-1)`` (one product a term).
+    """
     F = _check(F, T)
     A = np.array(GQG, float)
+    A = 0.5 * (A + A.T)
     coef = T
     out = coef * A
-    for k in range(1, max_order + 1):
-        A = F @ A + A @ F.T
+    ref = max(np.abs(out).max(), 1e-300)
+    for k in range(1, max_order + 1):  # noqa: B007
+        X = F @ A
+        A = X + X.T
         coef *= T / (k + 1)
         term = coef * A
         out += term
-        if np.max(np.abs(term)) <= tol * max(np.max(np.abs(out)), 1e-300):
+        if np.abs(term).max() <= tol * ref:
             break
-    return 0.5 * (out + out.T)
+        ref = np.abs(out).max()
+    return out
 
 
 def gamma_series(F, G, T: float, tol: float = 1e-16, max_order: int = 30) -> np.ndarray:

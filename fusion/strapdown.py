@@ -344,6 +344,7 @@ class Strapdown:
 def errors_against_truth(sol: NavSolution, traj, stride: int = 1, ellipsoid: earth.Ellipsoid | None = None):
     """Errors of a solution against the truth (a Trajectory or another NavSolution) at the same epochs.
 
+    ``ellipsoid`` is needed when ``traj`` is a NavSolution (default: ``traj.ellipsoid``).
     ``traj`` must be sampled at the solution's epochs times ``stride`` (i.e.
     ``traj.t_s[::stride]`` == ``sol.t_s`` for the first ``len(sol)`` epochs).
 

@@ -43,9 +43,7 @@ def stage_inertial(ctx) -> None:
     if cfg is None:
         return
     spec = ctx.scenario.route.spec()
-    m = cfg.oversample
-    if m > 1 and m % 2:
-        m += 1  # the increments need an even sub-sampling (see oins.sensors.imu)
+    m = cfg.oversample  # 1 or even (validated)
     truth = ctx.truth
     fine = truth if m == 1 else generate(spec, duration_s=ctx.duration_s, oversample=m, progress=ctx.progress("imu truth"))
     if m > 1 and len(fine) != (len(truth) - 1) * m + 1:

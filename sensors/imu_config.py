@@ -22,7 +22,7 @@ import math
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from oins.sensors import imu
 
@@ -55,6 +55,13 @@ class ImuSection(BaseModel):
     initial_roll_error_deg: float = Field(default=0.0, ge=-30.0, le=30.0)
     initial_pitch_error_deg: float = Field(default=0.0, ge=-30.0, le=30.0)
     initial_heading_error_deg: float = Field(default=0.0, ge=-180.0, le=180.0)
+
+    @field_validator("oversample")
+    @classmethod
+    def _even(cls, v: int) -> int:
+        if v != 1 and v % 2:
+            raise ValueError("must be 1 or an even number (increments use the midpoint rule on sub-sample pairs)")
+        return v
 
     def errors(self, rng: np.random.Generator | None) -> imu.ImuErrors:
         """The realization used by a run: grade draws, then the overrides."""

@@ -116,6 +116,12 @@ def test_structure_and_B():
     np.testing.assert_array_equal(F[em.IV3[:2]][:, em.IBA], C[:2])
     G = em.noise_matrix(C, "external")
     assert G.shape == (21, 12) and not np.any(G[em.IVU])
+    # white sensor noise enters exactly where the (finite-difference checked) bias columns of F do
+    for vertical in ("free", "external"):
+        F = em.system_matrix(math.radians(lat_deg), h, v, C, fb, wb, ell, vertical)
+        G = em.noise_matrix(C, vertical)
+        np.testing.assert_array_equal(G[:, 0:3], F[:, em.IBG])
+        np.testing.assert_array_equal(G[:, 3:6], F[:, em.IBA])
 
 
 def test_schuler_and_foucault_frequencies_of_F():

@@ -115,6 +115,9 @@ def test_scenario_section_and_overrides(demo_scenario):
     data["imu"] = {"gyro_bias_deg_h": [1.0, 2.0]}
     with pytest.raises(ScenarioError, match="gyro_bias_deg_h"):
         parse_scenario(data, "test")
+    data["imu"] = {"oversample": 3}
+    with pytest.raises(ScenarioError, match="oversample"):
+        parse_scenario(data, "test")
     data["imu"] = {"rate_hz": 30.0}
     with pytest.raises(ValidationError, match="rate_hz"):
         parse_scenario(data, "test").imu.decimation(0.01)
