@@ -85,3 +85,69 @@ def test_fly_writes_features_and_metrics(tmp_path):
     # without a [camera] section the stage does nothing
     metrics = fly(parse_scenario(_demo()), tmp_path / "nocam", duration_s=1.0)
     assert "vision" not in metrics and not (tmp_path / "nocam" / "features.csv").exists()
+
+
+def _poses(scenario_dict, times):
+    from oins.render.camera import PinholeCamera
+    from oins.render.pose import camera_pose
+
+    sc = parse_scenario(scenario_dict)
+    truth = generate(sc.route.spec(), duration_s=max(times) + 0.5)
+    cam = PinholeCamera.from_config(sc.camera)
+    return cam, {t: camera_pose(truth, float(t), cam) for t in times}
+
+
+def test_rendered_tracks_triangulate_within_predicted_error(land):
+    """Tracked points of two frames 1 s apart, triangulated with the true poses, against the ray-cast truth."""
+    from oins.vision.geometry import triangulate
+
+    t = land.table
+    col = {c: t[:, i] for i, c in enumerate(FEATURE_COLUMNS)}
+    a, b = 0.0, 1.0
+    cam, poses = _poses(_demo(terrain={"lake_fraction": 0.0}, camera={"preview_frames": 0}), [a, b])
+    ia = col["t_s"] == a
+    ib = col["t_s"] == b
+    ids = np.intersect1d(col["track_id"][ia], col["track_id"][ib])
+    assert len(ids) > 150
+    ra = {int(i): k for k, i in zip(np.nonzero(ia)[0], col["track_id"][ia])}
+    rb = {int(i): k for k, i in zip(np.nonzero(ib)[0], col["track_id"][ib])}
+    rows_a = np.array([ra[int(i)] for i in ids])
+    rows_b = np.array([rb[int(i)] for i in ids])
+    uv = np.stack([t[rows_a, 3:5], t[rows_b, 3:5]], axis=1)
+    sigma = 0.3  # the front end's reported pixel noise
+    tri = triangulate(uv, np.stack([poses[a][0], poses[b][0]]), np.stack([poses[a][1], poses[b][1]]), cam.K,
+                      sigma_px=sigma)
+    truth_pts = t[rows_a, 7:10]
+    err = tri.points_w - truth_pts
+    nees = np.einsum("pi,pij,pj->p", err, np.linalg.inv(tri.cov_w), err)
+    # errors within the prediction: 3 dof, 99 % bound 11.3 -- for all but a few percent of points
+    assert np.mean(nees < 11.34) > 0.95
+    # and the prediction is not vacuous: hundreds of metres along the line of sight, metres across
+    assert 50 < np.median(np.sqrt(tri.cov_w[:, 2, 2])) < 1000
+
+
+def test_rendered_resection_within_predicted_covariance(land):
+    """Pose of the last frame from >= 6 tracked points whose ground truth is known (ray cast at birth)."""
+    from oins.vision.geometry import resect
+
+    t = land.table
+    col = {c: t[:, i] for i, c in enumerate(FEATURE_COLUMNS)}
+    tl = col["t_s"].max()
+    cam, poses = _poses(_demo(terrain={"lake_fraction": 0.0}, camera={"preview_frames": 0}), [tl])
+    p_true, C_true = poses[tl]
+    last = np.nonzero(col["t_s"] == tl)[0]
+    first_seen = {}
+    for k in range(len(t)):
+        first_seen.setdefault(int(col["track_id"][k]), k)
+    rng = np.random.default_rng(0)
+    nees = []
+    for _ in range(30):
+        pick = rng.choice(last, 8, replace=False)
+        X = np.stack([t[first_seen[int(col["track_id"][k])], 7:10] for k in pick])
+        res = resect(X, t[pick, 3:5], cam.K, sigma_px=0.3, ransac=True, reprojection_px=2.0)
+        d = C_true @ res.C_wc.T - np.eye(3)
+        e = np.concatenate([[d[2, 1], d[0, 2], d[1, 0]], p_true - res.cam_pos_w])
+        nees.append(e @ np.linalg.solve(res.cov, e))
+    nees = np.array(nees)
+    # 6 dof: 99 % bound 16.8; pixel errors of the tracker are a bit heavier-tailed than Gaussian
+    assert np.mean(nees < 16.81) >= 0.9
