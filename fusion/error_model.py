@@ -27,12 +27,14 @@ Sensor errors as in seed eq 3: ``omega_hat = (1 + kg) omega_ib_b + bg + w_g``,
   x3, x4 of eq 7 (``x3 = dvE + (V_U/rho_2 + Omega_E tan(lat)) x1 + Omega_H x2``...). With
   plain errors ``dE' = dvE + ...`` keeps small position terms, derived below, instead of
   the seed's ``F13 = F24 = 1``;
-* the seed's eq 11 writes ``[F]_{3,6}`` twice (``n_H`` and ``-n_N``: the first is
-  ``[F]_{3,5}``), gives the accelerometer scale-factor columns as ``n_X C11, n_Y C12``,
-  the same pattern for the gyros, and puts gyro terms ``Omega_X C11 ...`` in the bias
-  rows 8-10 (they belong to the attitude rows 5-7, the bias rows are zero for constant
-  biases). The sign of the attitude and sensor columns follows from the definition of
-  ``phi`` above (the seed's alpha, beta, gamma have the opposite sign).
+* the seed's eq 11 writes ``[F]_{3,6}`` twice (``n_H`` and ``-n_N``: the second is
+  ``[F]_{3,7}``, the velocity-east row needs both the north and up tilt), and puts the gyro
+  scale-factor terms ``Omega_X C11, Omega_Y C12, ...`` at ``[F]_{8..10, 8..10}`` (the
+  gyro-bias rows, which are zero for constant biases): they belong to the attitude rows
+  and the scale-factor columns, ``[F]_{5..7, 11..13}``. The sign of the attitude and
+  sensor columns follows from the definition of ``phi`` above (the seed's alpha, beta,
+  gamma have the opposite sign: its ``[F]_{4,5} = -n_H``, ``[F]_{4,7} = n_E`` are our
+  ``F[3, 4] = f_U``, ``F[3, 6] = -f_E``).
 
 Derivation (n = ENU, ``R_M = M + h``, ``R_N = N + h``, ``L`` latitude, ``dL = dN / R_M``)::
 

@@ -113,6 +113,13 @@ def test_structure_and_B():
     rm = earth.radii_of_curvature(math.radians(lat_deg), ell)[0] + h
     assert B[em.IVN, 1] == pytest.approx(-v[1] / rm, rel=1e-12)
     np.testing.assert_array_equal(F[em.IPHI, em.IBG], -C)
+    # the seed's eq 11 entries, corrected (its [F]_{3,6} twice -> [F]_{3,6}, [F]_{3,7}) and with phi = -(alpha, beta, gamma)
+    f_n = C @ np.asarray(fb)
+    assert F[em.IVE, 5] == pytest.approx(-f_n[2]) and F[em.IVE, 6] == pytest.approx(f_n[1])
+    assert F[em.IVN, 4] == pytest.approx(f_n[2]) and F[em.IVN, 6] == pytest.approx(-f_n[0])
+    # gyro scale factors act in the attitude rows (the seed writes them in the bias rows 8-10)
+    np.testing.assert_allclose(F[em.IPHI, em.IKG], -C * np.asarray(wb)[None, :])
+    assert not np.any(F[em.IBG]) and not np.any(F[em.IKG])
     np.testing.assert_array_equal(F[em.IV3[:2]][:, em.IBA], C[:2])
     G = em.noise_matrix(C, "external")
     assert G.shape == (21, 12) and not np.any(G[em.IVU])
