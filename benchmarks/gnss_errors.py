@@ -33,12 +33,42 @@ def stats(x):
     return np.sqrt(np.mean(x**2)), np.percentile(np.abs(x), 95), np.abs(x).max()
 
 
+def raim_monte_carlo(meas, pfa: float, every: int = 30, step_m: float = 30.0) -> None:
+    """A ``step_m`` step on each tracked satellite in turn, every ``every``-th epoch; detection by elevation."""
+    prc = meas.pr_corrected_m
+    bins = ((5, 10), (10, 15), (15, 30), (30, 90))
+    det = {b: [0, 0, 0] for b in bins}
+    for k in range(0, len(meas.t_s), every):
+        cols = np.flatnonzero(meas.tracked[k])
+        if len(cols) < 6:
+            continue
+        R = meas.covariance(k, cols)
+        f = spp.solve_epoch(meas.sat_pos_m[k, cols], prc[k, cols], R, meas.system[cols], None, True, pfa)
+        for i in range(len(cols)):
+            pr = prc[k, cols].copy()
+            pr[i] += step_m
+            g = spp.solve_epoch(meas.sat_pos_m[k, cols], pr, R, meas.system[cols], f.pos_m, True, pfa)
+            e = math.degrees(meas.el_rad[k, cols[i]])
+            b = next(b for b in bins if b[0] <= e < b[1] or (b == bins[-1] and e >= b[0]))
+            det[b][0] += 1
+            det[b][1] += g.fault_detected
+            det[b][2] += g.fault_detected and g.excluded[:1] == [i]
+    tot = np.sum([v for v in det.values()], axis=0)
+    print(f"RAIM Monte Carlo, {step_m:g} m step on each tracked satellite in turn (every {every}-th epoch):")
+    for b, (n, d, c) in det.items():
+        if n:
+            print(f"  elevation {b[0]:2d}-{b[1]:<2d} deg: {n:5d} trials, detected {100 * d / n:6.2f} %, "
+                  f"faulty one excluded {100 * c / max(d, 1):6.2f} % of detections")
+    print(f"  all: {tot[0]} trials, detected {100 * tot[1] / tot[0]:.2f} %, correct exclusion {100 * tot[2] / max(tot[1], 1):.2f} %")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default="seed-male")
     ap.add_argument("--step", type=float, default=1.0, help="GNSS epoch step, s")
     ap.add_argument("--truth-step", type=float, default=0.01, help="trajectory step, s")
     ap.add_argument("--seed", type=int, default=None)
+    ap.add_argument("--raim-every", type=int, default=30, help="RAIM Monte Carlo on every n-th epoch")
     a = ap.parse_args()
 
     sc = load_scenario(a.scenario)
@@ -101,6 +131,7 @@ def main() -> None:
     print(f"SPP 95 %: horizontal {np.percentile(np.hypot(err[ok, 0], err[ok, 1]), 95):.2f} m (SPS <= 9), "
           f"vertical {np.percentile(np.abs(err[ok, 2]), 95):.2f} m (SPS <= 15)")
     print(f"RAIM (pfa {cfg.raim_pfa:g}): alarms on nominal epochs {track.fault_detected.sum()} / {ok.sum()}")
+    raim_monte_carlo(meas, cfg.raim_pfa, every=a.raim_every)
     print(f"receiver clock: bias {meas.clock_bias_m[0]:.1f} -> {meas.clock_bias_m[-1]:.1f} m, "
           f"drift {meas.clock_drift_mps[0]:.2f} -> {meas.clock_drift_mps[-1]:.2f} m/s ({cfg.oscillator})")
 
