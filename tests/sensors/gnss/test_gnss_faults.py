@@ -132,7 +132,18 @@ def test_oins_fly_writes_gnss_files(tmp_path):
     assert np.all(data[:, cols.index("gps_week")] == 2018)  # week 2018 began on Sunday 9 Sep 2018
     tow = data[:, cols.index("gps_tow_s")]
     assert tow[0] == pytest.approx(4 * 86400 + 8 * 3600 + 18)
-    assert tuple(io.read_csv(tmp_path / "gnss_truth.csv")[0]) == TRUTH_COLUMNS
+    tc, td = io.read_csv(tmp_path / "gnss_truth.csv")
+    assert tuple(tc) == TRUTH_COLUMNS
+    # the logged truth is the true antenna (from truth.csv), and the spoofer's offset grows at its rate
+    from oins import earth
+
+    hc, hd = io.read_csv(tmp_path / "truth.csv")
+    row = {t: i for i, t in enumerate(np.round(hd[:, 0], 6))}
+    idx = [row[round(t, 6)] for t in td[:, 0]]
+    x, y, z = earth.geodetic_to_ecef(np.radians(hd[idx, 1]), np.radians(hd[idx, 2]), hd[idx, 3], earth.WGS84)
+    np.testing.assert_allclose(td[:, 1:4], np.stack([x, y, z], -1), atol=1e-3)
+    t = td[:, 0]
+    np.testing.assert_allclose(td[:, tc.index("spoof_e_m")], np.where(t >= 60.0, 5.0 * (t - 60.0), 0.0), atol=1e-6)
     assert tuple(io.read_csv(tmp_path / "spp.csv")[0]) == SPP_COLUMNS
     assert json.loads((tmp_path / "metrics.json").read_text())["gnss"]["epochs"] == 81
 
