@@ -38,12 +38,20 @@ class Gnss(_Strict):
     sis_sigma_m: float = Field(default=0.5, ge=0.0)  #: per-satellite clock/ephemeris error (constant per run)
     cn0_zenith_dbhz: float = Field(default=48.0, gt=0.0, le=60.0)
     cn0_low_loss_db: float = Field(default=12.0, ge=0.0, le=40.0)
-    tracking_threshold_dbhz: float = Field(default=28.0, gt=0.0, le=50.0)
+    tracking_threshold_dbhz: float = Field(default=28.0, gt=0.0, le=50.0)  #: a tracked signal is lost below this
+    acquisition_threshold_dbhz: float = Field(default=32.0, gt=0.0, le=55.0)  #: a lost one is re-acquired above this
+    reacquisition_time_s: float = Field(default=5.0, ge=0.0, le=600.0)  #: ... after being above it this long
     dll_bandwidth_hz: float = Field(default=0.5, gt=0.0, le=10.0)
     correlator_spacing_chips: float = Field(default=0.5, gt=0.0, le=1.0)
     fll_bandwidth_hz: float = Field(default=2.0, gt=0.0, le=20.0)
     raim_pfa: float = Field(default=1e-4, gt=0.0, lt=0.5)  #: RAIM false-alarm probability per epoch
     raim: bool = True
+
+    @model_validator(mode="after")
+    def _thresholds(self):
+        if self.acquisition_threshold_dbhz < self.tracking_threshold_dbhz:
+            raise ValueError("acquisition_threshold_dbhz must be >= tracking_threshold_dbhz")
+        return self
 
     def almanac_paths(self) -> list[str]:
         if self.almanac is None:

@@ -16,8 +16,10 @@ tropo_corr`` is ready for a position fix (and ``rate + sat_clock_rate`` for a ve
 
 A satellite is *visible* above the elevation mask and, with airframe masking, above the
 antenna's horizon tilted with the body (top-mounted antenna on body z, so a bank hides low
-satellites on the low wing); it is *tracked* when visible and its C/N0 (after jamming) is
-at or above the tracking threshold. Satellite positions/velocities are reported in the
+satellites on the raised wing); it is *tracked* (:func:`track_states`) while visible with
+its C/N0 (after jamming) at or above the tracking threshold, and re-acquired after losing
+lock once its C/N0 has stayed above the (higher) acquisition threshold for the
+re-acquisition time. Satellite positions/velocities are reported in the
 ECEF frame of the receive time (Sagnac rotation applied), in the scenario's datum.
 """
 
@@ -182,6 +184,28 @@ def pseudorange_covariance(sigma_m, iono_corr_m, tropo_corr_m, iono_common: floa
     return np.diag(np.asarray(sigma_m, dtype=float) ** 2) + iono_common**2 * np.outer(i, i) + tropo_common**2 * np.outer(t, t)
 
 
+def track_states(usable, cn0, t_s, track_dbhz: float, acq_dbhz: float, reacq_s: float) -> np.ndarray:
+    """(N,S) tracking states with hysteresis.
+
+    A tracked satellite stays tracked while it is usable (in view) and its C/N0 is at or
+    above ``track_dbhz``. A lost one is re-acquired once it has been usable with C/N0 at or
+    above ``acq_dbhz`` for ``reacq_s`` seconds. At the first epoch the receiver is warm:
+    everything usable above ``acq_dbhz`` is tracked.
+    """
+    n, S = usable.shape
+    out = np.zeros((n, S), dtype=bool)
+    keep = usable & (cn0 >= track_dbhz)
+    acq = usable & (cn0 >= acq_dbhz)
+    state = acq[0].copy()
+    since = np.where(acq[0], t_s[0] - reacq_s, np.inf)
+    out[0] = state
+    for k in range(1, n):
+        since = np.where(acq[k], np.minimum(since, t_s[k]), np.inf)
+        state = np.where(state, keep[k], acq[k] & (t_s[k] - since >= reacq_s))
+        out[k] = state
+    return out
+
+
 def simulate(cfg: Gnss, almanacs: dict[str, Almanac], truth: ReceiverTruth, t0_gps_s: float,
              rng_factory, faults=(), duration_s: float | None = None) -> GnssMeasurements:
     """Simulate the receiver at the epochs of ``truth``.
@@ -248,8 +272,10 @@ def simulate(cfg: Gnss, almanacs: dict[str, Almanac], truth: ReceiverTruth, t0_g
     jammed = np.isfinite(js)
     if jammed.any():
         cn0 = cn0 - np.where(jammed[:, None], signal.jamming_loss_db(np.where(jammed, js, 0.0)[:, None], chip_rate), 0.0)
-    low = cn0 < cfg.tracking_threshold_dbhz
-    tracked = visible & ~masked & ~low
+    usable = visible & ~masked
+    tracked = track_states(usable, cn0, t, cfg.tracking_threshold_dbhz, cfg.acquisition_threshold_dbhz,
+                           cfg.reacquisition_time_s)
+    low = usable & ~tracked
 
     # error sources
     el_c = np.maximum(el, math.radians(1.0))

@@ -35,6 +35,18 @@ def test_jamming_ramp_and_power_sum():
     assert two[0] == pytest.approx(30.0 + 10 * np.log10(2))
 
 
+def test_tracking_hysteresis():
+    from oins.sensors.gnss.receiver import track_states
+
+    t = np.arange(12.0)
+    cn0 = np.array([40, 30, 27, 30, 33, 33, 33, 33, 31, 33, 27, 45], dtype=float)[:, None]
+    usable = np.ones((12, 1), dtype=bool)
+    usable[11] = False
+    st = track_states(usable, cn0, t, 28.0, 32.0, 2.0)[:, 0]
+    # tracked until below 28; re-acquired after 2 s above 32 (epochs 4, 5, 6 -> at 6); kept at 31 (>= 28)
+    assert st.tolist() == [True, True, False, False, False, False, True, True, True, True, False, False]
+
+
 def test_spoofing_offset():
     s = GnssSpoofingFault(kind="gnss_spoofing", start_s=5.0, offset0_enu_m=(1.0, 0.0, 0.0), offset_rate_enu_mps=(2.0, 1.0, 0.0))
     off, rate, on = spoofing_offset([s], np.array([0.0, 5.0, 15.0]))
@@ -66,7 +78,9 @@ def test_jamming_loses_satellites_progressively(jamming_run):
     before = meas.t_s < j.start_s
     ramp = (meas.t_s >= j.start_s) & (meas.t_s <= j.ramp_end_s)
     full = (meas.t_s > j.ramp_end_s) & (meas.t_s < j.end_s)
-    after = meas.t_s >= j.end_s
+    gap = (meas.t_s >= j.end_s) & (meas.t_s < j.end_s + sc.gnss.reacquisition_time_s)
+    after = meas.t_s >= j.end_s + sc.gnss.reacquisition_time_s
+    assert n[gap].max() == 0  # re-acquisition takes its time after the jammer stops
     assert n[before].min() >= 15
     nr = n[ramp]
     assert nr[0] >= 15 and nr[-1] == 0
