@@ -233,6 +233,18 @@ def detect(image: np.ndarray, params: HarrisParams | None = None) -> Corners:
     p = params or HarrisParams()
     gray = to_gray(image)
     R = harris_response(gray, p.k, p.block_size, p.ksize, p.window)
+    return detect_from_response(R, gray, p)
+
+
+def detect_from_response(R: np.ndarray, gray: np.ndarray, params: HarrisParams | None = None) -> Corners:
+    """Threshold, NMS, bucketing and sub-pixel refinement of a Harris response map.
+
+    ``R`` (H, W) float32 as from :func:`harris_response` (or another backend computing the
+    same response, e.g. :mod:`oins.vision.kornia_backend`); ``gray`` (H, W) is the image
+    (used by the ``"cornersubpix"`` refinement).
+    """
+    p = params or HarrisParams()
+    R = np.asarray(R, dtype=np.float32)
     rmax = float(R.max()) if R.size else 0.0
     thr = max(p.threshold_rel * rmax, p.threshold_abs, 0.0)
     rows, cols = nms_peaks(R, p.nms_radius_px, thr, p.border_px)
