@@ -40,3 +40,15 @@ def test_batched_sift_descriptors_match_under_a_warp(oins_texture):
     m = match(da, db, ratio=0.8)
     err = np.linalg.norm(apply_homography(H, ua[ka][m.i1]) - ub[kb_][m.i2], axis=1)
     assert len(m) > 50 and np.mean(err < 1.0) > 0.9
+
+
+@pytest.mark.filterwarnings("ignore::DeprecationWarning")
+def test_keypoint_sets_overlap_on_rendered_frames():
+    from oins.testing import render_segment
+
+    seg = render_segment("demo", duration_s=3.0)  # shared with the regress tests (cached per process)
+    gray = np.stack([harris.to_gray(f.rgb) for f in seg.frames[:4]])
+    for img, ck in zip(gray, kb.detect_batch(gray)):
+        c = harris.detect(img)
+        d = np.linalg.norm(c.uv[:, None] - ck.uv[None], axis=2).min(axis=1)
+        assert len(c) > 100 and np.mean(d < 0.1) >= 0.95
