@@ -35,7 +35,7 @@ def _signed_line_distance(f, fx, fy):
 def smooth_fields(x, y, seed: int, relief, forest_fraction: float, village_fraction: float) -> dict[str, np.ndarray]:
     """Coarse land-cover fields at plane points (float64 arrays, m).
 
-    Returns ``forest_v`` (forest where > 0), ``village_v`` (village where > 0), ``road_a_d``
+    Returns ``forest_v`` (forest where > 0), ``stand`` (tree-stand brightness, about +-1), ``village_v`` (village where > 0), ``road_a_d``
     and ``road_b_d`` (signed distances to two road networks, m; roads where ``|d| < w/2``).
     """
     x = np.asarray(x, dtype=np.float64)
@@ -46,7 +46,8 @@ def smooth_fields(x, y, seed: int, relief, forest_fraction: float, village_fract
     out["forest_v"] = f + fraction_threshold(forest_fraction) if forest_fraction < 1.0 else np.full(x.shape, 1.0)
     if forest_fraction <= 0.0:
         out["forest_v"] = np.full(x.shape, -1.0)
-    v = noise.fbm(x, y, seed + 107, 3500.0, octaves=3)
+    out["stand"] = noise.fbm(x, y, seed + 105, 600.0, octaves=2)
+    v = noise.fbm(x, y, seed + 107, 1400.0, octaves=3)  # villages 0.3..1 km across
     out["village_v"] = v + fraction_threshold(village_fraction) if village_fraction > 0 else np.full(x.shape, -1.0)
     eps = 2.0
     for key, s, wl, warp_m in (("road_a_d", seed + 109, 7000.0, 300.0), ("road_b_d", seed + 113, 11000.0, 150.0)):
@@ -82,21 +83,28 @@ def parcels(x, y, seed: int, x_min: float, y_min: float, x_max: float, y_max: fl
     sx = (ii + 0.1 + 0.8 * noise.hash_uniform(ii, jj, seed + 201)) * c
     sy = (jj + 0.1 + 0.8 * noise.hash_uniform(ii, jj, seed + 203)) * c
     sid = noise.hash_cells(ii, jj, seed + 205)
-    ci = np.floor(x / c).astype(np.int64) - i0
-    cj = np.floor(y / c).astype(np.int64) - j0
-    d1 = np.full(x.shape, np.inf)
-    d2 = np.full(x.shape, np.inf)
-    best = np.zeros(x.shape, dtype=np.uint64)
+    ncol = sx.shape[1]
+    # float32 coordinates relative to the first site cell (exact enough: < 2 km, 0.1 mm)
+    ox, oy = i0 * c, j0 * c
+    sxl = (sx - ox).astype(np.float32).ravel()
+    syl = (sy - oy).astype(np.float32).ravel()
+    xl = (x - ox).astype(np.float32)
+    yl = (y - oy).astype(np.float32)
+    base = (np.floor(y / c).astype(np.int64) - j0) * ncol + (np.floor(x / c).astype(np.int64) - i0)
+    d1 = np.full(x.shape, np.inf, dtype=np.float32)
+    d2 = np.full(x.shape, np.inf, dtype=np.float32)
+    best = np.zeros(x.shape, dtype=np.int64)
     for dj in (-1, 0, 1):
         for di in (-1, 0, 1):
-            a = ci + di
-            b = cj + dj
-            d = np.hypot(x - sx[b, a], y - sy[b, a])
+            k = base + (dj * ncol + di)
+            dx = xl - sxl[k]
+            dy = yl - syl[k]
+            d = dx * dx + dy * dy
             closer = d < d1
             d2 = np.where(closer, d1, np.minimum(d2, d))
-            best = np.where(closer, sid[b, a], best)
+            best = np.where(closer, k, best)
             d1 = np.where(closer, d, d1)
-    return best, 0.5 * (d2 - d1)
+    return sid.ravel()[best], 0.5 * (np.sqrt(d2.astype(np.float64)) - np.sqrt(d1.astype(np.float64)))
 
 
 def houses(x, y, seed: int):

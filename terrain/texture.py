@@ -22,9 +22,9 @@ from oins.terrain import noise
 SUN_AZIMUTH_RAD = math.radians(315.0)
 SUN_ELEVATION_RAD = math.radians(45.0)
 HILLSHADE_WEIGHT = 0.45
-#: Coarse-grid spacing for the smooth fields, as a multiple of the texel (at least 4 m, at most 16 m).
-_COARSE_MIN_M = 4.0
-_COARSE_MAX_M = 16.0
+#: Coarse-grid spacing for the smooth fields: 4 texels, within 16..32 m (never finer than a texel).
+_COARSE_MIN_M = 16.0
+_COARSE_MAX_M = 32.0
 
 WATER_RGB = np.array([38.0, 60.0, 78.0])
 FOREST_RGB = np.array([40.0, 60.0, 32.0])
@@ -88,8 +88,8 @@ def build_texture(heightfield, seed: int, config, x0: float, y0: float, size_m: 
     rgb : (n, n, 3) uint8, class_map : (n, n) uint8 (codes of :mod:`oins.terrain.landcover`)
     """
     n = int(round(size_m / texel_m))
-    coarse = min(max(texel_m * max(1, int(round(_COARSE_MIN_M * 2 / texel_m))), _COARSE_MIN_M), _COARSE_MAX_M)
-    coarse = max(coarse, texel_m)
+    # the smooth fields (relief wavelengths >= 190 m, masks, signed distances) need no finer grid
+    coarse = max(min(max(4.0 * texel_m, _COARSE_MIN_M), _COARSE_MAX_M), texel_m)
     nc = int(math.ceil(size_m / coarse)) + 3
     # coarse grid: columns eastwards from x0 - coarse, rows southwards from y0 + size + coarse
     cxs = x0 - coarse + coarse * np.arange(nc)
@@ -113,6 +113,22 @@ def build_texture(heightfield, seed: int, config, x0: float, y0: float, size_m: 
 
     def up(a):
         return _upsample(a, mapx, mapy)
+
+    # a medium grid (>= 4 m) for the fine noise: its smallest wavelength is 10 m
+    mid = max(texel_m, 4.0)
+    if mid > texel_m:
+        nm = int(math.ceil(size_m / mid)) + 3
+        mxs = x0 - mid + mid * np.arange(nm)
+        mys = y0 + size_m + mid - mid * np.arange(nm)
+        MX, MY = np.meshgrid(mxs, mys)
+        mmapx = ((X - mxs[0]) / mid).astype(np.float32)
+        mmapy = ((mys[0] - Y) / mid).astype(np.float32)
+
+        def fine(s_, wl, octs):
+            return _upsample(noise.fbm(MX, MY, s_, wl, octaves=octs), mmapx, mmapy)
+    else:
+        def fine(s_, wl, octs):
+            return noise.fbm(X, Y, s_, wl, octaves=octs)
 
     h_t = up(fields["h_m"])
     shade = up(shade_c)
@@ -144,7 +160,8 @@ def build_texture(heightfield, seed: int, config, x0: float, y0: float, size_m: 
     rgb[track] = TRACK_RGB
 
     # forest: dark, faint canopy texture
-    canopy = 1.0 + 0.05 * noise.fbm(X, Y, seed + 401, 24.0, octaves=2)
+    # faint crowns, and smooth stands of lighter / darker trees (no corners either way)
+    canopy = (1.0 + 0.05 * fine(seed + 401, 24.0, 2)) * (1.0 + 0.12 * up(sm["stand"]))
     fmask = forest & ~village
     rgb[fmask] = FOREST_RGB * canopy[fmask][:, None]
     cls[fmask] = lc.FOREST
@@ -173,7 +190,7 @@ def build_texture(heightfield, seed: int, config, x0: float, y0: float, size_m: 
 
     # fine detail on land (texture at the ground sample distance), then hill-shade
     land = ~waterm
-    detail = 1.0 + 0.07 * noise.fbm(X, Y, seed + 409, 40.0, octaves=3)
+    detail = 1.0 + 0.07 * fine(seed + 409, 40.0, 3)
     lit = (1.0 - HILLSHADE_WEIGHT) + HILLSHADE_WEIGHT * shade / math.sin(SUN_ELEVATION_RAD)
     factor = np.where(land, detail * lit, 1.0)
     rgb *= factor[..., None]

@@ -105,7 +105,7 @@ def test_orthophoto_draped_where_it_covers():
     import rasterio
 
     with rasterio.open(ORTHO) as ds:
-        cx, cy = ds.transform * (48, 48)
+        cx, cy = ds.transform @ (48, 48)
         rgb = np.moveaxis(ds.read(), 0, -1)
         inv = ~ds.transform
     lon, lat = pyproj.Transformer.from_crs(32618, 4326, always_xy=True).transform(cx, cy)
