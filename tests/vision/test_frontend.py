@@ -82,6 +82,9 @@ def test_fly_writes_features_and_metrics(tmp_path):
     assert v["frames"] == 3 and {"frames", "mean_tracks", "match_precision"} <= set(v)
     cols, data = read_csv(tmp_path / "features.csv")
     assert tuple(cols) == FEATURE_COLUMNS and len(data) > 0
+    # same scenario + seed: the same bytes
+    fly(sc, tmp_path / "again", duration_s=2.0)
+    assert (tmp_path / "again" / "features.csv").read_bytes() == (tmp_path / "features.csv").read_bytes()
     # without a [camera] section the stage does nothing
     metrics = fly(parse_scenario(_demo()), tmp_path / "nocam", duration_s=1.0)
     assert "vision" not in metrics and not (tmp_path / "nocam" / "features.csv").exists()
@@ -151,3 +154,20 @@ def test_rendered_resection_within_predicted_covariance(land):
     nees = np.array(nees)
     # 6 dof: 99 % bound 16.8; pixel errors of the tracker are a bit heavier-tailed than Gaussian
     assert np.mean(nees < 16.81) >= 0.9
+
+
+def test_depth_map_truth_agrees_with_ray_casting():
+    from oins.testing import render_segment
+    from oins.vision.frontend import TruthCaster
+
+    seg = render_segment("demo", duration_s=3.0)  # cached: shared with other tests of this worker
+    fr = seg.frames[2]
+    rng = np.random.default_rng(1)
+    uv = rng.uniform([5, 5], [634, 474], (300, 2))
+    p_rc, hit_rc = seg.caster.cast(fr, uv)
+    assert seg.caster.source == "raycast"
+    p_d, hit_d = TruthCaster(None, seg.camera).cast(fr, uv)
+    both = hit_rc & hit_d
+    assert both.mean() > 0.9
+    err = np.linalg.norm(p_rc[both] - p_d[both], axis=1)
+    assert np.median(err) < 0.5  # metres, at ~3.7 km range
