@@ -131,11 +131,11 @@ class TruthCaster:
         self._rc = None
         if renderer is not None:
             try:
-                from oins.terrain.raycast import TerrainRaycaster  # noqa: F401
+                from oins.terrain.raycast import TerrainRaycaster
 
-                self._rc = _make_raycaster(renderer)
-            except Exception as exc:  # not there (yet) or not constructible: depth maps still work
-                log.info("ray caster unavailable (%s); truth from depth maps", exc)
+                self._rc = TerrainRaycaster(renderer.terrain)
+            except ImportError as exc:  # open3d missing: depth maps still give the truth
+                log.warning("ray caster unavailable (%s); truth from depth maps", exc)
                 self._rc = None
 
     @property
@@ -159,17 +159,6 @@ class TruthCaster:
         rays = np.column_stack([uv, np.ones(len(uv))]) @ np.linalg.inv(frame.K).T
         pts = frame.cam_pos_e_m + (rays * np.where(hit, z, np.nan)[:, None]) @ frame.C_ec.T
         return pts, hit
-
-
-def _make_raycaster(renderer):
-    from oins.terrain.raycast import TerrainRaycaster
-
-    for build in (lambda: TerrainRaycaster(renderer.terrain), lambda: TerrainRaycaster.from_terrain(renderer.terrain)):
-        try:
-            return build()
-        except (TypeError, AttributeError):
-            continue
-    raise TypeError("TerrainRaycaster takes neither a TerrainModel nor has from_terrain")
 
 
 @dataclass
