@@ -11,6 +11,9 @@ For 640 x 480 and 1920 x 1280 (the seed's TV channel):
 * the tile build time (mesh + texture) at the texel size the camera uses;
 * the agreement of the depth buffer with the ray cast (median / 99.9 % of |difference|).
 
+The four are timed interleaved frame by frame (so that other load on a shared machine
+hits them alike) and the medians printed.
+
 Run: ``PYOPENGL_PLATFORM=osmesa .venv/bin/python benchmarks/render.py [--frames N]``
 """
 
@@ -33,14 +36,6 @@ from oins.scenarios.trajectory import generate  # noqa: E402
 from oins.terrain.raycast import TerrainRaycaster  # noqa: E402
 
 
-def _ms(fn, n):
-    fn(0)  # warm
-    t0 = time.perf_counter()
-    for i in range(n):
-        fn(i)
-    return 1000.0 * (time.perf_counter() - t0) / n
-
-
 def bench(width, height, frames, truth, sc):
     cam_cfg = CameraConfig(width_px=width, height_px=height)
     scn = sc.model_copy(update={"camera": cam_cfg})
@@ -54,8 +49,6 @@ def bench(width, height, frames, truth, sc):
     build_ms = 1000.0 * (time.perf_counter() - t0) / len(tiles)
     tris = sum(len(t.faces) for t in tiles)
 
-    oins_ms = _ms(lambda i: r.render(*poses[i % len(poses)]), frames)
-
     # bare pyrender: same meshes, fixed world (ECEF axes at the first camera), only the camera moves
     pr = r.tiles.pyrender
     K = r.camera.K
@@ -66,7 +59,7 @@ def bench(width, height, frames, truth, sc):
         pose[:3, :3] = t.C_et
         pose[:3, 3] = t.origin_e_m - origin
         scene.add(tile_mesh(pr, t), pose=pose)
-    cam_node = scene.add(pr.IntrinsicsCamera(K[0, 0], K[1, 1], K[0, 2] + 0.5, K[1, 2] + 0.5, znear=20.0, zfar=2e5))
+    cam_node = scene.add(pr.IntrinsicsCamera(K[0, 0], K[1, 1], K[0, 2] + 0.5, K[1, 2] + 0.5, znear=100.0, zfar=2e5))
     gl = pr.OffscreenRenderer(width, height)
 
     def bare(i):
@@ -77,19 +70,33 @@ def bench(width, height, frames, truth, sc):
         scene.set_pose(cam_node, cp)
         return gl.render(scene, flags=pr.RenderFlags.FLAT)
 
-    bare_ms = _ms(bare, frames)
-    gl.delete()
-
     rc = TerrainRaycaster(r.terrain)
-    rc_ms = _ms(lambda i: rc.depth_image(*poses[i % len(poses)], r.camera), max(3, frames // 4))
     uu, vv = np.meshgrid(np.arange(width, dtype=float), np.arange(height, dtype=float))
     rays_c = r.camera.pixel_rays(np.stack([uu.ravel(), vv.ravel()], 1))
-    p, C = poses[0]
-    d = rays_c @ C.T
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
     o3d = rc._o3d
-    rays = o3d.core.Tensor(np.concatenate([np.broadcast_to(p - rc._origin_e_m, d.shape), d], 1).astype(np.float32))
-    o3d_ms = _ms(lambda i: rc._scene.cast_rays(rays), max(3, frames // 4))
+
+    def bare_cast(i):
+        p, C = poses[i % len(poses)]
+        d = rays_c @ C.T
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        rays = o3d.core.Tensor(np.concatenate([np.broadcast_to(p - rc._origin_e_m, d.shape), d], 1).astype(np.float32))
+        return rc._scene.cast_rays(rays)
+
+    # interleaved, so that other load on the machine hits both alike; medians
+    timings = {"oins": [], "bare": [], "rc": [], "o3d": []}
+    fns = {"oins": lambda i: r.render(*poses[i % len(poses)]), "bare": bare,
+           "rc": lambda i: rc.depth_image(*poses[i % len(poses)], r.camera), "o3d": bare_cast}
+    for key in fns:
+        fns[key](0)  # warm up (uploads, scene build)
+    for i in range(frames):
+        for key, fn in fns.items():
+            if key in ("rc", "o3d") and i % 4:
+                continue
+            t0 = time.perf_counter()
+            fn(i)
+            timings[key].append(1000.0 * (time.perf_counter() - t0))
+    gl.delete()
+    oins_ms, bare_ms, rc_ms, o3d_ms = (float(np.median(timings[k])) for k in ("oins", "bare", "rc", "o3d"))
 
     f = r.render(*poses[0])
     dr = rc.depth_image(*poses[0], r.camera)

@@ -14,7 +14,7 @@ Keys (all optional)::
     blur_sigma_px = 0.0          # Gaussian blur (optics / motion), pixels
     jpeg_quality = 0             # 1..100 to pass frames through JPEG compression (0 = off)
     backend = "osmesa"           # or "egl" (EGL multisamples, which blurs depth at edges)
-    znear_m = 20.0
+    znear_m = 100.0              # near plane: the 24-bit depth buffer resolves ~z^2 / (znear 2^24), 1 cm at 4 km
     zfar_m = 200000.0
     preview_frames = 3           # frames `oins fly` writes as PNG into frames/ (0 = none)
 """
@@ -42,7 +42,7 @@ class CameraConfig(BaseModel):
     blur_sigma_px: float = Field(default=0.0, ge=0.0, le=50.0)
     jpeg_quality: int = Field(default=0, ge=0, le=100)
     backend: Literal["osmesa", "egl"] = "osmesa"
-    znear_m: float = Field(default=20.0, gt=0.0)
+    znear_m: float = Field(default=100.0, gt=0.0)
     zfar_m: float = Field(default=200000.0, gt=0.0)
     preview_frames: int = Field(default=3, ge=0, le=10000)
 

@@ -104,7 +104,7 @@ class TileRenderer:
     backend : "osmesa" (default) or "egl"
     """
 
-    def __init__(self, camera: PinholeCamera, znear_m: float = 20.0, zfar_m: float = 200000.0,
+    def __init__(self, camera: PinholeCamera, znear_m: float = 100.0, zfar_m: float = 200000.0,
                  max_gl_tiles: int = 64, backend: str = "osmesa"):
         self.pyrender = _import_pyrender(backend)
         pr = self.pyrender

@@ -69,6 +69,13 @@ class TerrainRaycaster:
         self._ensure(keys, cam_pos_e_m)
 
     # -- casting -------------------------------------------------------------------------------
+    def _cast_unit(self, origin_e_m, d_e) -> np.ndarray:
+        """t_hit (N,) float32 for unit directions (N, 3) from one origin (3,) ECEF."""
+        rays = np.empty((len(d_e), 6), dtype=np.float32)
+        rays[:, :3] = np.asarray(origin_e_m, dtype=np.float64) - self._origin_e_m
+        rays[:, 3:] = d_e
+        return self._scene.cast_rays(self._o3d.core.Tensor(rays))["t_hit"].numpy()
+
     def cast_rays(self, origins_e_m, dirs_e) -> tuple[np.ndarray, np.ndarray]:
         """Cast rays against the current scene.
 
@@ -123,9 +130,10 @@ class TerrainRaycaster:
         cam = np.asarray(cam_pos_e_m, dtype=np.float64)
         self.prepare(cam, C_ec, camera)
         rays_c = camera.pixel_rays(uv)
-        norm = np.linalg.norm(rays_c, axis=1)
-        t, hit = self.cast_rays(cam, rays_c @ np.asarray(C_ec, dtype=np.float64).T)
-        z = np.where(hit, t / norm, 0.0)  # rays_c has z = 1: z_c = range / |ray|
+        inv_norm = 1.0 / np.linalg.norm(rays_c, axis=1)
+        d_e = (rays_c * inv_norm[:, None]) @ np.asarray(C_ec, dtype=np.float64).T
+        t = self._cast_unit(cam, d_e)
+        z = np.where(np.isfinite(t), t * inv_norm, 0.0)  # rays_c has z = 1: z_c = range / |ray|
         return z.reshape(H, W).astype(np.float32)
 
     def visible(self, points_e_m, cam_pos_e_m, C_ec, camera, tol_m: float | None = None,
