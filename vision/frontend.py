@@ -115,6 +115,32 @@ class PlanePredictor:
         return predict
 
 
+class NavPoses:
+    """Camera poses from a navigation solution (the INS), for predicting where tracks appear.
+
+    ``nav`` has ``t_s``, ``lat_rad``, ``lon_rad``, ``h_m`` (K,) and ``C_nb`` (K, 3, 3), e.g.
+    :class:`oins.fusion.strapdown.NavSolution`; the sample nearest in time is used.
+    """
+
+    def __init__(self, nav, camera, ellipsoid):
+        self.nav = nav
+        self.camera = camera
+        self.ellipsoid = ellipsoid
+        self._C_nb = nav.C_nb
+
+    def __call__(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        from oins import earth
+
+        n = self.nav
+        i = int(np.clip(np.searchsorted(n.t_s, t_s), 0, len(n.t_s) - 1))
+        if i > 0 and abs(n.t_s[i - 1] - t_s) < abs(n.t_s[i] - t_s):
+            i -= 1
+        lat, lon, h = float(n.lat_rad[i]), float(n.lon_rad[i]), float(n.h_m[i])
+        C_eb = earth.C_en(lat, lon) @ self._C_nb[i]
+        r = np.array(earth.geodetic_to_ecef(lat, lon, h, self.ellipsoid), float)
+        return r + C_eb @ self.camera.lever_arm_b_m, C_eb @ self.camera.C_bc
+
+
 def centre_range(depth_m: np.ndarray) -> float:
     """Range along the optical axis at the image centre (median of the central 5x5 depths), m."""
     h, w = depth_m.shape
@@ -180,7 +206,7 @@ def _to_gray(rgb):
 
 def run_frontend(frames: Iterable, frontend, camera, truth_caster: TruthCaster, sigma_px: float = 0.3,
                  predict: bool = True, progress: Callable[[float], None] | None = None,
-                 n_frames: int | None = None) -> FrontEndResult:
+                 n_frames: int | None = None, nav_pose: Callable[[float], tuple] | None = None) -> FrontEndResult:
     """Run ``frontend`` over rendered frames and score it against the truth.
 
     Parameters
@@ -191,6 +217,8 @@ def run_frontend(frames: Iterable, frontend, camera, truth_caster: TruthCaster, 
     truth_caster : :class:`TruthCaster`
     sigma_px : pixel noise reported with every measurement
     predict : give the front end the pose-based :class:`PlanePredictor`
+    nav_pose : ``t_s -> (cam_pos_e_m, C_ec)`` from the navigation solution (e.g. :class:`NavPoses`)
+        for the prediction; None = the frames' true poses
     """
     K = camera.K
     predictor = PlanePredictor(K)
@@ -205,8 +233,12 @@ def run_frontend(frames: Iterable, frontend, camera, truth_caster: TruthCaster, 
     ms = []
     k = -1
     for k, fr in enumerate(frames):
-        pose = FramePose(float(fr.t_s), np.asarray(fr.cam_pos_e_m, float), np.asarray(fr.C_ec, float),
-                         centre_range(fr.depth_m))
+        if nav_pose is None:
+            p_nav, C_nav = fr.cam_pos_e_m, fr.C_ec
+        else:
+            p_nav, C_nav = nav_pose(float(fr.t_s))
+        # the prediction uses the navigation pose; the range at the centre is measured (radar altimeter)
+        pose = FramePose(float(fr.t_s), np.asarray(p_nav, float), np.asarray(C_nav, float), centre_range(fr.depth_m))
         t0 = time.perf_counter()
         pred = predictor(pose) if (predict and predictor.poses) else None
         ids, uv = frontend.step(fr.rgb, pose.t_s, predict=pred)
@@ -264,6 +296,7 @@ def run_frontend(frames: Iterable, frontend, camera, truth_caster: TruthCaster, 
         "mean_track_length": float(np.mean(list(count.values()))) if count else 0.0,
         "ms_per_frame": float(np.mean(ms)) if ms else 0.0,
         "truth": truth_caster.source,
+        "prediction": ("off" if not predict else "truth pose" if nav_pose is None else "navigation solution"),
     }
     metrics = {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in metrics.items()}
     return FrontEndResult(table=table, metrics=metrics)
@@ -279,11 +312,12 @@ def frame_times(truth, rate_hz: float, max_frames: int = 0) -> np.ndarray:
 
 
 def run_scenario_frontend(scenario, truth, config=None, renderer=None, frontend=None, seed: int | None = None,
-                          progress: Callable[[float], None] | None = None) -> FrontEndResult:
+                          progress: Callable[[float], None] | None = None, nav=None) -> FrontEndResult:
     """Render ``scenario`` along ``truth`` and run (and score) a front end on it.
 
     ``config`` is the ``[vision]`` section (default: the scenario's, else defaults);
-    ``frontend`` defaults to our tracker built from it.
+    ``frontend`` defaults to our tracker built from it; ``nav`` (a navigation solution,
+    see :class:`NavPoses`) gives the poses for the prediction windows (default: truth).
     """
     from oins.vision.config import VisionConfig
 
@@ -299,8 +333,9 @@ def run_scenario_frontend(scenario, truth, config=None, renderer=None, frontend=
         fe = frontend or TrackerFrontEnd(cfg.tracker())
         caster = TruthCaster(renderer, renderer.camera)
         frames = (renderer.render_time(truth, float(t)) for t in times)
+        nav_pose = None if nav is None else NavPoses(nav, renderer.camera, truth.ellipsoid)
         res = run_frontend(frames, fe, renderer.camera, caster, sigma_px=cfg.sigma_px, predict=cfg.predict,
-                           progress=progress, n_frames=len(times))
+                           progress=progress, n_frames=len(times), nav_pose=nav_pose)
         res.metrics["frame_rate_hz"] = float(rate)
         return res
     finally:

@@ -1,6 +1,8 @@
 """The ``vision`` stage of ``oins fly``: render, track, write ``features.csv``, score.
 
-Runs only when the scenario has a ``[camera]`` section (``[vision]`` tunes it). Leaves the
+Runs only when the scenario has a ``[camera]`` section (``[vision]`` tunes it). The search
+windows are predicted from the free-inertial solution (``ctx.products["free_inertial"]``)
+when the scenario has an ``[imu]``, else from the true poses. Leaves the
 :class:`oins.vision.frontend.FrontEndResult` in ``ctx.products["vision"]`` for the filter:
 its ``table`` has the rows of :data:`oins.vision.frontend.FEATURE_COLUMNS`
 (``t_s, track_id, u_px, v_px, sigma_px`` are the measurements; the ``true_*`` and
@@ -27,7 +29,10 @@ def stage_vision(ctx) -> None:
     if getattr(sc, "camera", None) is None or ctx.truth is None:
         return
     renderer = ctx.products.get("renderer")
-    res = run_scenario_frontend(sc, ctx.truth, renderer=renderer, seed=ctx.seed, progress=ctx.progress("vision"))
+    # prediction windows from the INS (the free-inertial solution of the inertial stage) when there is one
+    nav = ctx.products.get("free_inertial")
+    res = run_scenario_frontend(sc, ctx.truth, renderer=renderer, seed=ctx.seed, progress=ctx.progress("vision"),
+                                nav=nav)
     write_features(ctx.out_dir / "features.csv", res)
     ctx.metrics["vision"] = res.metrics
     ctx.products["vision"] = res

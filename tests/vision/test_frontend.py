@@ -171,3 +171,24 @@ def test_depth_map_truth_agrees_with_ray_casting():
     assert both.mean() > 0.9
     err = np.linalg.norm(p_rc[both] - p_d[both], axis=1)
     assert np.median(err) < 0.5  # metres, at ~3.7 km range
+
+
+def test_prediction_uses_the_navigation_solution():
+    """Windows predicted from a navigation solution: a 50 m error still tracks, a 2 km one finds nothing."""
+    from types import SimpleNamespace
+
+    sc = parse_scenario(_demo(terrain={"lake_fraction": 0.0}, camera={"preview_frames": 0, "width_px": 320,
+                                                                        "height_px": 240},
+                              vision={"max_frames": 3, "window_px": 20.0}))
+    truth = generate(sc.route.spec(), duration_s=1.5)
+    out = {}
+    for north_m in (0.0, 50.0, 2000.0):
+        # the offset grows with time, as an INS error does (0 at the first frame)
+        dlat = north_m / 6.37e6 * truth.t_s / truth.t_s[-1]
+        nav = SimpleNamespace(t_s=truth.t_s, lat_rad=truth.lat_rad + dlat, lon_rad=truth.lon_rad, h_m=truth.h_m,
+                              C_nb=truth.C_nb)
+        out[north_m] = run_scenario_frontend(sc, truth, nav=nav).metrics
+    assert out[0.0]["prediction"] == "navigation solution"
+    assert out[0.0]["mean_tracks"] > 50
+    assert out[50.0]["mean_tracks"] > 0.9 * out[0.0]["mean_tracks"]
+    assert out[2000.0]["mean_tracks"] < 0.05 * out[0.0]["mean_tracks"]
