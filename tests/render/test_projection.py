@@ -120,3 +120,19 @@ def test_depth_buffer_equals_raycast_depth_image(demo_renderer, demo_raycaster, 
     err = np.abs(f.depth_m - d_rc)[both]
     assert np.median(err) < 0.05  # m
     assert np.quantile(err / d_rc[both], 0.999) < 1e-3
+
+
+def test_visibility_and_occlusion(demo_renderer, demo_raycaster, demo_frame):
+    f, cam = demo_frame, demo_renderer.camera
+    uv = np.array([[100.0, 100.0], [320.0, 240.0], [500.0, 400.0]])
+    pts, hit = demo_raycaster.cast(f.cam_pos_e_m, f.C_ec, uv, cam)
+    assert hit.all()
+    d = (pts - f.cam_pos_e_m) / np.linalg.norm(pts - f.cam_pos_e_m, axis=1, keepdims=True)
+    behind = pts + 50.0 * d  # under the surface, on the same line of sight
+    assert demo_raycaster.visible(pts, f.cam_pos_e_m, f.C_ec, cam).all()
+    assert not demo_raycaster.visible(behind, f.cam_pos_e_m, f.C_ec, cam).any()
+    assert demo_raycaster.occluded(behind, f.cam_pos_e_m).all()
+    assert not demo_raycaster.occluded(pts, f.cam_pos_e_m).any()
+    # outside the image or behind the camera: not visible
+    outside = f.cam_pos_e_m - 1000.0 * f.C_ec[:, 2]
+    assert not demo_raycaster.visible(outside[None], f.cam_pos_e_m, f.C_ec, cam)[0]
