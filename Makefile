@@ -25,7 +25,7 @@ $(VENV)/bin/python:
 
 $(STAMP): pyproject.toml | $(VENV)/bin/python sysdeps
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e ".[dev]"
+	$(PY) -m pip install -q -e ".[dev,kornia]"
 	touch $(STAMP)
 
 run: sysdeps $(STAMP)
