@@ -184,7 +184,6 @@ class TileRenderer:
         lo, hi = tile.bbox_t_m
         corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
         pc = corners @ R_ct.T + t_c
-        cam = self.camera
         K = self.render_K
         cw, ch, _ = self._canvas
         tl = (K[0, 2] + 0.5) / K[0, 0] * 1.05 + 1e-3
@@ -192,7 +191,6 @@ class TileRenderer:
         tt = (K[1, 2] + 0.5) / K[1, 1] * 1.05 + 1e-3
         tb = (ch - 0.5 - K[1, 2]) / K[1, 1] * 1.05 + 1e-3
         x, y, z = pc[:, 0], pc[:, 1], pc[:, 2]
-        del cam
         if np.all(z < self.znear_m) or np.all(z > self.zfar_m):
             return False
         if np.all(x > tr * z) or np.all(-x > tl * z) or np.all(y > tb * z) or np.all(-y > tt * z):
