@@ -154,9 +154,18 @@ def build_texture(heightfield, seed: int, config, x0: float, y0: float, size_m: 
     ang = ((pid >> np.uint64(16)) & np.uint64(1023)).astype(np.float64) * (math.pi / 1024.0)
     period = 7.0 + 9.0 * ((pid >> np.uint64(26)) & np.uint64(255)).astype(np.float64) / 255.0
     stripe_amp = 0.10 * (((pid >> np.uint64(34)) & np.uint64(3)) != 0)
-    stripes = 1.0 + stripe_amp * np.sin((2.0 * math.pi) * (X * np.cos(ang) + Y * np.sin(ang)) / period)
+    proj = X * np.cos(ang) + Y * np.sin(ang)
+    stripes = 1.0 + stripe_amp * np.sin((2.0 * math.pi) * proj / period)
+    # half of the parcels are cut into long strips (60..140 m wide) along the ploughing direction
+    split = ((pid >> np.uint64(40)) & np.uint64(1)) == 0
+    width = 60.0 + 80.0 * ((pid >> np.uint64(44)) & np.uint64(255)).astype(np.float64) / 255.0
+    strip = np.floor(proj / width).astype(np.int64)
+    sub = lc.noise.hash_cells(strip, (pid >> np.uint64(1)).astype(np.int64), seed + 211)
+    pal = np.where(split, (sub & np.uint64(7)).astype(np.intp), pal)
+    bright = np.where(split, 0.86 + 0.28 * ((sub >> np.uint64(8)) & np.uint64(255)).astype(np.float64) / 255.0,
+                      bright)
     rgb[:] = FIELD_RGB[pal] * (bright * stripes)[..., None]
-    track = border < 2.0
+    track = (border < 2.0) | (split & (proj - strip * width < 1.5))
     rgb[track] = TRACK_RGB
 
     # forest: dark, faint canopy texture
