@@ -6,9 +6,8 @@ import numpy as np
 import pytest
 
 from oins import earth
-from oins.render.camera import PinholeCamera
 from oins.render.renderer import ScenarioRenderer
-from oins.rotations import C_BC_NADIR, C_nb_from_euler
+from oins.rotations import C_nb_from_euler
 from oins.scenarios.schema import parse_scenario
 from oins.terrain.raycast import TerrainRaycaster
 

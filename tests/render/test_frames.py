@@ -9,7 +9,6 @@ finds "corners" in the quantisation noise of a uniform water surface.
 """
 
 import numpy as np
-import pytest
 
 from oins.render.renderer import ScenarioRenderer
 from oins.terrain.config import TerrainConfig
