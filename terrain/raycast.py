@@ -127,6 +127,31 @@ class TerrainRaycaster:
         pts = cam + d_e * np.where(hit, t, np.nan)[:, None]
         return pts, hit
 
+    def mesh_height_m(self, lat_rad, lon_rad) -> np.ndarray:
+        """Height of the terrain MESH (what is rendered) above the ellipsoid at geodetic points, m.
+
+        Casts vertical rays down onto the tiles under the points (built if needed); NaN where
+        no tile is hit. The analytic model height is ``TerrainModel.height_at``; the two
+        differ by the linear interpolation between vertices.
+        """
+        from oins import earth
+
+        lat = np.atleast_1d(np.asarray(lat_rad, dtype=np.float64))
+        lon = np.atleast_1d(np.asarray(lon_rad, dtype=np.float64))
+        t = self.terrain
+        x, y = t.geodetic_to_plane(lat, lon)
+        ix, iy = t.tile_index(x, y)
+        keys = set(zip(ix.tolist(), iy.tolist()))
+        top = t.height_range_m[1] + 1000.0
+        start = np.stack(earth.geodetic_to_ecef(lat, lon, top, t.ellipsoid), axis=1)
+        up = earth.C_en(lat, lon)[..., :, 2].reshape(-1, 3)
+        self._ensure(keys, start.mean(axis=0))
+        rays = np.concatenate([start - self._origin_e_m, -up], axis=1).astype(np.float32)
+        th = self._scene.cast_rays(self._o3d.core.Tensor(rays))["t_hit"].numpy().astype(np.float64)
+        pts = start - up * th[:, None]
+        _, _, h = earth.ecef_to_geodetic(pts[:, 0], pts[:, 1], pts[:, 2], t.ellipsoid)
+        return np.where(np.isfinite(th), h, np.nan)
+
     def depth_image(self, cam_pos_e_m, C_ec, camera) -> np.ndarray:
         """(H, W) float32 z_c depth of every pixel centre by ray casting (0 = no terrain), m."""
         W, H = camera.width_px, camera.height_px

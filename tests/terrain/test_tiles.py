@@ -82,3 +82,19 @@ def test_cache_evicts_least_recently_used():
     assert m.tiles_built == 7 and m.tiles_evicted == 3
     t = m.tile(9, 1, texture=False)
     assert t.texture is None and m.tile(9, 1).texture is not None
+
+
+def test_mesh_height_by_vertical_ray_cast(model):
+    from oins.terrain.raycast import TerrainRaycaster
+
+    t = model.tile(2, 2)
+    rc = TerrainRaycaster(model)
+    idx = np.array([0, 17, 100, len(t.h_m) - 1])
+    h = rc.mesh_height_m(t.lat_rad[idx], t.lon_rad[idx])
+    np.testing.assert_allclose(h, t.h_m[idx], atol=0.02)  # at the vertices the mesh is the model
+    # between vertices: close to the analytic model (32..64 m linear interpolation of smooth relief)
+    rng = np.random.default_rng(3)
+    x = t.x0_m + rng.uniform(0, t.size_m, 50)
+    y = t.y0_m + rng.uniform(0, t.size_m, 50)
+    lat, lon = model.plane_to_geodetic(x, y)
+    assert np.abs(rc.mesh_height_m(lat, lon) - model.height_m(x, y)).max() < 5.0
