@@ -8,17 +8,21 @@ Runs only when the scenario has a ``[camera]`` section. Leaves for later stages:
     (M,) frame times at ``[camera] frame_rate_hz``.
 
 Writes ``frames/frame_NNNNN.png`` (and ``frames/depth_NNNNN.npy``) for ``preview_frames``
-frames spread evenly over the flight, and ``metrics["render"]``.
+frames spread evenly over the flight, and ``metrics["render"]`` (no wall times there: metrics
+are bit-identical for the same scenario and seed).
 """
 
 from __future__ import annotations
 
+import logging
 import time
 
 import numpy as np
 
 from oins import io
 from oins.render.cli import write_image
+
+log = logging.getLogger(__name__)
 
 
 def stage_render(ctx) -> None:
@@ -43,7 +47,7 @@ def stage_render(ctx) -> None:
             with open(tmp, "wb") as fh:
                 np.save(fh, frame.depth_m)
         progress((k + 1) / len(picks))
-    wall = time.perf_counter() - t0
+    log.info("rendered %d preview frames in %.1f s", len(picks), time.perf_counter() - t0)
     ctx.metrics["render"] = {
         "width_px": renderer.camera.width_px,
         "height_px": renderer.camera.height_px,
@@ -51,7 +55,6 @@ def stage_render(ctx) -> None:
         "frame_rate_hz": sc.camera.frame_rate_hz,
         "frames": int(len(times)),
         "preview_frames": [int(i) for i in picks],
-        "preview_wall_s": wall,
         "texel_m": renderer.terrain.texel_m,
         "tiles_built": renderer.terrain.tiles_built,
     }
