@@ -19,7 +19,8 @@ Keys (all optional)::
     road_width_m = 8.0
     snow_line_m = 0.0            # heights above it are snow-covered (0 = no snow)
     origin_lat_deg, origin_lon_deg   # centre of the terrain plane (default: the first waypoint, rounded to 0.1 deg)
-    dem_path = "..."             # GeoTIFF, SRTM .hgt or ESRI ASCII grid (source = "dem")
+    dem_path = "..."             # GeoTIFF, SRTM .hgt or ESRI ASCII grid (source = "dem"); relative paths
+                                 # are taken from the current directory
     orthophoto_path = "..."      # optional GeoTIFF draped as texture where it covers the ground
     max_tiles = 64               # tiles kept in memory (least recently used are evicted)
 """

@@ -141,7 +141,8 @@ class TerrainRaycaster:
         t = self.terrain
         x, y = t.geodetic_to_plane(lat, lon)
         ix, iy = t.tile_index(x, y)
-        keys = set(zip(ix.tolist(), iy.tolist()))
+        # the tiles under the points and their neighbours (points on tile edges)
+        keys = {(i + di, j + dj) for i, j in zip(ix.tolist(), iy.tolist()) for di in (-1, 0, 1) for dj in (-1, 0, 1)}
         top = t.height_range_m[1] + 1000.0
         start = np.stack(earth.geodetic_to_ecef(lat, lon, top, t.ellipsoid), axis=1)
         up = earth.C_en(lat, lon)[..., :, 2].reshape(-1, 3)

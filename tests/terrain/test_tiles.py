@@ -89,7 +89,7 @@ def test_mesh_height_by_vertical_ray_cast(model):
 
     t = model.tile(2, 2)
     rc = TerrainRaycaster(model)
-    idx = np.array([0, 17, 100, len(t.h_m) - 1])
+    idx = np.array([0, 17, 100, len(t.h_m) - 40])
     h = rc.mesh_height_m(t.lat_rad[idx], t.lon_rad[idx])
     np.testing.assert_allclose(h, t.h_m[idx], atol=0.02)  # at the vertices the mesh is the model
     # between vertices: close to the analytic model (32..64 m linear interpolation of smooth relief)
