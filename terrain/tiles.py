@@ -199,6 +199,23 @@ class TerrainModel:
         """Model height above the ellipsoid at geodetic points, m (the analytic surface, not the mesh)."""
         return self.height_m(*self.geodetic_to_plane(lat_rad, lon_rad))
 
+    def land_cover_at(self, lat_rad, lon_rad) -> np.ndarray:
+        """Land-cover codes (uint8, :mod:`oins.terrain.landcover`) at geodetic points: the texel of
+        the tile's class map that contains each point (tiles are built if needed)."""
+        lat = np.atleast_1d(np.asarray(lat_rad, dtype=np.float64))
+        lon = np.atleast_1d(np.asarray(lon_rad, dtype=np.float64))
+        x, y = self.geodetic_to_plane(lat, lon)
+        ix, iy = self.tile_index(x, y)
+        out = np.zeros(x.shape, dtype=np.uint8)
+        for key in set(zip(ix.tolist(), iy.tolist())):
+            sel = (ix == key[0]) & (iy == key[1])
+            t = self.tile(*key)
+            n = t.classes.shape[0]
+            c = np.clip(((x[sel] - t.x0_m) / self.texel_m).astype(np.int64), 0, n - 1)
+            r = np.clip(((t.y0_m + t.size_m - y[sel]) / self.texel_m).astype(np.int64), 0, n - 1)
+            out[sel] = t.classes[r, c]
+        return out
+
     # -- tiles --------------------------------------------------------------------------------
     def tile_index(self, x_m, y_m):
         """Tile indices ``(ix, iy)`` (int arrays) of plane points."""

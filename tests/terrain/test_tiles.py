@@ -98,3 +98,14 @@ def test_mesh_height_by_vertical_ray_cast(model):
     y = t.y0_m + rng.uniform(0, t.size_m, 50)
     lat, lon = model.plane_to_geodetic(x, y)
     assert np.abs(rc.mesh_height_m(lat, lon) - model.height_m(x, y)).max() < 5.0
+
+
+def test_land_cover_at_points(model):
+    t = model.tile(1, 1)
+    n = t.classes.shape[0]
+    rng = np.random.default_rng(4)
+    r, c = rng.integers(0, n, 200), rng.integers(0, n, 200)
+    x = t.x0_m + (c + 0.5) * model.texel_m
+    y = t.y0_m + t.size_m - (r + 0.5) * model.texel_m
+    lat, lon = model.plane_to_geodetic(x, y)
+    np.testing.assert_array_equal(model.land_cover_at(lat, lon), t.classes[r, c])
