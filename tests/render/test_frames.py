@@ -85,3 +85,25 @@ def test_effects_reproducible_and_distorted_camera_consistent(demo_sc, demo_trut
         assert np.median(rel) < 2e-3  # nearest-pixel resampling of the depth map
     finally:
         r.close()
+
+
+def test_tv_channel_1920x1280(demo_sc, demo_truth_coarse):
+    from oins.render.config import CameraConfig
+    from oins.terrain.raycast import TerrainRaycaster
+
+    sc = demo_sc.model_copy(update={"camera": CameraConfig(width_px=1920, height_px=1280),
+                                    "terrain": TerrainConfig(texel_m=16.0, mesh_spacing_m=64.0)})
+    r = ScenarioRenderer(sc)
+    try:
+        f = r.render_time(demo_truth_coarse, 120.0)
+        rc = TerrainRaycaster(r.terrain)
+        uv = np.array([[0.0, 0.0], [1919.0, 1279.0], [959.5, 639.5], [100.0, 1200.0]])
+        pts, hit = rc.cast(f.cam_pos_e_m, f.C_ec, uv, r.camera)
+    finally:
+        r.close()
+    assert f.rgb.shape == (1280, 1920, 3) and f.depth_m.shape == (1280, 1920)
+    assert abs(np.degrees(r.camera.vfov_rad) - 45.2) < 0.05
+    z = (pts - f.cam_pos_e_m) @ f.C_ec[:, 2]
+    d = np.array([f.depth_m[0, 0], f.depth_m[1279, 1919], 0.5 * (f.depth_m[639, 959] + f.depth_m[640, 960]),
+                  f.depth_m[1200, 100]])
+    assert hit.all() and np.abs(d - z).max() / z.min() < 2e-3
