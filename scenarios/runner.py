@@ -110,10 +110,11 @@ def fly(
         stage(ctx)
         stage_s[name] = time.perf_counter() - ts
     wall = time.perf_counter() - t0
-    ctx.metrics["timing"] = {
+    # every wall-clock figure lives under "timing" (stages may add theirs); the rest is reproducible
+    ctx.metrics.setdefault("timing", {}).update({
         "wall_s": wall,
         "realtime_factor": ctx.metrics.get("duration_s", 0.0) / wall if wall > 0 else float("inf"),
         "stages_s": stage_s,
-    }
+    })
     io.write_json(ctx.out_dir / "metrics.json", ctx.metrics)
     return ctx.metrics

@@ -46,9 +46,11 @@ def test_fly_writes_truth_and_metrics(tmp_path):
 def test_same_seed_same_outputs(tmp_path):
     for d in ("a", "b"):
         assert main(["fly", "demo", "--out", str(tmp_path / d), "--duration", "5"]) == 0
-    for f in (tmp_path / "a").iterdir():
+    files = sorted(p.relative_to(tmp_path / "a") for p in (tmp_path / "a").rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(tmp_path / "b") for p in (tmp_path / "b").rglob("*") if p.is_file())
+    for f in files:
         if f.name != "metrics.json":
-            assert f.read_bytes() == (tmp_path / "b" / f.name).read_bytes(), f.name
+            assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes(), f
     ma = json.loads((tmp_path / "a" / "metrics.json").read_text())
     mb = json.loads((tmp_path / "b" / "metrics.json").read_text())
     ma.pop("timing"), mb.pop("timing")

@@ -34,5 +34,8 @@ def stage_vision(ctx) -> None:
     res = run_scenario_frontend(sc, ctx.truth, renderer=renderer, seed=ctx.seed, progress=ctx.progress("vision"),
                                 nav=nav)
     write_features(ctx.out_dir / "features.csv", res)
-    ctx.metrics["vision"] = res.metrics
+    figures = dict(res.metrics)
+    # wall time is not a result: it goes with the run's timings, so metrics stay reproducible
+    ctx.metrics.setdefault("timing", {})["vision_ms_per_frame"] = figures.pop("ms_per_frame")
+    ctx.metrics["vision"] = figures
     ctx.products["vision"] = res
