@@ -6,7 +6,7 @@ Rendered segments::
     seg = render_segment("demo", duration_s=3.0)          # frames with their ground truth
     scores = score_frontend(seg)                          # our front end
     scores = score_frontend(seg, frontend=my_frontend)    # yours: step(rgb, t_s, predict=None) -> (ids, uv)
-    assert scores["match_precision"] >= 0.95
+    # in your test:  assert scores["match_precision"] >= 0.95
 
 pytest fixtures (add ``pytest_plugins = ["oins.testing"]`` to your ``conftest.py``):
 
