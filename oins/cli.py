@@ -13,26 +13,12 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 from oins import __version__
+from oins.cliargs import nonneg_int as _nonneg_int
+from oins.cliargs import positive_float as _positive_float
+from oins.cliargs import tqdm_progress as _tqdm_progress
 from oins.errors import OinsError
 
 log = logging.getLogger("oins")
-
-
-def _tqdm_progress(desc: str) -> Callable[[float], None]:
-    """A progress callback (fraction 0..1) drawing a tqdm bar on stderr."""
-    from tqdm import tqdm
-
-    bar = tqdm(total=100, desc=desc, unit="%", leave=False, disable=None, file=sys.stderr,
-               bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed}<{remaining}")
-
-    def update(frac: float) -> None:
-        target = int(round(100 * min(max(frac, 0.0), 1.0)))
-        if target > bar.n:
-            bar.update(target - bar.n)
-        if target >= 100:
-            bar.close()
-
-    return update
 
 
 def _cmd_scenarios(args) -> int:
@@ -70,26 +56,6 @@ def _cmd_fly(args) -> int:
           f"{metrics['distance_m'] / 1000:.2f} km in {metrics['timing']['wall_s']:.1f} s wall")
     print(f"report: {out / 'metrics.json'}")
     return 0
-
-
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return v
-
-
-def _nonneg_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
-    return v
 
 
 #: Sub-command registry: name -> (help, add-arguments function, handler). Subsystems add theirs.

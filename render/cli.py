@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
-import argparse
 import logging
 from pathlib import Path
 
+from oins.cliargs import nonneg_float as _nonneg_float
+from oins.cliargs import number
+
 log = logging.getLogger(__name__)
+_pos_int = number(int, 16)
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
@@ -71,26 +74,6 @@ def _cmd_render(args) -> int:
         msg += f"; depth {args.depth} ({rng})"
     print(msg)
     return 0
-
-
-def _nonneg_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not v >= 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative number, got {text!r}")
-    return v
-
-
-def _pos_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if v < 16:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 16, got {text!r}")
-    return v
 
 
 def register(subparsers) -> None:

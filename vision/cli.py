@@ -10,18 +10,8 @@ import sys
 from pathlib import Path
 
 from oins import io
-
-
-def _progress(desc):
-    from oins.cli import _tqdm_progress
-
-    return _tqdm_progress(desc)
-
-
-def _positive_float(text):
-    from oins.cli import _positive_float as pf
-
-    return pf(text)
+from oins.cliargs import positive_float as _positive_float
+from oins.cliargs import tqdm_progress as _progress
 
 
 # -- oins dataset ------------------------------------------------------------------------------

@@ -1,0 +1,47 @@
+"""Argument types and the progress bar shared by every ``oins`` sub-command."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Callable
+
+
+def number(kind: type = float, minimum: float | None = None, strict: bool = False) -> Callable[[str], float]:
+    """An argparse ``type=`` that parses ``kind`` and checks ``value >= minimum`` (``>`` if ``strict``)."""
+    word = "a number" if kind is float else "an integer"
+    bound = "" if minimum is None else f" {'>' if strict else '>='} {minimum:g}"
+
+    def parse(text: str):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {word}, got {text!r}") from None
+        if minimum is not None and not (v > minimum if strict else v >= minimum):
+            raise argparse.ArgumentTypeError(f"expected {word}{bound}, got {text!r}")
+        return v
+
+    parse.__name__ = f"{kind.__name__}{bound.replace(' ', '')}"
+    return parse
+
+
+positive_float = number(float, 0.0, strict=True)
+nonneg_float = number(float, 0.0)
+nonneg_int = number(int, 0)
+
+
+def tqdm_progress(desc: str) -> Callable[[float], None]:
+    """A progress callback (fraction 0..1) drawing a tqdm bar on stderr (hidden when not a terminal)."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=100, desc=desc, unit="%", leave=False, disable=None, file=sys.stderr,
+               bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed}<{remaining}")
+
+    def update(frac: float) -> None:
+        target = int(round(100 * min(max(frac, 0.0), 1.0)))
+        if target > bar.n:
+            bar.update(target - bar.n)
+        if target >= 100:
+            bar.close()
+
+    return update
