@@ -255,8 +255,9 @@ def run_frontend(frames: Iterable, frontend, camera, truth_caster: TruthCaster, 
         if seen.any():
             prev = np.stack([last_pt[i] for i in ids[seen].tolist()])
             born = np.stack([births[i] for i in ids[seen].tolist()])
-            q_prev, _ = project(prev, pose.cam_pos_e_m, pose.C_ec, K)
-            q_born, _ = project(born, pose.cam_pos_e_m, pose.C_ec, K)
+            # scored against the TRUE camera pose (the navigation pose only steers the prediction)
+            q_prev, _ = project(prev, fr.cam_pos_e_m, fr.C_ec, K)
+            q_born, _ = project(born, fr.cam_pos_e_m, fr.C_ec, K)
             match_err[seen] = np.linalg.norm(uv[seen] - q_prev, axis=1)
             track_err[seen] = np.linalg.norm(uv[seen] - q_born, axis=1)
         for j, (i, p, h) in enumerate(zip(ids.tolist(), pts, hit)):

@@ -192,3 +192,28 @@ def test_prediction_uses_the_navigation_solution():
     assert out[0.0]["mean_tracks"] > 50
     assert out[50.0]["mean_tracks"] > 0.9 * out[0.0]["mean_tracks"]
     assert out[2000.0]["mean_tracks"] < 0.05 * out[0.0]["mean_tracks"]
+
+
+def test_scored_against_truth_when_the_prediction_uses_a_wrong_navigation_pose():
+    """A navigation pose 300 m off (as a free INS gives) steers the prediction only: the scores
+    are computed with the true camera pose and must still meet the Done-when."""
+    from oins.render.renderer import ScenarioRenderer
+    from oins.vision.config import VisionConfig
+    from oins.vision.frontend import TrackerFrontEnd, TruthCaster, frame_times, run_frontend
+
+    sc = parse_scenario(_demo(terrain={"lake_fraction": 0.0}, camera={"preview_frames": 0}))
+    truth = generate(sc.route.spec(), duration_s=2.5)
+    cfg = VisionConfig()
+    renderer = ScenarioRenderer(sc)
+    try:
+        frames = [renderer.render_time(truth, float(t)) for t in frame_times(truth, 2.0, 6)]
+        poses = {float(f.t_s): (f.cam_pos_e_m + np.array([300.0, -200.0, 100.0]), f.C_ec) for f in frames}
+        res = run_frontend(frames, TrackerFrontEnd(cfg.tracker()), renderer.camera,
+                           TruthCaster(renderer, renderer.camera), nav_pose=lambda t: poses[t])
+    finally:
+        renderer.close()
+    m = res.metrics
+    assert m["prediction"] == "navigation solution"
+    assert m["mean_tracks"] >= 150
+    assert m["match_precision"] >= 0.95
+    assert m["median_track_err_px"] <= 0.3
