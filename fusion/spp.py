@@ -14,11 +14,16 @@ Unknowns: ``x`` (ECEF, m) and one clock ``b_s`` (m) per system present (so the G
 clock absorbs the GPS-GLONASS time offset and the receiver's inter-system bias). Gauss-
 Newton from the previous fix (or the Earth's centre).
 
-RAIM (residual-based, weighted): the test statistic ``T = r^T W r`` is chi-square with
-``m - n`` degrees of freedom under no fault; a fault is declared when ``T`` exceeds the
-``1 - pfa`` quantile. Exclusion removes the satellite with the largest standardised
-residual (Baarda's w-test, :func:`w_test`) and repeats the fix and the test (at most
-``max_exclusions`` times, while redundancy remains).
+RAIM (residual-based, weighted), two tests sharing the false-alarm budget ``pfa``:
+the global test ``T = r^T W r`` (chi-square with ``m - n`` degrees of freedom under no
+fault) against its ``1 - pfa/2`` quantile, and data snooping: the largest of Baarda's
+standardised residuals ``w_i`` (:func:`w_test`, N(0, 1) each under no fault) against the
+two-sided Bonferroni bound ``z(1 - pfa / (4 m))``. Either failing declares a fault
+(false-alarm rate <= pfa). The w-test is the most powerful test against one faulty
+satellite, which is what lets a 30 m step on a low, noisy satellite be seen; the global
+test covers several small faults. Exclusion removes the satellite with the largest ``w_i``
+and repeats the fix and both tests (at most ``max_exclusions`` times, while redundancy
+remains).
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.stats import chi2
+from scipy.stats import chi2, norm
 
 from oins import earth
 from oins.errors import ValidationError
@@ -148,20 +153,23 @@ def solve_epoch(sat_pos_m, pr_m, cov, system_id, x0=None, raim: bool = True, pfa
         x, systems, H, r, P = sol
         dof = int(mask.sum()) - H.shape[1]
         T = float(r @ np.linalg.solve(R, r))
-        return x, systems, H, r, P, R, dof, T
+        w = w_test(H, r, R, P) if dof > 0 else np.zeros(len(r))
+        thr = float(chi2.ppf(1.0 - 0.5 * pfa, dof)) if dof > 0 else np.nan
+        w_thr = float(norm.isf(pfa / (4.0 * len(r))))
+        failed = dof > 0 and (T > thr or float(w.max()) > w_thr)
+        return x, systems, H, r, P, dof, T, thr, w, failed
 
     out = run(used, x0)
     if out is None:
         return fix
-    x, systems, H, r, P, R, dof, T = out
-    thr = float(chi2.ppf(1.0 - pfa, dof)) if dof > 0 else np.nan
+    x, systems, H, r, P, dof, T, thr, w, failed = out
     fix.test_statistic, fix.threshold = T, thr
-    if raim and dof > 0 and T > thr:
+    if raim and failed:
         fix.fault_detected = True
         for _ in range(max_exclusions):
             if dof < 1:
                 break
-            worst = np.flatnonzero(used)[int(np.argmax(w_test(H, r, R, P)))]
+            worst = np.flatnonzero(used)[int(np.argmax(w))]
             trial = used.copy()
             trial[worst] = False
             out2 = run(trial, x[:3])
@@ -169,11 +177,10 @@ def solve_epoch(sat_pos_m, pr_m, cov, system_id, x0=None, raim: bool = True, pfa
                 break
             used = trial
             fix.excluded.append(int(worst))
-            x, systems, H, r, P, R, dof, T = out2
-            thr = float(chi2.ppf(1.0 - pfa, dof)) if dof > 0 else np.nan
-            if dof > 0 and T <= thr:
+            x, systems, H, r, P, dof, T, thr, w, failed = out2
+            if dof > 0 and not failed:
                 break
-        fix.fault_remaining = not (dof > 0 and T <= thr)
+        fix.fault_remaining = not (dof > 0 and not failed)
     fix.valid = True
     fix.pos_m = x[:3]
     fix.clocks_m = {int(s): float(x[3 + k]) for k, s in enumerate(systems)}

@@ -111,8 +111,8 @@ def test_raim_detects_and_excludes_a_step():
 def test_raim_monte_carlo_on_seed_male(gnss_seed_male_run):
     """Seed-male geometry and the simulator's nominal (correlated) errors; a 30 m step on one satellite.
 
-    Per epoch (every 60 s, >= 6 satellites), one satellite above 15 deg elevation, drawn with a fixed seed,
-    gets the step. Required: detection >= 99 %, the faulty one excluded in >= 95 % of the detections,
+    Per epoch (every 60 s, >= 6 satellites), satellites drawn with a fixed seed among all tracked
+    ones (5 deg and up) get the step in turn. Required: detection >= 99 %, the faulty one excluded in >= 95 % of the detections,
     false alarms <= 1e-3 per epoch on the nominal epochs.
     """
     sc, _, meas, _ = gnss_seed_male_run
@@ -130,8 +130,7 @@ def test_raim_monte_carlo_on_seed_male(gnss_seed_male_run):
         fa += f.fault_detected
         if k % 6:
             continue
-        high = np.flatnonzero(meas.el_rad[k, cols] > math.radians(15.0))
-        for i in rng.choice(high, size=min(4, len(high)), replace=False):
+        for i in rng.choice(len(cols), size=min(4, len(cols)), replace=False):
             pr = prc[k, cols].copy()
             pr[i] += 30.0
             g = spp.solve_epoch(meas.sat_pos_m[k, cols], pr, R, meas.system[cols], f.pos_m, True, pfa)
@@ -139,6 +138,6 @@ def test_raim_monte_carlo_on_seed_male(gnss_seed_male_run):
             det += g.fault_detected
             right += g.fault_detected and g.excluded[:1] == [int(i)]
     assert n_nom > 600 and trials > 400
-    assert det / trials >= 0.99
+    assert det / trials >= 0.99, f"detected {det}/{trials}"
     assert right / det >= 0.95
     assert fa / n_nom <= 1e-3
