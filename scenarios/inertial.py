@@ -60,7 +60,11 @@ def stage_inertial(ctx) -> None:
     idx = np.arange(n_edges) * dec
     sd = Strapdown(spec.ellipsoid, cfg.vertical)
     state0 = state_from_truth(truth, 0, cfg.initial_attitude_error_rad())
-    sol = sd.run(state0, data.t_s, data.dtheta_rad, data.dv_mps, h_ext_m=truth.h_m[idx],
+    # vertical aiding: the baro altimeter for "baro", the outside source (truth) for "external"
+    h_ext = truth.h_m[idx]
+    if cfg.vertical == "baro":
+        h_ext = ctx.products["baro"].held_at(truth.t_s[idx])
+    sol = sd.run(state0, data.t_s, data.dtheta_rad, data.dv_mps, h_ext_m=h_ext,
                  v_u_ext_mps=truth.v_n_mps[idx, 2], progress=ctx.progress("strapdown"))
     ctx.products["free_inertial"] = sol
     err = errors_against_truth(sol, truth, stride=dec)

@@ -19,7 +19,12 @@ import numpy as np
 from oins import io
 from oins.errors import ValidationError
 from oins.scenarios.schema import Scenario
+from oins.render.stage import stage_render
+from oins.scenarios.inertial import stage_inertial
 from oins.scenarios.trajectory import TRUTH_COLUMNS, Trajectory, generate
+from oins.sensors.baro import stage_baro
+from oins.sensors.gnss.stage import stage_gnss
+from oins.vision.stage import stage_vision
 
 ProgressFactory = Callable[[str], Callable[[float], None]]
 
@@ -60,24 +65,15 @@ def stage_truth(ctx: RunContext) -> None:
     ctx.metrics["distance_m"] = ctx.truth.distance_m()
 
 
-#: The pipeline, in order. Subsystems append their stages here.
-STAGES: list[tuple[str, Callable[[RunContext], None]]] = [("truth", stage_truth)]
-
-from oins.scenarios.inertial import stage_inertial  # noqa: E402  (issue 3)
-
-STAGES.append(("inertial", stage_inertial))
-
-from oins.sensors.gnss.stage import stage_gnss  # noqa: E402  (issue 4)
-
-STAGES.append(("gnss", stage_gnss))
-
-from oins.render.stage import stage_render  # noqa: E402  (issue 5)
-
-STAGES.append(("render", stage_render))
-
-from oins.vision.stage import stage_vision  # noqa: E402  (issue 6)
-
-STAGES.append(("vision", stage_vision))
+#: The pipeline, in order: each stage reads what the earlier ones left on the context.
+STAGES: list[tuple[str, Callable[[RunContext], None]]] = [
+    ("truth", stage_truth),
+    ("baro", stage_baro),  # before inertial: the baro-damped vertical channel uses it
+    ("inertial", stage_inertial),
+    ("gnss", stage_gnss),  # after inertial: writes the INS-minus-GNSS differences
+    ("render", stage_render),
+    ("vision", stage_vision),  # after render (uses its renderer) and inertial (prediction)
+]
 
 
 def fly(

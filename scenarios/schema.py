@@ -99,6 +99,7 @@ from oins.sensors.gnss.config import Gnss, GnssFault  # noqa: E402  [gnss], GNSS
 from oins.terrain.config import TerrainConfig  # noqa: E402  [terrain] (issue 5)
 from oins.render.config import CameraConfig  # noqa: E402  [camera] (issue 5)
 from oins.vision.config import VisionConfig  # noqa: E402  [vision] (issue 6)
+from oins.sensors.baro import BaroConfig  # noqa: E402  [baro]
 
 
 class Scenario(_Strict):
@@ -114,6 +115,7 @@ class Scenario(_Strict):
     terrain: TerrainConfig | None = None
     camera: CameraConfig | None = None
     vision: VisionConfig | None = None
+    baro: BaroConfig | None = None
 
 
 def _format_loc(loc: tuple) -> str:

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from oins.sensors.gnss.gauss_markov import gauss_markov
+from oins.sensors.gauss_markov import gauss_markov
 
 F_L1_HZ = 1575.42e6
 F_GLO_L1_HZ = 1602.0e6

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from oins.sensors.gnss.gauss_markov import gauss_markov
+from oins.sensors.gauss_markov import gauss_markov
 
 E_FOLD_RAD = math.radians(10.0)
 

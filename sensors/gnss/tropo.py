@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from oins.sensors.gnss.gauss_markov import gauss_markov
+from oins.sensors.gauss_markov import gauss_markov
 
 COMMON_SHARE = 0.8
 

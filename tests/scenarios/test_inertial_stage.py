@@ -13,12 +13,12 @@ from oins.sensors.imu import IMU_COLUMNS
 @pytest.fixture(autouse=True)
 def _only_truth_and_inertial(monkeypatch):
     """Run just the stages under test (rendering and vision take tens of seconds)."""
-    monkeypatch.setattr(runner, "STAGES", [s for s in STAGES if s[0] in ("truth", "inertial")])
+    monkeypatch.setattr(runner, "STAGES", [s for s in STAGES if s[0] in ("truth", "baro", "inertial")])
 
 
 def test_fly_demo_writes_imu_and_free_inertial(tmp_path, demo_scenario):
     names = [n for n, _ in STAGES]
-    assert names.index("inertial") == names.index("truth") + 1
+    assert names.index("truth") < names.index("baro") < names.index("inertial")
     m = fly(demo_scenario, tmp_path / "a", duration_s=60.0)
     fi = m["free_inertial"]
     for k in ("horizontal_error_final_m", "horizontal_error_max_m", "velocity_error_final_mps"):

@@ -1,4 +1,4 @@
-"""First-order Gauss-Markov sequences (shared by the error models)."""
+"""First-order Gauss-Markov sequences (shared by the sensor error models: GNSS, baro)."""
 
 from __future__ import annotations
 
