@@ -167,7 +167,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     text: str
     source = str(name_or_path)
     path = Path(name_or_path)
-    if str(name_or_path) in builtin_names() and not path.exists():
+    if str(name_or_path) in builtin_names() and not path.is_file():
         res = resources.files(BUILTIN_PACKAGE).joinpath("builtin", f"{name_or_path}.toml")
         text = res.read_text(encoding="utf-8")
         source = f"built-in scenario '{name_or_path}'"

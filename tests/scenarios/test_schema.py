@@ -68,3 +68,10 @@ def test_bad_files_name_file_and_key(tmp_path, case):
 def test_missing_file_lists_builtins():
     with pytest.raises(ScenarioError, match="not a built-in name.*seed-male"):
         load_scenario("no-such-scenario")
+
+
+def test_builtin_name_not_shadowed_by_a_folder(tmp_path, monkeypatch):
+    # `oins fly demo --out demo` twice: the output folder "demo" must not hide the built-in
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "demo").mkdir()
+    assert load_scenario("demo").name == "demo"
