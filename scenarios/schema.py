@@ -100,6 +100,7 @@ from oins.terrain.config import TerrainConfig  # noqa: E402  [terrain] (issue 5)
 from oins.render.config import CameraConfig  # noqa: E402  [camera] (issue 5)
 from oins.vision.config import VisionConfig  # noqa: E402  [vision] (issue 6)
 from oins.sensors.baro import BaroConfig  # noqa: E402  [baro]
+from oins.sensors.radar_altimeter import RadarAltimeterConfig  # noqa: E402  [radar_altimeter]
 
 
 class Scenario(_Strict):
@@ -116,6 +117,7 @@ class Scenario(_Strict):
     camera: CameraConfig | None = None
     vision: VisionConfig | None = None
     baro: BaroConfig | None = None
+    radar_altimeter: RadarAltimeterConfig | None = None
 
 
 def _format_loc(loc: tuple) -> str:
