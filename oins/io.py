@@ -76,5 +76,14 @@ def read_csv(path: str | os.PathLike) -> tuple[list[str], np.ndarray]:
     """Read a numeric CSV written by :func:`write_csv`: (column names, array (rows, cols))."""
     with open(path, encoding="utf-8") as fh:
         header = fh.readline().strip().split(",")
-    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    try:
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    except ValueError as exc:  # ragged or non-numeric rows (a truncated or foreign file)
+        from oins.errors import DataFormatError
+
+        raise DataFormatError(path, None, f"malformed CSV: {str(exc).split(';')[0]}") from None
+    if data.size and data.shape[1] != len(header):
+        from oins.errors import DataFormatError
+
+        raise DataFormatError(path, 1, f"{len(header)} column names for {data.shape[1]} columns of data")
     return header, data

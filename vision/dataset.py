@@ -305,9 +305,18 @@ class Dataset:
             self.info = json.loads(meta.read_text(encoding="utf-8"))
         except json.JSONDecodeError as exc:
             raise DataFormatError(meta, exc.lineno, f"malformed JSON: {exc.msg}") from None
+        if not isinstance(self.info, dict):
+            raise DataFormatError(meta, None, f"expected a JSON object, got {type(self.info).__name__}")
         if self.info.get("format") != FORMAT:
             raise DataFormatError(meta, None, f"format {self.info.get('format')!r}, expected {FORMAT!r}")
-        self.K = np.array(self.info["K"], float)
+        try:
+            self.K = np.array(self.info["K"], float).reshape(3, 3)
+            pairs = self.info["pairs"]
+            if not all({"frame1", "frame2", "correspondences"} <= set(q) for q in pairs):
+                raise ValueError
+        except (KeyError, TypeError, ValueError):
+            raise DataFormatError(meta, None, "expected keys 'K' (3x3) and 'pairs' (frame1, frame2, "
+                                  "correspondences), as written by oins dataset") from None
         from oins.rotations import dcm_from_quat
 
         path = self.root / "mav0" / "cam0" / "poses.csv"
@@ -333,6 +342,8 @@ class Dataset:
 
     def image(self, name: str, gray: bool = True) -> np.ndarray:
         path = self.root / "mav0" / "cam0" / "data" / name
+        if not path.is_file():  # (cv2.imread would print a warning of its own)
+            raise DataFormatError(path, None, "missing image")
         img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE if gray else cv2.IMREAD_COLOR)
         if img is None:
             raise DataFormatError(path, None, "cannot read image")
@@ -340,6 +351,8 @@ class Dataset:
 
     def depth(self, name: str) -> np.ndarray:
         path = self.root / "mav0" / "cam0" / "depth" / (name[:-4] + ".tiff")
+        if not path.is_file():
+            raise DataFormatError(path, None, "missing depth map")
         d = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
         if d is None:
             raise DataFormatError(path, None, "cannot read depth map")

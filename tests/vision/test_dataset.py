@@ -156,3 +156,43 @@ def test_detectors_rank_on_the_dataset(work, tmp_path):
     assert out["ranking"][0] in ("harris", "orb")
     assert (tmp_path / "rep" / "detectors.png").stat().st_size > 1000
     assert main(["detectors", str(tmp_path), "--out", str(tmp_path / "x")]) == 2  # not a dataset
+
+
+def _corrupt_poses(root: Path) -> None:
+    (root / "mav0" / "cam0" / "poses.csv").unlink()
+
+
+def _truncate_correspondences(root: Path) -> None:
+    p = sorted((root / "mav0" / "correspondences").glob("*.csv"))[0]
+    p.write_text(p.read_text()[:300])
+
+
+def _drop_image(root: Path) -> None:
+    sorted((root / "mav0" / "cam0" / "data").glob("*.png"))[0].unlink()
+
+
+def _drop_depth(root: Path) -> None:
+    sorted((root / "mav0" / "cam0" / "depth").glob("*.tiff"))[0].unlink()
+
+
+def _meta_without_k(root: Path) -> None:
+    (root / "dataset.json").write_text('{"format": "oins-euroc-1"}')
+
+
+def _meta_not_an_object(root: Path) -> None:
+    (root / "dataset.json").write_text("[1, 2]")
+
+
+@pytest.mark.parametrize("damage", [_corrupt_poses, _truncate_correspondences, _drop_image, _drop_depth,
+                                    _meta_without_k, _meta_not_an_object])
+def test_detectors_on_a_damaged_dataset_give_one_line(work, tmp_path, capfd, damage):
+    import shutil
+
+    _, _, full, _ = work
+    root = tmp_path / "ds"
+    shutil.copytree(full, root)
+    damage(root)
+    capfd.readouterr()
+    assert main(["detectors", str(root), "--detectors", "harris", "--out", str(tmp_path / "rep")]) == 2
+    err = capfd.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("oins: error: ") and str(root) in err[0], err
