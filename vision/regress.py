@@ -159,8 +159,28 @@ def load_baseline(path) -> dict:
         data = json.loads(path.read_text(encoding="utf-8"))
     except json.JSONDecodeError as exc:
         raise DataFormatError(path, exc.lineno, f"malformed JSON: {exc.msg}") from None
-    if data.get("format") != FORMAT or "scores" not in data:
-        raise DataFormatError(path, None, f"not a vision baseline (format {data.get('format')!r})")
+    except UnicodeDecodeError:
+        raise DataFormatError(path, None, "not a text file, expected a JSON vision baseline") from None
+    if not isinstance(data, dict) or data.get("format") != FORMAT or "scores" not in data:
+        fmt = data.get("format") if isinstance(data, dict) else None
+        raise DataFormatError(path, None, f"not a vision baseline (format {fmt!r})")
+    scores = data["scores"]
+    if not isinstance(scores, dict):
+        raise DataFormatError(path, None, "key 'scores': expected an object of scores")
+    for name in SCORES:
+        if name not in scores:
+            raise DataFormatError(path, None, f"key 'scores.{name}': missing")
+        v = scores[name]
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))):
+            raise DataFormatError(path, None, f"key 'scores.{name}': expected a number or null, got {v!r}")
+    dur = data.get("duration_s")
+    if isinstance(dur, bool) or not isinstance(dur, (int, float)) or not (math.isfinite(dur) and dur > 0):
+        raise DataFormatError(path, None, f"key 'duration_s': expected a number > 0, got {dur!r}")
+    seed = data.get("seed")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
+        raise DataFormatError(path, None, f"key 'seed': expected an integer >= 0, got {seed!r}")
+    if not isinstance(data.get("overrides") or {}, dict):
+        raise DataFormatError(path, None, f"key 'overrides': expected an object, got {data['overrides']!r}")
     return data
 
 
@@ -168,6 +188,15 @@ def check(scenario, baseline_path, overrides: dict | None = None, duration_s: fl
           seed: int | None = None) -> tuple[bool, str, list[ScoreCheck]]:
     """Rerun with the baseline's settings (+ ``overrides``); ``(all ok, report text, checks)``."""
     base = load_baseline(baseline_path)
+    # scores of another scenario, segment length or seed are not comparable: a false pass or regression
+    if base.get("scenario") is not None and base["scenario"] != scenario.name:
+        raise InputError(f"{baseline_path}: recorded on scenario '{base['scenario']}', not '{scenario.name}'")
+    if duration_s is not None and float(duration_s) != float(base["duration_s"]):
+        raise InputError(f"{baseline_path}: recorded over {base['duration_s']:g} s, not --duration {duration_s:g} "
+                         "(leave --duration out, or record a new baseline)")
+    if seed is not None and base.get("seed") is not None and seed != base["seed"]:
+        raise InputError(f"{baseline_path}: recorded with seed {base['seed']}, not --seed {seed} "
+                         "(leave --seed out, or record a new baseline)")
     ov = dict(base.get("overrides") or {})
     ov.update(overrides or {})
     dur = float(base["duration_s"] if duration_s is None else duration_s)

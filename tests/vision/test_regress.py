@@ -71,3 +71,45 @@ def test_score_a_users_callable_front_end():
     theirs = score_frontend(seg, frontend=frozen)
     assert theirs["frames"] == ours["frames"] and theirs["mean_tracks"] == 4
     assert theirs["match_precision"] < 0.5
+
+
+def _edit(baseline, tmp_path, fn):
+    data = json.loads(baseline.read_text())
+    fn(data)
+    p = tmp_path / "edited.json"
+    p.write_text(json.dumps(data))
+    return p
+
+
+@pytest.mark.parametrize("damage", [
+    lambda d: d["scores"].pop("match_precision"),           # silently unchecked before
+    lambda d: d["scores"].update(mean_tracks="lots"),        # traceback before
+    lambda d: d.update(duration_s=-3),
+    lambda d: d.update(overrides=[1]),
+    lambda d: d.clear() or d.update(format=regress.FORMAT, scores=[]),
+])
+def test_corrupt_baseline_exits_2_with_one_line(tmp_path, baseline, capfd, damage):
+    p = _edit(baseline, tmp_path, damage)
+    capfd.readouterr()
+    assert main(["regress", "check", "demo", "--baseline", str(p)]) == 2
+    err = capfd.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(p) in err[0], err
+
+
+@pytest.mark.parametrize("content", [b"[]", b"\x9d\xff\x00binary"])
+def test_baseline_not_an_object_or_not_text(tmp_path, capfd, content):
+    p = tmp_path / "b.json"
+    p.write_bytes(content)
+    capfd.readouterr()
+    assert main(["regress", "check", "demo", "--baseline", str(p)]) == 2
+    err = capfd.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(p) in err[0], err
+
+
+@pytest.mark.parametrize("args", [["gnss-jamming"], ["demo", "--duration", "2"], ["demo", "--seed", "99"]])
+def test_check_refuses_a_baseline_of_another_scenario_length_or_seed(baseline, capfd, args):
+    # a demo baseline checked on another scenario passed; a shorter segment "regressed" track length
+    capfd.readouterr()
+    assert main(["regress", "check", args[0], "--baseline", str(baseline), *args[1:]]) == 2
+    err = capfd.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "recorded" in err[0], err
