@@ -100,6 +100,9 @@ def fly(
         progress=progress or _no_progress,
     )
     ctx.out_dir.mkdir(parents=True, exist_ok=True)
+    # metrics.json is written last and marks a finished run: a rerun that fails must not leave
+    # the previous run's report beside its own new files
+    (ctx.out_dir / "metrics.json").unlink(missing_ok=True)
     ctx.metrics.update({"scenario": scenario.name, "seed": ctx.seed})
     t0 = time.perf_counter()
     stage_s = {}

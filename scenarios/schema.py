@@ -150,9 +150,38 @@ def _format_error(source: str, err: pydantic.ValidationError) -> str:
 def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
     """Validate a scenario dict (as read from TOML); errors name ``source`` and the key."""
     try:
-        return Scenario.model_validate(data)
+        sc = Scenario.model_validate(data)
     except pydantic.ValidationError as exc:
         raise ScenarioError(_format_error(source, exc)) from None
+    _check_across_sections(sc, source)
+    return sc
+
+
+def _check_across_sections(sc: Scenario, source: str) -> None:
+    """Checks that need two sections or the file system, done at load so that ``oins fly``
+    fails before it writes anything."""
+    from oins.errors import ValidationError
+
+    if sc.imu is not None:
+        try:
+            sc.imu.decimation(sc.route.time_step_s)
+        except ValidationError:
+            raise ScenarioError(f"{source}: key 'imu.rate_hz': expected 1 / (route.time_step_s * integer) "
+                                f"with time_step_s = {sc.route.time_step_s} s (got {sc.imu.rate_hz!r})") from None
+    if sc.faults and sc.gnss is None:
+        raise ScenarioError(f"{source}: key 'faults': GNSS faults need a [gnss] section (none in this file)")
+    files = []
+    if sc.gnss is not None and sc.gnss.almanac is not None:
+        files += [("gnss.almanac", p) for p in sc.gnss.almanac_paths()]
+    if sc.terrain is not None:
+        if sc.terrain.source == "dem" and sc.terrain.dem_path:
+            files.append(("terrain.dem_path", sc.terrain.dem_path))
+        if sc.terrain.orthophoto_path:
+            files.append(("terrain.orthophoto_path", sc.terrain.orthophoto_path))
+    for key, p in files:
+        if not Path(p).is_file():
+            raise ScenarioError(f"{source}: key '{key}': no such file {p!r} (relative paths are taken from "
+                                "the current directory)")
 
 
 BUILTIN_PACKAGE = "oins.scenarios"

@@ -82,3 +82,18 @@ def test_bad_option_exit_2(capsys):
     with pytest.raises(SystemExit) as e:
         main(["fly", "demo", "--out", "x", "--duration", "-3"])
     assert e.value.code == 2
+
+
+def test_failed_rerun_leaves_no_stale_report(tmp_path):
+    # the previous run's metrics.json must not sit beside a failed rerun's new truth.csv
+    route = ("name = \"t\"\n[route]\nground_speed_kmh = 110.0\nwaypoints = [\n"
+             "  { lat_deg = 45.0, lon_deg = 45.0, h_m = 4000.0 },\n  { lat_deg = 45.1, lon_deg = 45.1, h_m = 4000.0 },\n]\n")
+    good, bad = tmp_path / "good.toml", tmp_path / "bad.toml"
+    good.write_text(route)
+    (tmp_path / "junk.alm").write_text("not an almanac\n")
+    bad.write_text(route + f"[gnss]\nalmanac = \"{tmp_path / 'junk.alm'}\"\n")  # fails in the gnss stage
+    out = tmp_path / "run"
+    assert main(["fly", str(good), "--out", str(out), "--duration", "2"]) == 0
+    assert (out / "metrics.json").is_file()
+    assert main(["fly", str(bad), "--out", str(out), "--duration", "2"]) == 2
+    assert not (out / "metrics.json").exists()

@@ -27,7 +27,7 @@ may be left out (defaults below). Keys (all optional)::
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -43,7 +43,7 @@ class VisionConfig(BaseModel):
     threshold_rel: float = Field(default=0.001, ge=0.0, lt=1.0)
     threshold_abs: float = Field(default=1e-8, ge=0.0)
     nms_radius_px: int = Field(default=3, ge=1, le=50)
-    grid: tuple[int, int] = (8, 6)
+    grid: tuple[Annotated[int, Field(ge=1, le=200)], Annotated[int, Field(ge=1, le=200)]] = (8, 6)  #: columns, rows
     max_per_cell: int = Field(default=12, ge=1, le=10000)
     subpixel: Literal["quadratic", "cornersubpix", "none"] = "quadratic"
     descriptor: Literal["orb", "sift"] = "orb"

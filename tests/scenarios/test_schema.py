@@ -75,3 +75,26 @@ def test_builtin_name_not_shadowed_by_a_folder(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "demo").mkdir()
     assert load_scenario("demo").name == "demo"
+
+
+CROSS = {
+    # found only by the stage before, after truth.csv (and more) had been written
+    "imu_rate": (GOOD + "[imu]\nrate_hz = 33.3\n", "imu.rate_hz", "time_step_s"),
+    "faults_without_gnss": (GOOD + "[[faults]]\nkind = \"gnss_step\"\nsystem = \"GPS\"\nprn = 5\nstart_s = 1.0\n"
+                            "end_s = 2.0\nstep_m = 3.0\n", "faults", "[gnss]"),
+    "missing_almanac": (GOOD + "[gnss]\nalmanac = \"no-such.alm\"\n", "gnss.almanac", "no such file"),
+    "missing_dem": (GOOD + "[terrain]\nsource = \"dem\"\ndem_path = \"no-such.tif\"\n", "terrain.dem_path",
+                    "no such file"),
+    "vision_grid_zero": (GOOD + "[vision]\ngrid = [0, 6]\n", "vision.grid[0]", "greater than or equal to 1"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CROSS))
+def test_cross_section_problems_found_at_load(tmp_path, case):
+    text, key, fragment = CROSS[case]
+    p = tmp_path / f"{case}.toml"
+    p.write_text(text)
+    with pytest.raises(ScenarioError) as exc:
+        load_scenario(p)
+    msg = str(exc.value)
+    assert str(p) in msg and f"'{key}'" in msg and fragment in msg and "\n" not in msg
