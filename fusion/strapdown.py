@@ -185,7 +185,8 @@ class Strapdown:
         self.k2 = baro_natural_freq_radps**2
 
     def run(self, state0: NavState, t_s, dtheta_rad, dv_mps, h_ext_m=None, v_u_ext_mps=None,
-            record_every: int = 1, progress: Callable[[float], None] | None = None) -> NavSolution:
+            record_every: int = 1, progress: Callable[[float], None] | None = None,
+            prev_increments=None, prev_state=None) -> NavSolution:
         """Integrate increments from ``state0`` (the state at ``t_s[0]``).
 
         Parameters
@@ -196,6 +197,13 @@ class Strapdown:
             edges; ``"external"`` uses both, ``"baro"`` uses ``h_ext_m`` (the baro height).
         record_every : int
             Keep every ``record_every``-th epoch (the last epoch is always kept).
+        prev_increments : (dtheta (3,), dv (3,)) or None
+            Increments of the interval before ``t_s[0]`` (coning/sculling memory); ``None`` = zeros.
+        prev_state : (lat_rad, h_m, v_e, v_n, v_u) or None
+            Navigation state at the edge before ``t_s[0]`` (mid-interval extrapolation);
+            ``None`` = ``state0``. With both given, a flight run segment by segment (each
+            segment continuing from the last two edges and the last increments of the
+            previous one, see :func:`segment_carry`) reproduces the one-piece run exactly.
 
         Returns
         -------
@@ -220,7 +228,9 @@ class Strapdown:
                     raise InputError(f"strapdown: {name} is not finite at sample {bad[0]}")
         dth = np.asarray(dtheta_rad, float)
         dvm = np.asarray(dv_mps, float)
-        qb, dvb = _body_increments(dth, dvm, np.zeros(3), np.zeros(3))
+        p_th, p_dv = (np.zeros(3), np.zeros(3)) if prev_increments is None else (
+            np.asarray(prev_increments[0], float), np.asarray(prev_increments[1], float))
+        qb, dvb = _body_increments(dth, dvm, p_th, p_dv)
         ell = self.ellipsoid
         a = ell.a_m
         e2 = ell.e2
@@ -244,6 +254,8 @@ class Strapdown:
         if mode == 2:
             h, vu = hx[0], vx[0]
         lat_p, h_p, ve_p, vn_p, vu_p = lat, h, ve, vn, vu
+        if prev_state is not None:
+            lat_p, h_p, ve_p, vn_p, vu_p = (float(x) for x in prev_state)
         dts = np.diff(t).tolist()
         every = max(1, int(record_every))
         n_rec = K // every + 1 + (1 if K % every else 0)
@@ -339,6 +351,17 @@ class Strapdown:
         rec = rec[:ir]
         q = rec[:, 6:10] * np.where(rec[:, 6:7] < 0, -1.0, 1.0)
         return NavSolution(rec_t[:ir], rec[:, 0], rec[:, 1], rec[:, 2], rec[:, 3:6].copy(), q)
+
+
+def segment_carry(sol: NavSolution, dtheta_rad, dv_mps):
+    """``(prev_increments, prev_state)`` to continue after ``sol`` (recorded at every edge) with
+    :meth:`Strapdown.run`: the last increments (3,), (3,) of the segment and the state
+    ``(lat_rad, h_m, v_e, v_n, v_u)`` at its second-last edge."""
+    if len(sol) < 2:
+        raise ValidationError("sol", "a segment of at least one interval recorded at every edge", len(sol))
+    i = len(sol) - 2
+    return ((np.asarray(dtheta_rad[-1], float), np.asarray(dv_mps[-1], float)),
+            (float(sol.lat_rad[i]), float(sol.h_m[i]), *(float(x) for x in sol.v_n_mps[i])))
 
 
 def errors_against_truth(sol: NavSolution, traj, stride: int = 1, ellipsoid: earth.Ellipsoid | None = None):

@@ -24,6 +24,7 @@ from oins.scenarios.inertial import stage_inertial
 from oins.scenarios.trajectory import TRUTH_COLUMNS, Trajectory, generate
 from oins.sensors.baro import stage_baro
 from oins.sensors.gnss.stage import stage_gnss
+from oins.fusion.filter_stage import stage_filter
 from oins.sensors.radar_altimeter import stage_radar_altimeter
 from oins.vision.stage import stage_vision
 
@@ -72,6 +73,7 @@ STAGES: list[tuple[str, Callable[[RunContext], None]]] = [
     ("baro", stage_baro),  # before inertial: the baro-damped vertical channel uses it
     ("inertial", stage_inertial),
     ("gnss", stage_gnss),  # after inertial: writes the INS-minus-GNSS differences
+    ("filter", stage_filter),  # after inertial, baro and gnss: the tightly coupled filter
     ("render", stage_render),
     ("radar_altimeter", stage_radar_altimeter),  # after render: shares its terrain tiles
     ("vision", stage_vision),  # after render (uses its renderer) and inertial (prediction)

@@ -101,6 +101,7 @@ from oins.render.config import CameraConfig  # noqa: E402  [camera] (issue 5)
 from oins.vision.config import VisionConfig  # noqa: E402  [vision] (issue 6)
 from oins.sensors.baro import BaroConfig  # noqa: E402  [baro]
 from oins.sensors.radar_altimeter import RadarAltimeterConfig  # noqa: E402  [radar_altimeter]
+from oins.fusion.filter_config import FilterConfig  # noqa: E402  [filter]
 
 
 class Scenario(_Strict):
@@ -118,6 +119,7 @@ class Scenario(_Strict):
     vision: VisionConfig | None = None
     baro: BaroConfig | None = None
     radar_altimeter: RadarAltimeterConfig | None = None
+    filter: FilterConfig | None = None
 
 
 def _format_loc(loc: tuple) -> str:

@@ -1,0 +1,356 @@
+"""Tightly coupled, closed-loop error-state Kalman filter (seed section 3.1-3.2).
+
+The strapdown mechanization (:class:`oins.fusion.strapdown.Strapdown`, free vertical
+channel) integrates the IMU increments, corrected by the filter's current sensor-error
+estimates. The error state (25, :mod:`oins.fusion.measurements`: the 21 INS errors of
+:mod:`oins.fusion.error_model`, receiver clock bias and drift, GLONASS-minus-GPS bias, baro
+bias; all *computed minus true*, sensor states = the errors left in the corrected
+increments) is propagated at its own rate (``propagation_step_s``) with ``Phi`` and ``Qd``
+of :func:`oins.fusion.discretize.discretize` (series of seed eq 38), the model rebuilt
+each step from the navigation solution and the mean rates of the step.
+
+At every GNSS epoch the measurement vector is the INS-predicted minus measured
+pseudoranges and pseudorange rates of all tracked satellites (receiver corrections applied
+as the receiver does) and the baro height; rows are tested before use (see
+:meth:`ErrorStateFilter.update`): the whole innovation vector against ``chi2(m)`` and,
+while it fails, the row with the largest normalized innovation (``w_i = (S^-1 y)_i /
+sqrt((S^-1)_ii)``, Baarda's data snooping on the innovations) is excluded -- the seed's
+exclusion of bad pseudoranges by their INS-predicted values. The update is Joseph's form;
+``P`` is symmetrized and checked positive semi-definite after every step. Feedback: the
+estimate corrects the navigation state, the clock/baro states and the sensor-error
+estimates, and the error state is reset to zero.
+
+Camera (pixel) rows would be added as one more model in :meth:`run_filter`'s epoch
+update (:mod:`oins.fusion.measurements` docstring); not implemented yet.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import linalg, stats
+
+from oins import earth
+from oins.errors import ValidationError
+from oins.fusion import error_model as em
+from oins.fusion.discretize import discretize
+from oins.fusion.measurements import (ICB, ICD, IBARO, IISB, N_X, BaroHeightModel, Nominal, PseudorangeModel,
+                                      RangeRateModel, apply_error)
+from oins.fusion.strapdown import NavSolution, NavState, Strapdown, segment_carry
+
+log = logging.getLogger(__name__)
+
+#: State indices of the 9-dof NEES: position (E, N, U), velocity (E, N, U), attitude.
+NEES_IDX = np.array([em.IE, em.IN, em.IH, em.IVE, em.IVN, em.IVU, 4, 5, 6])
+
+
+@dataclass
+class Rejection:
+    """One measurement row excluded by the gate."""
+
+    t_s: float
+    kind: str  #: "pr", "rate" or "baro"
+    sat: int  #: satellite column of the GnssMeasurements (-1 for baro)
+    w: float  #: normalized innovation of the row when it was excluded
+
+
+@dataclass
+class UpdateInfo:
+    used: dict = field(default_factory=dict)  #: kind -> rows used
+    rejected: list = field(default_factory=list)  #: (kind, index within kind, w)
+    test_statistic: float = 0.0  #: y^T S^-1 y of the rows used
+    dof: int = 0
+
+
+def check_covariance(P, where: str = "") -> np.ndarray:
+    """Symmetrize ``P`` and raise :class:`ValidationError` unless it is finite and positive semi-definite."""
+    P = 0.5 * (P + P.T)
+    if not np.all(np.isfinite(P)):
+        raise ValidationError("P", "finite", "non-finite entries", where)
+    scale = max(float(np.max(np.diag(P))), 1e-300)
+    lo = float(np.linalg.eigvalsh(P / scale)[0])
+    if lo < -1e-9:
+        raise ValidationError("P", "positive semi-definite", f"min eigenvalue {lo * scale:.3e}", where)
+    return P
+
+
+class ErrorStateFilter:
+    """The filter: owner of the covariance ``P`` (N_X, N_X), the nominal state and the sensor estimates.
+
+    Parameters
+    ----------
+    nominal : Nominal at the start
+    P0 : (N_X, N_X)
+    imu_psd : (12, 12) noise PSD of :func:`oins.fusion.error_model.noise_psd`
+    clock_psd : (S_b m^2/s, S_d m^2/s^3) of the receiver oscillator
+    isb_psd, baro_psd : random-walk PSDs of the GLONASS bias and the baro bias, m^2/s
+    gate_probability : false-alarm probability of each innovation test
+    """
+
+    def __init__(self, nominal: Nominal, P0, imu_psd, clock_psd, isb_psd: float, baro_psd: float,
+                 gate_probability: float = 1e-3):
+        self.nominal = nominal
+        self.P = check_covariance(np.array(P0, float), "P0")
+        if self.P.shape != (N_X, N_X):
+            raise ValidationError("P0", f"shape ({N_X}, {N_X})", self.P.shape)
+        self.Q = np.asarray(imu_psd, float)
+        self.clock_psd = clock_psd
+        self.isb_psd = isb_psd
+        self.baro_psd = baro_psd
+        self.p_gate = gate_probability
+        self.w_threshold = float(stats.norm.ppf(1.0 - gate_probability / 2.0))
+        # sensor-error estimates applied to the increments: gyro bias, gyro scale, accel bias, accel scale
+        self.bg = np.zeros(3)
+        self.kg = np.zeros(3)
+        self.ba = np.zeros(3)
+        self.ka = np.zeros(3)
+        self.t_s = 0.0
+
+    # -- propagation ---------------------------------------------------------------------
+    def correct_increments(self, dt_s, dtheta_rad, dv_mps):
+        """Increments (K, 3) with the current sensor-error estimates removed (``dt_s`` (K,))."""
+        dt = np.asarray(dt_s, float)[:, None]
+        return (dtheta_rad - self.bg * dt) / (1.0 + self.kg), (dv_mps - self.ba * dt) / (1.0 + self.ka)
+
+    def propagate(self, nav: NavState, f_ib_b_mps2, omega_ib_b_radps, T: float) -> None:
+        """Propagate ``P`` over ``T`` with the model at ``nav`` (the step's start) and the step's mean rates."""
+        ell = self.nominal.ellipsoid
+        C = nav.C_nb
+        F = np.zeros((N_X, N_X))
+        F[:21, :21] = em.system_matrix(nav.lat_rad, nav.h_m, nav.v_n_mps, C, f_ib_b_mps2, omega_ib_b_radps, ell,
+                                       vertical="free")
+        F[ICB, ICD] = 1.0
+        GQG = np.zeros((N_X, N_X))
+        G = em.noise_matrix(C, "free")
+        GQG[:21, :21] = G @ self.Q @ G.T
+        GQG[ICB, ICB], GQG[ICD, ICD] = self.clock_psd
+        GQG[IISB, IISB] = self.isb_psd
+        GQG[IBARO, IBARO] = self.baro_psd
+        Phi, Qd = discretize(F, GQG, T, "series")
+        self.P = check_covariance(Phi @ self.P @ Phi.T + Qd, f"propagation to t = {self.t_s + T:.3f} s")
+        self.t_s += T
+
+    # -- update --------------------------------------------------------------------------
+    def update(self, models) -> tuple[np.ndarray, UpdateInfo]:
+        """Gate, then Joseph-update with the rows of ``models``; returns ``(dx (N_X,), info)``.
+
+        The state correction is *not* applied here (see :meth:`feedback`).
+        """
+        info = UpdateInfo()
+        blocks = [m(self.nominal) for m in models]
+        if not blocks:
+            return np.zeros(N_X), info
+        y = np.concatenate([b[0] for b in blocks])
+        H = np.vstack([b[1] for b in blocks])
+        R = linalg.block_diag(*[b[2] for b in blocks])
+        # the gate tests one epoch's innovation: the models' single-epoch covariance when they
+        # de-weight their rows for time-correlated errors (R_gate), else R
+        R_gate = linalg.block_diag(*[getattr(m, "R_gate", b[2]) for m, b in zip(models, blocks)])
+        labels = [(m.kind, i) for m in models for i in range(len(m.z))]
+        keep = np.ones(len(y), bool)
+        P = self.P
+        while keep.any():
+            idx = np.flatnonzero(keep)
+            Hk = H[idx]
+            S = Hk @ P @ Hk.T + R_gate[np.ix_(idx, idx)]
+            Sinv = np.linalg.inv(0.5 * (S + S.T))
+            a = Sinv @ y[idx]
+            T = float(y[idx] @ a)
+            if T <= stats.chi2.ppf(1.0 - self.p_gate, len(idx)):
+                break
+            w = a / np.sqrt(np.diag(Sinv))
+            j = int(np.argmax(np.abs(w)))
+            if abs(w[j]) < self.w_threshold:
+                break  # no single row to blame: keep them all
+            keep[idx[j]] = False
+            info.rejected.append((*labels[idx[j]], float(w[j])))
+        idx = np.flatnonzero(keep)
+        if idx.size == 0:
+            return np.zeros(N_X), info
+        Hk, yk, Rk = H[idx], y[idx], R[np.ix_(idx, idx)]
+        S = Hk @ P @ Hk.T + Rk
+        S = 0.5 * (S + S.T)
+        K = linalg.solve(S, Hk @ P, assume_a="pos").T
+        dx = K @ yk
+        A = np.eye(N_X) - K @ Hk
+        self.P = check_covariance(A @ P @ A.T + K @ Rk @ K.T, f"update at t = {self.t_s:.3f} s")
+        info.test_statistic = float(yk @ linalg.solve(S, yk, assume_a="pos"))
+        info.dof = int(idx.size)
+        for kind, _ in (labels[i] for i in idx):
+            info.used[kind] = info.used.get(kind, 0) + 1
+        return dx, info
+
+    def feedback(self, dx) -> None:
+        """Apply the estimate ``dx`` (N_X,): correct the nominal and sensor estimates; the error state is reset."""
+        self.nominal = apply_error(self.nominal, -np.asarray(dx, float))
+        self.bg = self.bg + dx[em.IBG]
+        self.kg = (1.0 + self.kg) * (1.0 + dx[em.IKG]) - 1.0
+        self.ba = self.ba + dx[em.IBA]
+        self.ka = (1.0 + self.ka) * (1.0 + dx[em.IKA]) - 1.0
+
+
+@dataclass
+class FilterResult:
+    """Filter output at the GNSS epochs (after the update).
+
+    solution : NavSolution; sigma : (N, N_X) 1-sigma; clock : (N, 4) bias m, drift m/s, isb m,
+    baro bias m; n_used : (N, 3) pseudorange, rate and baro rows used; n_rejected : (N,);
+    rejections : list of :class:`Rejection`; P_nees : (N, 9, 9) covariance of :data:`NEES_IDX`;
+    sensor : (N, 12) gyro bias rad/s, gyro scale, accel bias m/s^2, accel scale estimates.
+    """
+
+    solution: NavSolution
+    sigma: np.ndarray
+    clock: np.ndarray
+    n_used: np.ndarray
+    n_rejected: np.ndarray
+    rejections: list
+    P_nees: np.ndarray
+    sensor: np.ndarray
+
+
+def epoch_models(meas, k: int, cfg, baro=None):
+    """Measurement models of GNSS epoch ``k``: ``(models, satellite columns per model)``."""
+    from oins.sensors.gnss.receiver import SYSTEM_ID
+
+    cols = np.flatnonzero(meas.tracked[k] & np.isfinite(meas.pr_m[k]))
+    models, sats = [], []
+    if cols.size and cfg.pseudorange:
+        glo = meas.system[cols] == SYSTEM_ID["GLONASS"]
+        R = meas.covariance(k, cols)
+        m = PseudorangeModel(meas.sat_pos_m[k, cols], meas.pr_corrected_m[k, cols], glo, R * cfg.pr_sigma_scale**2)
+        m.R_gate = R
+        models.append(m)
+        sats.append(cols)
+    rc = cols[np.isfinite(meas.rate_mps[k, cols])] if cols.size else cols
+    if rc.size and cfg.pseudorange_rate:
+        z = meas.rate_mps[k, rc] + meas.sat_clock_rate_mps[k, rc]
+        R = np.diag(meas.sigma_rate_mps[k, rc] ** 2)
+        m = RangeRateModel(meas.sat_pos_m[k, rc], meas.sat_vel_mps[k, rc], z, R * cfg.rate_sigma_scale**2)
+        m.R_gate = R
+        models.append(m)
+        sats.append(rc)
+    if baro is not None and cfg.baro:
+        models.append(BaroHeightModel(float(baro.held_at([meas.t_s[k]])[0]), cfg.baro_sigma_m))
+        sats.append(np.array([-1]))
+    return models, sats
+
+
+def _init_clock(filt: ErrorStateFilter, models) -> None:
+    """Set the nominal clock states from the first epoch's residuals (medians); the baro bias
+    starts at zero (its large initial sigma covers the day's QNH and temperature errors)."""
+    nom = filt.nominal
+    for m in models:
+        if isinstance(m, PseudorangeModel):
+            r = m.predict(nom) - m.z
+            gps = ~m.glonass
+            b = np.median(r[gps]) if gps.any() else np.median(r)
+            nom.clock_bias_m -= float(b)
+            if m.glonass.any() and gps.any():
+                nom.isb_m -= float(np.median(r[m.glonass] - b))
+        elif isinstance(m, RangeRateModel):
+            nom.clock_drift_mps -= float(np.median(m.predict(nom) - m.z))
+    nom._cache.clear()
+
+
+def run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, imu_psd, clock_psd, baro=None,
+               progress=None) -> FilterResult:
+    """Fly the filter over the IMU record and the GNSS epochs.
+
+    Parameters
+    ----------
+    imu : ImuData (edges from ``meas.t_s[0]``); meas : GnssMeasurements; nav0 : NavState at ``imu.t_s[0]``
+    cfg : FilterConfig; P0 : (N_X, N_X); imu_psd : (12, 12); clock_psd : (S_b, S_d)
+    baro : BaroData or None (baro rows when ``cfg.baro``)
+    """
+    t_imu = np.asarray(imu.t_s, float)
+    t_g = np.asarray(meas.t_s, float)
+    if abs(t_imu[0] - t_g[0]) > 1e-9:
+        raise ValidationError("imu.t_s[0]", f"the first GNSS epoch ({t_g[0]} s)", t_imu[0])
+    t_g = t_g[t_g <= t_imu[-1] + 1e-9]
+    filt = ErrorStateFilter(Nominal(nav0, ellipsoid), P0, imu_psd, clock_psd,
+                            cfg.isb_random_walk_m_sqrts**2, cfg.baro_bias_random_walk_m_sqrts**2, cfg.gate_probability)
+    sd = Strapdown(ellipsoid, "free")
+    n = len(t_g)
+    rec = {"t": [], "lat": [], "lon": [], "h": [], "v": [], "q": []}
+    sigma = np.empty((n, N_X))
+    clock = np.empty((n, 4))
+    n_used = np.zeros((n, 3), int)
+    n_rej = np.zeros(n, int)
+    P_nees = np.empty((n, 9, 9))
+    sensor = np.empty((n, 12))
+    rejections: list[Rejection] = []
+    carry = (None, None)
+    clock_ready = False
+    edge = lambda t: int(np.searchsorted(t_imu, t + 1e-9, side="right") - 1)  # noqa: E731
+    for k in range(n):
+        if k > 0:
+            i_start, i_end = edge(t_g[k - 1]), edge(t_g[k])
+            n_sub = max(1, int(round((t_g[k] - t_g[k - 1]) / cfg.propagation_step_s)))
+            bounds = np.unique(np.linspace(i_start, i_end, n_sub + 1).round().astype(int))
+            for i0, i1 in zip(bounds[:-1], bounds[1:]):
+                dt = np.diff(t_imu[i0:i1 + 1])
+                dth, dv = filt.correct_increments(dt, imu.dtheta_rad[i0:i1], imu.dv_mps[i0:i1])
+                nav = filt.nominal.nav
+                sol = sd.run(nav, t_imu[i0:i1 + 1], dth, dv, prev_increments=carry[0], prev_state=carry[1])
+                carry = segment_carry(sol, dth, dv)
+                T = float(t_imu[i1] - t_imu[i0])
+                filt.propagate(nav, dv.sum(axis=0) / T, dth.sum(axis=0) / T, T)
+                filt.nominal = Nominal(sol.state(len(sol) - 1), ellipsoid, filt.nominal.clock_bias_m,
+                                       filt.nominal.clock_drift_mps + 0.0, filt.nominal.isb_m, filt.nominal.baro_bias_m)
+                # clock bias follows its drift between epochs
+                filt.nominal.clock_bias_m += filt.nominal.clock_drift_mps * T
+        models, sats = epoch_models(meas, k, cfg, baro)
+        if models and not clock_ready and any(isinstance(m, PseudorangeModel) for m in models):
+            _init_clock(filt, models)
+            clock_ready = True
+        if clock_ready and models:
+            before = filt.nominal.nav
+            dx, info = filt.update(models)
+            filt.feedback(dx)
+            after = filt.nominal.nav
+            if carry[1] is not None:  # keep the extrapolation memory consistent with the corrected state
+                d = np.array([after.lat_rad - before.lat_rad, after.h_m - before.h_m,
+                              *(np.asarray(after.v_n_mps) - np.asarray(before.v_n_mps))])
+                carry = (carry[0], tuple(float(a) for a in np.asarray(carry[1]) + d))
+            kinds = {m.kind: (m, s) for m, s in zip(models, sats)}
+            for kind, i, w in info.rejected:
+                sat = int(kinds[kind][1][i])
+                rejections.append(Rejection(float(t_g[k]), kind, sat, w))
+                log.info("filter: t = %.1f s, %s row of satellite column %d rejected (w = %.1f)", t_g[k], kind, sat, w)
+            n_used[k] = (info.used.get("pr", 0), info.used.get("rate", 0), info.used.get("baro", 0))
+            n_rej[k] = len(info.rejected)
+        nav = filt.nominal.nav
+        rec["t"].append(float(t_g[k]))
+        rec["lat"].append(nav.lat_rad)
+        rec["lon"].append(nav.lon_rad)
+        rec["h"].append(nav.h_m)
+        rec["v"].append(np.asarray(nav.v_n_mps, float).copy())
+        rec["q"].append(np.asarray(nav.q_nb_wxyz, float).copy())
+        sigma[k] = np.sqrt(np.diag(filt.P))
+        P_nees[k] = filt.P[np.ix_(NEES_IDX, NEES_IDX)]
+        nm = filt.nominal
+        clock[k] = (nm.clock_bias_m, nm.clock_drift_mps, nm.isb_m, nm.baro_bias_m)
+        sensor[k] = np.concatenate([filt.bg, filt.kg, filt.ba, filt.ka])
+        if progress is not None and k % max(1, n // 50) == 0:
+            progress(k / n)
+    if progress is not None:
+        progress(1.0)
+    q = np.asarray(rec["q"])
+    q = q * np.where(q[:, :1] < 0, -1.0, 1.0)
+    sol = NavSolution(np.asarray(rec["t"]), np.asarray(rec["lat"]), np.asarray(rec["lon"]), np.asarray(rec["h"]),
+                      np.asarray(rec["v"]), q)
+    return FilterResult(sol, sigma, clock, n_used, n_rej, rejections, P_nees, sensor)
+
+
+def nees(err_pos_enu_m, err_v_mps, err_att_rad, P_nees) -> np.ndarray:
+    """(N,) normalized estimation error squared of position + velocity + attitude (9 dof)."""
+    e = np.column_stack([err_pos_enu_m, err_v_mps, err_att_rad])
+    return np.array([float(x @ np.linalg.solve(P, x)) for x, P in zip(e, P_nees)])
+
+
+__all__ = ["ErrorStateFilter", "FilterResult", "Rejection", "run_filter", "epoch_models", "nees", "check_covariance",
+           "NEES_IDX"]

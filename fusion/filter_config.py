@@ -1,0 +1,46 @@
+"""The scenario's ``[filter]`` section: the tightly coupled error-state Kalman filter.
+
+Example (all keys optional; the section's presence turns the ``filter`` stage on)::
+
+    [filter]
+    pseudorange = true            # GNSS pseudorange rows
+    pseudorange_rate = true       # GNSS pseudorange-rate rows
+    baro = true                   # baro height rows (when the run has baro data)
+    gate_probability = 1e-3       # false-alarm probability of the innovation tests
+    propagation_step_s = 0.5      # covariance propagation step (divides the GNSS interval)
+
+Process noise comes from the ``[imu]`` grade (its one-sigma presets, not the drawn
+realization), scaled by ``process_noise_scale``; the receiver clock from the ``[gnss]``
+oscillator.
+"""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class FilterConfig(BaseModel):
+    """``[filter]``: measurement rows, gating, initial sigmas, tuning."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    pseudorange: bool = True
+    pseudorange_rate: bool = True
+    baro: bool = True
+    gate_probability: float = Field(default=1e-3, gt=0.0, lt=0.5)
+    propagation_step_s: float = Field(default=0.5, gt=0.0, le=10.0)
+    initial_position_sigma_m: float = Field(default=5.0, gt=0.0)
+    initial_velocity_sigma_mps: float = Field(default=0.1, gt=0.0)
+    initial_tilt_sigma_deg: float = Field(default=0.05, gt=0.0, le=30.0)
+    initial_heading_sigma_deg: float = Field(default=0.3, gt=0.0, le=180.0)
+    initial_clock_bias_sigma_m: float = Field(default=30.0, gt=0.0)
+    initial_clock_drift_sigma_mps: float = Field(default=1.0, gt=0.0)
+    initial_isb_sigma_m: float = Field(default=10.0, gt=0.0)
+    baro_bias_sigma_m: float = Field(default=150.0, gt=0.0)  #: initial; covers QNH and temperature errors
+    baro_bias_random_walk_m_sqrts: float = Field(default=0.1, ge=0.0)
+    baro_sigma_m: float = Field(default=1.0, gt=0.0)  #: white noise of a baro row
+    isb_random_walk_m_sqrts: float = Field(default=1e-3, ge=0.0)
+    process_noise_scale: float = Field(default=1.0, gt=0.0, le=1e4)  #: multiplies the IMU noise PSDs
+    pr_sigma_scale: float = Field(default=1.0, gt=0.0, le=100.0)  #: multiplies the receiver's pseudorange sigmas
+    rate_sigma_scale: float = Field(default=1.0, gt=0.0, le=100.0)
+    seed_initial_errors: bool = True  #: draw the initial position/velocity errors from the initial sigmas

@@ -1,0 +1,140 @@
+"""Pipeline stage ``filter`` (after ``gnss``): the tightly coupled filter of :mod:`oins.fusion.filter`.
+
+Runs when the scenario has a ``[filter]`` section (:class:`oins.fusion.filter_config.FilterConfig`);
+needs ``[imu]`` and ``[gnss]`` (their products ``"imu"`` and ``"gnss"``), uses ``"baro"``
+when present. Writes ``nav.csv`` (:data:`NAV_FILTER_COLUMNS`, one row per GNSS epoch: the
+filter solution, its 1-sigma, its errors against the truth, rows used / rejected, NEES) and
+``filter_rejections.csv`` (:data:`REJECTION_COLUMNS`), and adds ``metrics["filter"]``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from oins import io
+from oins.errors import ScenarioError
+from oins.fusion import error_model as em
+from oins.fusion.filter import nees, run_filter
+from oins.fusion.measurements import ICB, ICD, IBARO, IISB, N_X
+from oins.fusion.strapdown import errors_against_truth, state_from_truth
+from oins.sensors import imu as imu_model
+
+NAV_FILTER_COLUMNS = (
+    "t_s", "lat_deg", "lon_deg", "h_m", "v_e_mps", "v_n_mps", "v_u_mps", "roll_deg", "pitch_deg", "heading_deg",
+    "sigma_e_m", "sigma_n_m", "sigma_u_m", "sigma_ve_mps", "sigma_vn_mps", "sigma_vu_mps",
+    "sigma_phi_e_deg", "sigma_phi_n_deg", "sigma_phi_u_deg",
+    "err_e_m", "err_n_m", "err_u_m", "err_ve_mps", "err_vn_mps", "err_vu_mps",
+    "err_phi_e_deg", "err_phi_n_deg", "err_phi_u_deg",
+    "clock_bias_m", "clock_drift_mps", "glonass_isb_m", "baro_bias_m",
+    "n_pr", "n_rate", "n_baro", "n_rejected", "nees",
+)
+REJECTION_COLUMNS = ("t_s", "kind", "system", "prn", "w")
+KIND_CODE = {"pr": 1, "rate": 2, "baro": 3}
+
+
+def initial_covariance(cfg, grade: imu_model.ImuGrade, tilt_sigma_rad: float, heading_sigma_rad: float) -> np.ndarray:
+    """P0 (N_X, N_X) from the ``[filter]`` sigmas and the IMU grade's one-sigma sensor errors."""
+    s = np.zeros(N_X)
+    s[[em.IE, em.IN, em.IH]] = cfg.initial_position_sigma_m
+    s[em.IV3] = cfg.initial_velocity_sigma_mps
+    s[4:6] = tilt_sigma_rad
+    s[6] = heading_sigma_rad
+    # turn-on bias and bias instability together; misalignment folded into the scale factors
+    s[em.IBG] = np.hypot(grade.gyro_bias_radps, grade.gyro_gm_sigma_radps)
+    s[em.IKG] = np.hypot(grade.gyro_scale, grade.gyro_misalignment_rad)
+    s[em.IBA] = np.hypot(grade.accel_bias_mps2, grade.accel_gm_sigma_mps2)
+    s[em.IKA] = np.hypot(grade.accel_scale, grade.accel_misalignment_rad)
+    s[ICB] = cfg.initial_clock_bias_sigma_m
+    s[ICD] = cfg.initial_clock_drift_sigma_mps
+    s[IISB] = cfg.initial_isb_sigma_m
+    s[IBARO] = cfg.baro_bias_sigma_m
+    # a floor keeps P0 positive definite for an ideal IMU
+    return np.diag(np.maximum(s, 1e-12) ** 2)
+
+
+def imu_process_psd(grade: imu_model.ImuGrade, scale: float = 1.0) -> np.ndarray:
+    """(12, 12) noise PSD of the grade (white noise, bias instability as a random walk), times ``scale``."""
+    return em.noise_psd(grade) * scale
+
+
+def run_scenario_filter(scenario, truth, products, rng, progress=None):
+    """Set up and run the filter of ``scenario`` on the products of the earlier stages.
+
+    Returns ``(result, errors dict of errors_against_truth, nees (N,), stride)``.
+    """
+    from oins.sensors.gnss import clock as gnss_clock
+
+    cfg = scenario.filter
+    if scenario.imu is None or "imu" not in products or "gnss" not in products:
+        raise ScenarioError("[filter] needs the [imu] and [gnss] sections (the inertial and gnss stages)")
+    imu_cfg = scenario.imu
+    data = products["imu"]
+    meas = products["gnss"]
+    grade = imu_model.GRADES[imu_cfg.grade]
+    roll_e, pitch_e, head_e = imu_cfg.initial_attitude_error_rad()
+    tilt = max(math.radians(cfg.initial_tilt_sigma_deg), abs(roll_e), abs(pitch_e))
+    heading = max(math.radians(cfg.initial_heading_sigma_deg), abs(head_e))
+    P0 = initial_covariance(cfg, grade, tilt, heading)
+    if cfg.seed_initial_errors:
+        r = rng("filter.init")
+        dp = r.standard_normal(3) * cfg.initial_position_sigma_m
+        dv = r.standard_normal(3) * cfg.initial_velocity_sigma_mps
+    else:
+        dp = dv = np.zeros(3)
+    nav0 = state_from_truth(truth, 0, (roll_e, pitch_e, head_e), dv, dp)
+    osc = gnss_clock.OSCILLATORS[(scenario.gnss.oscillator if scenario.gnss else "TCXO")]
+    baro = products.get("baro") if cfg.baro else None
+    res = run_filter(data, meas, nav0, truth.ellipsoid, cfg, P0, imu_process_psd(grade, cfg.process_noise_scale),
+                     gnss_clock.clock_psd(osc), baro=baro, progress=progress)
+    dt_truth = float(truth.t_s[1] - truth.t_s[0])
+    steps = res.solution.t_s / dt_truth
+    stride = int(round(steps[1])) if len(steps) > 1 else 1
+    if not np.allclose(steps, np.arange(len(steps)) * stride, atol=1e-6):
+        raise ScenarioError("filter: the GNSS epochs must fall on the truth's time steps")
+    err = errors_against_truth(res.solution, truth, stride=stride)
+    e_pos = np.column_stack([err["east_m"], err["north_m"], err["up_m"]])
+    nz = nees(e_pos, err["v_n_mps"], err["attitude_rad"], res.P_nees)
+    return res, err, nz, stride
+
+
+def summarize(res, err, nz) -> dict:
+    """The ``metrics["filter"]`` figures."""
+    h = err["horizontal_m"]
+    att = np.degrees(np.linalg.norm(err["attitude_rad"], axis=1))
+    return {
+        "epochs": int(len(h)),
+        "horizontal_error_rms_m": float(np.sqrt(np.mean(h**2))),
+        "horizontal_error_95_m": float(np.percentile(h, 95)),
+        "horizontal_error_max_m": float(np.max(h)),
+        "vertical_error_95_m": float(np.percentile(np.abs(err["up_m"]), 95)),
+        "velocity_error_rms_mps": float(np.sqrt(np.mean(np.sum(err["v_n_mps"] ** 2, axis=1)))),
+        "attitude_error_rms_deg": float(np.sqrt(np.mean(att**2))),
+        "nees_mean": float(np.mean(nz)),
+        "nees_dof": 9,
+        "rejected_rows": int(len(res.rejections)),
+        "rejected_pr_rows": int(sum(r.kind == "pr" for r in res.rejections)),
+    }
+
+
+def stage_filter(ctx) -> None:
+    cfg = ctx.scenario.filter
+    if cfg is None:
+        return
+    res, err, nz, _ = run_scenario_filter(ctx.scenario, ctx.truth, ctx.products, ctx.rng, ctx.progress("filter"))
+    ctx.products["filter"] = res
+    meas = ctx.products["gnss"]
+    sol = res.solution
+    sg = res.sigma
+    table = np.column_stack([
+        sol.table(), sg[:, [em.IE, em.IN, em.IH]], sg[:, em.IV3], np.degrees(sg[:, 4:7]),
+        err["east_m"], err["north_m"], err["up_m"], err["v_n_mps"], np.degrees(err["attitude_rad"]),
+        res.clock, res.n_used, res.n_rejected, nz,
+    ])
+    io.write_csv(ctx.out_dir / "nav.csv", NAV_FILTER_COLUMNS, table, fmt="%.12g")
+    rows = [(r.t_s, KIND_CODE[r.kind], meas.system[r.sat] if r.sat >= 0 else 0, meas.prn[r.sat] if r.sat >= 0 else 0,
+             r.w) for r in res.rejections]
+    io.write_csv(ctx.out_dir / "filter_rejections.csv", REJECTION_COLUMNS,
+                 np.array(rows, float).reshape(-1, len(REJECTION_COLUMNS)), fmt=["%.2f", "%d", "%d", "%d", "%.3f"])
+    ctx.metrics["filter"] = summarize(res, err, nz)

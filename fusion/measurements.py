@@ -1,0 +1,243 @@
+"""Measurement models of the tightly coupled filter (:mod:`oins.fusion.filter`).
+
+Every model is an object built from one epoch's data; calling it on the filter's nominal
+state returns ``(residual (m,), H (m, N_X), R (m, m))`` with the residual **predicted minus
+measured** (the seed's "INS-predicted minus receiver" measurement vector, section 3.1), so
+that ``residual = H dx + v`` for the error state ``dx = computed - true`` of
+:data:`oins.fusion.error_model` plus the filter's clock / baro states. Each model also has
+``predict(nominal)``, the nonlinear prediction, so that its analytic ``H`` can be checked
+against finite differences of ``predict(apply_error(true, dx))``.
+
+Filter state (N_X = 25): the 21 INS error states of :mod:`oins.fusion.error_model`, then
+
+====  =========  =================================================================
+idx   name       definition (computed minus true)
+====  =========  =================================================================
+21    db         receiver clock bias error, m (``c`` times the clock offset)
+22    dd         receiver clock drift error, m/s
+23    disb       GLONASS-minus-GPS receiver inter-system bias error, m
+24    dbaro      baro altimeter bias error, m (indicated minus true height)
+====  =========  =================================================================
+
+The camera (pixel) rows of the optical channel would be one more model of this kind
+(landmark line of sight predicted from the nominal pose minus the measured pixel, H on the
+position and attitude columns); they are not part of this module yet.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from oins import earth
+from oins.fusion import error_model as em
+from oins.fusion.strapdown import NavState
+from oins.rotations import dcm_from_quat, quat_from_dcm
+
+N_X = 25
+ICB, ICD, IISB, IBARO = 21, 22, 23, 24
+#: Position error columns (east, north, up) in the state vector.
+IPOS3 = np.array([em.IE, em.IN, em.IH])
+STATE_NAMES = em.STATE_NAMES + ("clock_bias_m", "clock_drift_mps", "glonass_isb_m", "baro_bias_m")
+
+
+@dataclass
+class Nominal:
+    """What the measurements depend on: the navigation state and the nominal non-INS states.
+
+    nav : NavState (geodetic position on ``ellipsoid``, ENU velocity, body-to-ENU attitude)
+    clock_bias_m, clock_drift_mps, isb_m : receiver clock bias (m), drift (m/s), GLONASS-minus-GPS bias (m)
+    baro_bias_m : indicated-minus-true baro height, m
+    """
+
+    nav: NavState
+    ellipsoid: earth.Ellipsoid
+    clock_bias_m: float = 0.0
+    clock_drift_mps: float = 0.0
+    isb_m: float = 0.0
+    baro_bias_m: float = 0.0
+    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def ecef(self):
+        """(position (3,) m, velocity (3,) m/s, C_en (3, 3)) in ECEF of the ellipsoid's datum."""
+        if "ecef" not in self._cache:
+            n = self.nav
+            x, y, z = earth.geodetic_to_ecef(n.lat_rad, n.lon_rad, n.h_m, self.ellipsoid)
+            C = earth.C_en(n.lat_rad, n.lon_rad)
+            self._cache["ecef"] = (np.array([x, y, z], float), C @ np.asarray(n.v_n_mps, float), C)
+        return self._cache["ecef"]
+
+
+def _rotation(phi):
+    """exp([phi x]) (3, 3) by Rodrigues."""
+    a = float(np.linalg.norm(phi))
+    K = np.array([[0.0, -phi[2], phi[1]], [phi[2], 0.0, -phi[0]], [-phi[1], phi[0], 0.0]])
+    if a < 1e-12:
+        return np.eye(3) + K
+    return np.eye(3) + math.sin(a) / a * K + (1.0 - math.cos(a)) / a**2 * (K @ K)
+
+
+def apply_error(nom: Nominal, dx) -> Nominal:
+    """The nominal state with the error ``dx`` (N_X,) (computed minus true) added.
+
+    ``apply_error(true, dx)`` is the computed state of error ``dx`` (to first order the
+    definitions of :mod:`oins.fusion.error_model`); ``apply_error(computed, -dx)`` is the
+    filter's feedback correction. Sensor-error states (7-18) do not enter the nominal.
+    """
+    dx = np.asarray(dx, float)
+    n = nom.nav
+    m_m, n_m = earth.radii_of_curvature(n.lat_rad, nom.ellipsoid)
+    lat = n.lat_rad + dx[em.IN] / (m_m + n.h_m)
+    lon = n.lon_rad + dx[em.IE] / ((n_m + n.h_m) * math.cos(n.lat_rad))
+    v = np.asarray(n.v_n_mps, float) + dx[em.IV3]
+    C = _rotation(-dx[em.IPHI]) @ dcm_from_quat(n.q_nb_wxyz)
+    nav = NavState(float(lat), float(lon), float(n.h_m + dx[em.IH]), v, quat_from_dcm(C))
+    return replace(nom, nav=nav, clock_bias_m=nom.clock_bias_m + dx[ICB], clock_drift_mps=nom.clock_drift_mps + dx[ICD],
+                   isb_m=nom.isb_m + dx[IISB], baro_bias_m=nom.baro_bias_m + dx[IBARO], _cache={})
+
+
+def _check_rows(name, sat_pos_m, meas, R):
+    from oins.errors import ValidationError
+
+    m = len(meas)
+    if np.shape(sat_pos_m) != (m, 3):
+        raise ValidationError(f"{name}.sat_pos_m", f"shape ({m}, 3)", np.shape(sat_pos_m))
+    if np.shape(R) != (m, m):
+        raise ValidationError(f"{name}.R", f"shape ({m}, {m})", np.shape(R))
+
+
+class PseudorangeModel:
+    """Corrected pseudoranges of one epoch.
+
+    ``predict = |r_sat - r_INS| + b + isb (GLONASS)`` with the satellite positions in the
+    receive-time ECEF frame (light time and Sagnac rotation applied, as the receiver reports
+    them) and ``pr_corrected = pr + c dt_sv - iono_model - tropo_model`` (the receiver's own
+    corrections, :attr:`oins.sensors.gnss.receiver.GnssMeasurements.pr_corrected_m`).
+
+    sat_pos_m : (m, 3) ECEF; pr_corrected_m : (m,); glonass : (m,) bool; R : (m, m) m^2
+    """
+
+    kind = "pr"
+
+    def __init__(self, sat_pos_m, pr_corrected_m, glonass, R):
+        self.sat_pos_m = np.asarray(sat_pos_m, float)
+        self.z = np.asarray(pr_corrected_m, float)
+        self.glonass = np.asarray(glonass, bool)
+        self.R = np.asarray(R, float)
+        _check_rows("pseudorange", self.sat_pos_m, self.z, self.R)
+
+    def predict(self, nom: Nominal) -> np.ndarray:
+        r, _, _ = nom.ecef()
+        rho = np.linalg.norm(self.sat_pos_m - r, axis=1)
+        return rho + nom.clock_bias_m + np.where(self.glonass, nom.isb_m, 0.0)
+
+    def __call__(self, nom: Nominal):
+        r, _, C = nom.ecef()
+        d = self.sat_pos_m - r
+        rho = np.linalg.norm(d, axis=1)
+        u_n = (d / rho[:, None]) @ C  # line of sight in ENU
+        H = np.zeros((len(self.z), N_X))
+        H[:, IPOS3] = -u_n
+        H[:, ICB] = 1.0
+        H[:, IISB] = self.glonass
+        pred = rho + nom.clock_bias_m + np.where(self.glonass, nom.isb_m, 0.0)
+        return pred - self.z, H, self.R
+
+
+def _dC_en(lat, lon):
+    """(d C_en / d lat, d C_en / d lon), each (3, 3)."""
+    sp, cp, sl, cl = math.sin(lat), math.cos(lat), math.sin(lon), math.cos(lon)
+    d_lat = np.array([[0.0, -cp * cl, -sp * cl], [0.0, -cp * sl, -sp * sl], [0.0, -sp, cp]])
+    d_lon = np.array([[-cl, sp * sl, -cp * sl], [-sl, -sp * cl, cp * cl], [0.0, 0.0, 0.0]])
+    return d_lat, d_lon
+
+
+class RangeRateModel:
+    """Pseudorange rates of one epoch, corrected by the satellite clock rate.
+
+    ``predict = u . (v_sat - v_INS) + d`` (``u`` the unit line of sight from the INS
+    position, ``v_sat`` in the receive-time ECEF frame, as :func:`oins.sensors.gnss.receiver.geometry`
+    forms the true rate) against ``rate + c d(dt_sv)/dt``.
+
+    sat_pos_m, sat_vel_mps : (m, 3) ECEF; rate_corrected_mps : (m,); R : (m, m) (m/s)^2
+    """
+
+    kind = "rate"
+
+    def __init__(self, sat_pos_m, sat_vel_mps, rate_corrected_mps, R):
+        self.sat_pos_m = np.asarray(sat_pos_m, float)
+        self.sat_vel_mps = np.asarray(sat_vel_mps, float)
+        self.z = np.asarray(rate_corrected_mps, float)
+        self.R = np.asarray(R, float)
+        _check_rows("range rate", self.sat_pos_m, self.z, self.R)
+
+    def predict(self, nom: Nominal) -> np.ndarray:
+        r, v, _ = nom.ecef()
+        d = self.sat_pos_m - r
+        u = d / np.linalg.norm(d, axis=1)[:, None]
+        return np.einsum("si,si->s", u, self.sat_vel_mps - v) + nom.clock_drift_mps
+
+    def __call__(self, nom: Nominal):
+        r, v, C = nom.ecef()
+        n = nom.nav
+        d = self.sat_pos_m - r
+        rho = np.linalg.norm(d, axis=1)
+        u = d / rho[:, None]
+        dv = self.sat_vel_mps - v
+        along = np.einsum("si,si->s", u, dv)
+        H = np.zeros((len(self.z), N_X))
+        H[:, em.IV3] = -(u @ C)
+        # line of sight turns with the position: d(u.dv)/dr = -(dv - (u.dv) u)^T / rho
+        g_r = -(dv - along[:, None] * u) / rho[:, None]
+        H[:, IPOS3] = g_r @ C
+        # ENU velocity resolved in ECEF turns with latitude and longitude
+        m_m, n_m = earth.radii_of_curvature(n.lat_rad, nom.ellipsoid)
+        d_lat, d_lon = _dC_en(n.lat_rad, n.lon_rad)
+        vn = np.asarray(n.v_n_mps, float)
+        H[:, em.IN] += -(u @ (d_lat @ vn)) / (m_m + n.h_m)
+        H[:, em.IE] += -(u @ (d_lon @ vn)) / ((n_m + n.h_m) * math.cos(n.lat_rad))
+        H[:, ICD] = 1.0
+        return along + nom.clock_drift_mps - self.z, H, self.R
+
+
+class BaroHeightModel:
+    """Indicated baro height: ``predict = h_INS + baro_bias`` against ``h_baro`` (m); R (1, 1) m^2."""
+
+    kind = "baro"
+
+    def __init__(self, h_baro_m: float, sigma_m: float):
+        self.z = np.array([float(h_baro_m)])
+        self.R = np.array([[float(sigma_m) ** 2]])
+
+    def predict(self, nom: Nominal) -> np.ndarray:
+        return np.array([nom.nav.h_m + nom.baro_bias_m])
+
+    def __call__(self, nom: Nominal):
+        H = np.zeros((1, N_X))
+        H[0, em.IH] = 1.0
+        H[0, IBARO] = 1.0
+        return self.predict(nom) - self.z, H, self.R
+
+
+def numerical_jacobian(model, nom: Nominal, step=None) -> np.ndarray:
+    """Central finite differences of ``model.predict(apply_error(nom, dx))`` at ``dx = 0``, (m, N_X).
+
+    ``step`` (N_X,): default 1 m, 0.01 m/s, 1e-5 rad, 1 m for the clock/baro states (the
+    predictions are smooth and nearly linear at those scales).
+    """
+    if step is None:
+        step = np.full(N_X, 1.0)
+        step[em.IV3] = 0.01
+        step[em.IPHI] = 1e-5
+    cols = []
+    for j in range(N_X):
+        e = np.zeros(N_X)
+        e[j] = step[j]
+        cols.append((model.predict(apply_error(nom, e)) - model.predict(apply_error(nom, -e))) / (2.0 * step[j]))
+    return np.stack(cols, axis=1)
+
+
+__all__ = ["N_X", "ICB", "ICD", "IISB", "IBARO", "STATE_NAMES", "Nominal", "apply_error", "PseudorangeModel",
+           "RangeRateModel", "BaroHeightModel", "numerical_jacobian"]
