@@ -116,6 +116,25 @@ def _clean_stale(root: Path) -> None:
             pass
 
 
+#: Written first: the settings of the generation, so that a rerun resumes only its own files.
+PARAMS_FILE = ".oins-dataset-params.json"
+
+
+def _claim_folder(root: Path, params: dict) -> None:
+    """Refuse a folder that holds frames of other settings (a resume would mix old frames
+    with new poses); record the settings otherwise."""
+    path = root / PARAMS_FILE
+    text = json.dumps(params, indent=1, sort_keys=True) + "\n"
+    if path.is_file():
+        if path.read_text(encoding="utf-8") == text:
+            return
+        raise InputError(f"{root}: holds a dataset made with other settings (scenario, seed, duration, pairs "
+                         "or frames); give another folder or empty this one")
+    if (root / "mav0").exists() or (root / "dataset.json").exists():
+        raise InputError(f"{root}: holds a dataset of unknown settings; give another folder or empty this one")
+    io.write_text_atomic(path, text)
+
+
 def parse_pairs(text: str) -> tuple[int, ...]:
     """``"1,2"`` -> (1, 2): frame gaps of the correspondence pairs."""
     try:
@@ -156,6 +175,10 @@ def generate_dataset(scenario, out_dir, duration_s: float | None = None, seed: i
     _clean_stale(root)
     spec = scenario.route.spec()
     truth = generate(spec, duration_s=duration_s)
+    _claim_folder(root, {
+        "scenario": scenario.model_dump(mode="json"), "seed": scenario.seed if seed is None else seed,
+        "duration_s": float(truth.t_s[-1]), "pair_gaps": list(pair_gaps), "grid_step_px": grid_step_px,
+        "max_frames": max_frames})
     own = renderer is None
     if own:
         renderer = ScenarioRenderer(scenario, seed=seed)

@@ -196,3 +196,18 @@ def test_detectors_on_a_damaged_dataset_give_one_line(work, tmp_path, capfd, dam
     assert main(["detectors", str(root), "--detectors", "harris", "--out", str(tmp_path / "rep")]) == 2
     err = capfd.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("oins: error: ") and str(root) in err[0], err
+
+
+def test_rerun_with_other_settings_refuses_instead_of_mixing_frames(work, tmp_path, capfd):
+    # before: the old frames were "resumed" under the new scenario's poses and dataset.json
+    import shutil
+
+    _, toml, full, _ = work
+    root = tmp_path / "ds"
+    shutil.copytree(full, root)
+    before = _hashes(root)
+    capfd.readouterr()
+    assert main(["dataset", str(toml), "--out", str(root), "--duration", DURATION, "--seed", "3"]) == 2
+    err = capfd.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "other settings" in err[0], err
+    assert _hashes(root) == before
