@@ -10,6 +10,8 @@ import sys
 from pathlib import Path
 
 from oins import io
+from oins.cliargs import nonneg_int as _nonneg_int
+from oins.cliargs import number as _number
 from oins.cliargs import positive_float as _positive_float
 from oins.cliargs import tqdm_progress as _progress
 
@@ -35,10 +37,10 @@ def register_dataset(sub) -> None:
     s.add_argument("scenario", help="built-in scenario name or path to a TOML file")
     s.add_argument("--out", required=True, type=Path, help="dataset folder (rerun to resume)")
     s.add_argument("--duration", type=_positive_float, default=None, help="stop after S seconds")
-    s.add_argument("--frames", type=int, default=None, help="at most N frames")
-    s.add_argument("--seed", type=int, default=None, help="run seed (default: the scenario's)")
+    s.add_argument("--frames", type=_nonneg_int, default=None, help="at most N frames (0 = all)")
+    s.add_argument("--seed", type=_nonneg_int, default=None, help="run seed (default: the scenario's)")
     s.add_argument("--pairs", default="1,2", help="frame gaps of the correspondence pairs (default 1,2)")
-    s.add_argument("--grid-step", type=int, default=16, help="pixel grid of the correspondences (default 16)")
+    s.add_argument("--grid-step", type=_number(int, 1), default=16, help="pixel grid of the correspondences (default 16)")
     s.set_defaults(func=_cmd_dataset)
 
 
@@ -119,7 +121,7 @@ def register_detectors(sub) -> None:
     s.add_argument("dataset", type=Path, help="dataset folder")
     s.add_argument("--detectors", default=",".join(DETECTORS), help=f"comma-separated (default {','.join(DETECTORS)})")
     s.add_argument("--out", type=Path, default=Path("report"), help="report folder (default ./report)")
-    s.add_argument("--max-keypoints", type=int, default=500, help="keypoints per image (default 500)")
+    s.add_argument("--max-keypoints", type=_number(int, 1), default=500, help="keypoints per image (default 500)")
     s.add_argument("--eps", type=_positive_float, default=3.0, help="correctness threshold, px (default 3)")
     s.set_defaults(func=_cmd_detectors)
 
@@ -150,7 +152,7 @@ def register_regress(sub) -> None:
     s.add_argument("--baseline", required=True, type=Path, help="baseline JSON file")
     s.add_argument("--duration", type=_positive_float, default=None,
                    help="seconds rendered (record: default 10; check: the baseline's)")
-    s.add_argument("--seed", type=int, default=None, help="run seed (default: the scenario's / the baseline's)")
+    s.add_argument("--seed", type=_nonneg_int, default=None, help="run seed (default: the scenario's / the baseline's)")
     s.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a [vision] key for this run (repeatable), e.g. --set max_per_cell=6")
     s.set_defaults(func=_cmd_regress)
