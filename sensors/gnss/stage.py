@@ -38,11 +38,11 @@ GNSS_COLUMNS = (
     "az_deg", "sat_x_m", "sat_y_m", "sat_z_m", "sat_vx_mps", "sat_vy_mps", "sat_vz_mps", "sat_clock_m",
     "sat_clock_rate_mps",
     "iono_corr_m", "tropo_corr_m", "sigma_pr_m", "sigma_rate_mps", "flags",
-    "truth_iono_m", "truth_tropo_m", "truth_multipath_m", "truth_noise_m", "truth_fault_m",
+    "truth_iono_m", "truth_tropo_m", "truth_multipath_m", "truth_noise_m", "truth_fault_m", "truth_sis_m",
 )
 _GNSS_FMT = ["%.2f", "%d", "%.3f", "%d", "%d", "%d", "%.4f", "%.4f", "%.2f", "%.4f", "%.4f", "%.3f", "%.3f", "%.3f",
              "%.4f", "%.4f", "%.4f", "%.4f", "%.6f", "%.4f", "%.4f", "%.4f", "%.5f", "%d", "%.4f", "%.4f", "%.4f", "%.4f",
-             "%.4f"]
+             "%.4f", "%.4f"]
 TRUTH_COLUMNS = (
     "t_s", "rx_x_m", "rx_y_m", "rx_z_m", "rx_vx_mps", "rx_vy_mps", "rx_vz_mps", "clock_bias_m", "clock_drift_mps",
     "glonass_isb_m", "js_db", "spoof_e_m", "spoof_n_m", "spoof_u_m", "n_tracked_gps", "n_tracked_glonass",
@@ -67,6 +67,7 @@ def gnss_table(meas) -> np.ndarray:
         meas.iono_corr_m[k, j],
         meas.tropo_corr_m[k, j], meas.sigma_pr_m[k, j], meas.sigma_rate_mps[k, j], meas.flags[k, j],
         e["iono"][k, j], e["tropo"][k, j], e["multipath"][k, j], e["code_noise"][k, j], e["fault"][k, j],
+        e["sis"][k, j],  # signal-in-space (satellite clock/ephemeris) error: pr = ... + truth_sis_m
     ]
     return np.column_stack(cols)
 

@@ -171,3 +171,22 @@ def test_old_user_almanac_warns(demo_truth_coarse, caplog):
         meas, _ = simulate_scenario(sc, demo_truth_coarse.slice(0, 101), rng_streams(1), epoch_step_s=5.0)
     assert "days from the scenario start" in caplog.text
     assert meas.count_tracked("GPS").min() >= 4
+
+
+def test_gnss_csv_truth_components_close_the_pseudorange(tmp_path):
+    # pr = |sat - rx| + clock bias + ISB - sat_clock + the truth_* components, to the CSV's rounding
+    # (the signal-in-space error was missing from gnss.csv: up to ~1 m per satellite unexplained)
+    from oins.scenarios.runner import fly
+
+    fly(load_scenario("gnss-spoofing"), tmp_path, duration_s=30.0)  # the wave fault on GPS 5 from 20 s
+    cols, g = io.read_csv(tmp_path / "gnss.csv")
+    tc, t = io.read_csv(tmp_path / "gnss_truth.csv")
+    c = {n: g[:, i] for i, n in enumerate(cols)}
+    row = {v: i for i, v in enumerate(np.round(t[:, 0], 6))}
+    k = np.array([row[v] for v in np.round(c["t_s"], 6)])
+    rx = t[k][:, [tc.index("rx_x_m"), tc.index("rx_y_m"), tc.index("rx_z_m")]]
+    rho = np.linalg.norm(np.column_stack([c["sat_x_m"], c["sat_y_m"], c["sat_z_m"]]) - rx, axis=1)
+    isb = np.where(c["system"] == 2, t[k, tc.index("glonass_isb_m")], 0.0)
+    model = rho + t[k, tc.index("clock_bias_m")] + isb - c["sat_clock_m"] + sum(
+        c[n] for n in cols if n.startswith("truth_"))
+    assert np.abs(c["pr_m"] - model).max() < 0.01
