@@ -37,7 +37,7 @@ from oins import earth
 from oins.errors import ValidationError
 from oins.fusion import error_model as em
 from oins.fusion.discretize import discretize
-from oins.fusion.measurements import (ICB, ICD, IBARO, IISB, N_X, BaroHeightModel, Nominal, PseudorangeModel,
+from oins.fusion.measurements import (ICB, ICD, IBARO, IIONO, IISB, ITROPO, N_X, BaroHeightModel, Nominal, PseudorangeModel,
                                       RangeRateModel, apply_error)
 from oins.fusion.strapdown import NavSolution, NavState, Strapdown, segment_carry
 
@@ -88,10 +88,12 @@ class ErrorStateFilter:
     clock_psd : (S_b m^2/s, S_d m^2/s^3) of the receiver oscillator
     isb_psd, baro_psd : random-walk PSDs of the GLONASS bias and the baro bias, m^2/s
     gate_probability : false-alarm probability of each innovation test
+    atmo_gm : ((sigma, tau_s) iono, (sigma, tau_s) tropo) Gauss-Markov models of the common
+        relative model errors
     """
 
     def __init__(self, nominal: Nominal, P0, imu_psd, clock_psd, isb_psd: float, baro_psd: float,
-                 gate_probability: float = 1e-3):
+                 gate_probability: float = 1e-3, atmo_gm=((0.0, 1800.0), (0.0, 3600.0))):
         self.nominal = nominal
         self.P = check_covariance(np.array(P0, float), "P0")
         if self.P.shape != (N_X, N_X):
@@ -101,6 +103,7 @@ class ErrorStateFilter:
         self.isb_psd = isb_psd
         self.baro_psd = baro_psd
         self.p_gate = gate_probability
+        self.atmo_gm = atmo_gm
         self.w_threshold = float(stats.norm.ppf(1.0 - gate_probability / 2.0))
         # sensor-error estimates applied to the increments: gyro bias, gyro scale, accel bias, accel scale
         self.bg = np.zeros(3)
@@ -129,6 +132,9 @@ class ErrorStateFilter:
         GQG[ICB, ICB], GQG[ICD, ICD] = self.clock_psd
         GQG[IISB, IISB] = self.isb_psd
         GQG[IBARO, IBARO] = self.baro_psd
+        for i, (sig, tau) in zip((IIONO, ITROPO), self.atmo_gm):
+            F[i, i] = -1.0 / tau
+            GQG[i, i] = 2.0 * sig**2 / tau
         Phi, Qd = discretize(F, GQG, T, "series")
         self.P = check_covariance(Phi @ self.P @ Phi.T + Qd, f"propagation to t = {self.t_s + T:.3f} s")
         self.t_s += T
@@ -220,8 +226,10 @@ def epoch_models(meas, k: int, cfg, baro=None):
     models, sats = [], []
     if cols.size and cfg.pseudorange:
         glo = meas.system[cols] == SYSTEM_ID["GLONASS"]
-        R = meas.covariance(k, cols)
-        m = PseudorangeModel(meas.sat_pos_m[k, cols], meas.pr_corrected_m[k, cols], glo, R * cfg.pr_sigma_scale**2)
+        # per-satellite errors only: the common model errors are states
+        R = np.diag(meas.sigma_pr_m[k, cols] ** 2)
+        m = PseudorangeModel(meas.sat_pos_m[k, cols], meas.pr_corrected_m[k, cols], glo, R * cfg.pr_sigma_scale**2,
+                             meas.iono_corr_m[k, cols], meas.tropo_corr_m[k, cols])
         m.R_gate = R
         models.append(m)
         sats.append(cols)
@@ -265,6 +273,9 @@ def run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, i
     imu : ImuData (edges from ``meas.t_s[0]``); meas : GnssMeasurements; nav0 : NavState at ``imu.t_s[0]``
     cfg : FilterConfig; P0 : (N_X, N_X); imu_psd : (12, 12); clock_psd : (S_b, S_d)
     baro : BaroData or None (baro rows when ``cfg.baro``)
+
+    The common iono / tropo states use the receiver's reported common model errors
+    (``meas.iono_common``, ``meas.tropo_common``) and the correlation times of ``cfg``.
     """
     t_imu = np.asarray(imu.t_s, float)
     t_g = np.asarray(meas.t_s, float)
@@ -272,7 +283,8 @@ def run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, i
         raise ValidationError("imu.t_s[0]", f"the first GNSS epoch ({t_g[0]} s)", t_imu[0])
     t_g = t_g[t_g <= t_imu[-1] + 1e-9]
     filt = ErrorStateFilter(Nominal(nav0, ellipsoid), P0, imu_psd, clock_psd,
-                            cfg.isb_random_walk_m_sqrts**2, cfg.baro_bias_random_walk_m_sqrts**2, cfg.gate_probability)
+                            cfg.isb_random_walk_m_sqrts**2, cfg.baro_bias_random_walk_m_sqrts**2, cfg.gate_probability,
+                            ((meas.iono_common, cfg.iono_tau_s), (meas.tropo_common, cfg.tropo_tau_s)))
     sd = Strapdown(ellipsoid, "free")
     n = len(t_g)
     rec = {"t": [], "lat": [], "lon": [], "h": [], "v": [], "q": []}
@@ -299,10 +311,12 @@ def run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, i
                 carry = segment_carry(sol, dth, dv)
                 T = float(t_imu[i1] - t_imu[i0])
                 filt.propagate(nav, dv.sum(axis=0) / T, dth.sum(axis=0) / T, T)
-                filt.nominal = Nominal(sol.state(len(sol) - 1), ellipsoid, filt.nominal.clock_bias_m,
-                                       filt.nominal.clock_drift_mps + 0.0, filt.nominal.isb_m, filt.nominal.baro_bias_m)
-                # clock bias follows its drift between epochs
-                filt.nominal.clock_bias_m += filt.nominal.clock_drift_mps * T
+                nm = filt.nominal
+                # the clock bias follows its drift; the Gauss-Markov states decay
+                filt.nominal = Nominal(sol.state(len(sol) - 1), ellipsoid, nm.clock_bias_m + nm.clock_drift_mps * T,
+                                       nm.clock_drift_mps, nm.isb_m, nm.baro_bias_m,
+                                       nm.iono_scale * math.exp(-T / cfg.iono_tau_s),
+                                       nm.tropo_scale * math.exp(-T / cfg.tropo_tau_s))
         models, sats = epoch_models(meas, k, cfg, baro)
         if models and not clock_ready and any(isinstance(m, PseudorangeModel) for m in models):
             _init_clock(filt, models)

@@ -40,7 +40,14 @@ class FilterConfig(BaseModel):
     baro_bias_random_walk_m_sqrts: float = Field(default=0.1, ge=0.0)
     baro_sigma_m: float = Field(default=1.0, gt=0.0)  #: white noise of a baro row
     isb_random_walk_m_sqrts: float = Field(default=1e-3, ge=0.0)
+    iono_tau_s: float = Field(default=1800.0, gt=0.0)  #: correlation time of the common iono model error
+    tropo_tau_s: float = Field(default=3600.0, gt=0.0)  #: ... of the common tropo model error
     process_noise_scale: float = Field(default=1.0, gt=0.0, le=1e4)  #: multiplies the IMU noise PSDs
-    pr_sigma_scale: float = Field(default=1.0, gt=0.0, le=100.0)  #: multiplies the receiver's pseudorange sigmas
+    #: multiplies the receiver's pseudorange sigmas in the update (not in the gate): what is left
+    #: per satellite after the common-error states (signal-in-space, the per-satellite iono /
+    #: tropo residuals, multipath) is correlated over minutes, and white rows of the receiver's
+    #: sigma would be averaged down epoch after epoch (NEES 30-90 on demo). 8 makes the filter
+    #: consistent on seeded demo runs (mean NEES 11 over 4 seeds, 9 dof).
+    pr_sigma_scale: float = Field(default=8.0, gt=0.0, le=100.0)
     rate_sigma_scale: float = Field(default=1.0, gt=0.0, le=100.0)
     seed_initial_errors: bool = True  #: draw the initial position/velocity errors from the initial sigmas

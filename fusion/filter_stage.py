@@ -17,7 +17,7 @@ from oins import io
 from oins.errors import ScenarioError
 from oins.fusion import error_model as em
 from oins.fusion.filter import nees, run_filter
-from oins.fusion.measurements import ICB, ICD, IBARO, IISB, N_X
+from oins.fusion.measurements import ICB, ICD, IBARO, IIONO, IISB, ITROPO, N_X
 from oins.fusion.strapdown import errors_against_truth, state_from_truth
 from oins.sensors import imu as imu_model
 
@@ -34,8 +34,10 @@ REJECTION_COLUMNS = ("t_s", "kind", "system", "prn", "w")
 KIND_CODE = {"pr": 1, "rate": 2, "baro": 3}
 
 
-def initial_covariance(cfg, grade: imu_model.ImuGrade, tilt_sigma_rad: float, heading_sigma_rad: float) -> np.ndarray:
-    """P0 (N_X, N_X) from the ``[filter]`` sigmas and the IMU grade's one-sigma sensor errors."""
+def initial_covariance(cfg, grade: imu_model.ImuGrade, tilt_sigma_rad: float, heading_sigma_rad: float,
+                       iono_common: float = 0.0, tropo_common: float = 0.0) -> np.ndarray:
+    """P0 (N_X, N_X) from the ``[filter]`` sigmas, the IMU grade's one-sigma sensor errors and
+    the receiver's common iono / tropo relative model errors."""
     s = np.zeros(N_X)
     s[[em.IE, em.IN, em.IH]] = cfg.initial_position_sigma_m
     s[em.IV3] = cfg.initial_velocity_sigma_mps
@@ -50,6 +52,8 @@ def initial_covariance(cfg, grade: imu_model.ImuGrade, tilt_sigma_rad: float, he
     s[ICD] = cfg.initial_clock_drift_sigma_mps
     s[IISB] = cfg.initial_isb_sigma_m
     s[IBARO] = cfg.baro_bias_sigma_m
+    s[IIONO] = iono_common
+    s[ITROPO] = tropo_common
     # a floor keeps P0 positive definite for an ideal IMU
     return np.diag(np.maximum(s, 1e-12) ** 2)
 
@@ -76,7 +80,7 @@ def run_scenario_filter(scenario, truth, products, rng, progress=None):
     roll_e, pitch_e, head_e = imu_cfg.initial_attitude_error_rad()
     tilt = max(math.radians(cfg.initial_tilt_sigma_deg), abs(roll_e), abs(pitch_e))
     heading = max(math.radians(cfg.initial_heading_sigma_deg), abs(head_e))
-    P0 = initial_covariance(cfg, grade, tilt, heading)
+    P0 = initial_covariance(cfg, grade, tilt, heading, meas.iono_common, meas.tropo_common)
     if cfg.seed_initial_errors:
         r = rng("filter.init")
         dp = r.standard_normal(3) * cfg.initial_position_sigma_m

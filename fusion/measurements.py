@@ -17,7 +17,15 @@ idx   name       definition (computed minus true)
 22    dd         receiver clock drift error, m/s
 23    disb       GLONASS-minus-GPS receiver inter-system bias error, m
 24    dbaro      baro altimeter bias error, m (indicated minus true height)
+25    diono      relative error of the receiver's ionosphere model common to all
+                 satellites (true delay = model (1 + e)); the state is e_hat - e
+26    dtropo     the same for the troposphere model
 ====  =========  =================================================================
+
+The common model errors are states because they are common to every satellite and
+correlated over tens of minutes: as white noise the filter would average them away and
+become overconfident. What is left per satellite (code noise, multipath, the independent
+parts of the model errors, signal-in-space) is the rows' ``R``.
 
 The camera (pixel) rows of the optical channel would be one more model of this kind
 (landmark line of sight predicted from the nominal pose minus the measured pixel, H on the
@@ -36,11 +44,12 @@ from oins.fusion import error_model as em
 from oins.fusion.strapdown import NavState
 from oins.rotations import dcm_from_quat, quat_from_dcm
 
-N_X = 25
-ICB, ICD, IISB, IBARO = 21, 22, 23, 24
+N_X = 27
+ICB, ICD, IISB, IBARO, IIONO, ITROPO = 21, 22, 23, 24, 25, 26
 #: Position error columns (east, north, up) in the state vector.
 IPOS3 = np.array([em.IE, em.IN, em.IH])
-STATE_NAMES = em.STATE_NAMES + ("clock_bias_m", "clock_drift_mps", "glonass_isb_m", "baro_bias_m")
+STATE_NAMES = em.STATE_NAMES + ("clock_bias_m", "clock_drift_mps", "glonass_isb_m", "baro_bias_m", "iono_scale",
+                                 "tropo_scale")
 
 
 @dataclass
@@ -50,6 +59,7 @@ class Nominal:
     nav : NavState (geodetic position on ``ellipsoid``, ENU velocity, body-to-ENU attitude)
     clock_bias_m, clock_drift_mps, isb_m : receiver clock bias (m), drift (m/s), GLONASS-minus-GPS bias (m)
     baro_bias_m : indicated-minus-true baro height, m
+    iono_scale, tropo_scale : estimated common relative errors of the receiver's iono / tropo models
     """
 
     nav: NavState
@@ -58,6 +68,8 @@ class Nominal:
     clock_drift_mps: float = 0.0
     isb_m: float = 0.0
     baro_bias_m: float = 0.0
+    iono_scale: float = 0.0
+    tropo_scale: float = 0.0
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     def ecef(self):
@@ -95,7 +107,8 @@ def apply_error(nom: Nominal, dx) -> Nominal:
     C = _rotation(-dx[em.IPHI]) @ dcm_from_quat(n.q_nb_wxyz)
     nav = NavState(float(lat), float(lon), float(n.h_m + dx[em.IH]), v, quat_from_dcm(C))
     return replace(nom, nav=nav, clock_bias_m=nom.clock_bias_m + dx[ICB], clock_drift_mps=nom.clock_drift_mps + dx[ICD],
-                   isb_m=nom.isb_m + dx[IISB], baro_bias_m=nom.baro_bias_m + dx[IBARO], _cache={})
+                   isb_m=nom.isb_m + dx[IISB], baro_bias_m=nom.baro_bias_m + dx[IBARO],
+                   iono_scale=nom.iono_scale + dx[IIONO], tropo_scale=nom.tropo_scale + dx[ITROPO], _cache={})
 
 
 def _check_rows(name, sat_pos_m, meas, R):
@@ -111,27 +124,35 @@ def _check_rows(name, sat_pos_m, meas, R):
 class PseudorangeModel:
     """Corrected pseudoranges of one epoch.
 
-    ``predict = |r_sat - r_INS| + b + isb (GLONASS)`` with the satellite positions in the
+    ``predict = |r_sat - r_INS| + b + isb (GLONASS) + e_I I_model + e_T T_model`` with the satellite positions in the
     receive-time ECEF frame (light time and Sagnac rotation applied, as the receiver reports
     them) and ``pr_corrected = pr + c dt_sv - iono_model - tropo_model`` (the receiver's own
     corrections, :attr:`oins.sensors.gnss.receiver.GnssMeasurements.pr_corrected_m`).
 
-    sat_pos_m : (m, 3) ECEF; pr_corrected_m : (m,); glonass : (m,) bool; R : (m, m) m^2
+    sat_pos_m : (m, 3) ECEF; pr_corrected_m : (m,); glonass : (m,) bool; R : (m, m) m^2;
+    iono_m, tropo_m : (m,) the receiver's model delays (None: those states unobserved)
     """
 
     kind = "pr"
 
-    def __init__(self, sat_pos_m, pr_corrected_m, glonass, R):
+    def __init__(self, sat_pos_m, pr_corrected_m, glonass, R, iono_m=None, tropo_m=None):
         self.sat_pos_m = np.asarray(sat_pos_m, float)
         self.z = np.asarray(pr_corrected_m, float)
         self.glonass = np.asarray(glonass, bool)
         self.R = np.asarray(R, float)
+        m = len(self.z)
+        self.iono_m = np.zeros(m) if iono_m is None else np.asarray(iono_m, float)
+        self.tropo_m = np.zeros(m) if tropo_m is None else np.asarray(tropo_m, float)
         _check_rows("pseudorange", self.sat_pos_m, self.z, self.R)
+
+    def _common(self, nom):
+        return (nom.clock_bias_m + np.where(self.glonass, nom.isb_m, 0.0) + nom.iono_scale * self.iono_m
+                + nom.tropo_scale * self.tropo_m)
 
     def predict(self, nom: Nominal) -> np.ndarray:
         r, _, _ = nom.ecef()
         rho = np.linalg.norm(self.sat_pos_m - r, axis=1)
-        return rho + nom.clock_bias_m + np.where(self.glonass, nom.isb_m, 0.0)
+        return rho + self._common(nom)
 
     def __call__(self, nom: Nominal):
         r, _, C = nom.ecef()
@@ -142,8 +163,9 @@ class PseudorangeModel:
         H[:, IPOS3] = -u_n
         H[:, ICB] = 1.0
         H[:, IISB] = self.glonass
-        pred = rho + nom.clock_bias_m + np.where(self.glonass, nom.isb_m, 0.0)
-        return pred - self.z, H, self.R
+        H[:, IIONO] = self.iono_m
+        H[:, ITROPO] = self.tropo_m
+        return rho + self._common(nom) - self.z, H, self.R
 
 
 def _dC_en(lat, lon):
@@ -239,5 +261,5 @@ def numerical_jacobian(model, nom: Nominal, step=None) -> np.ndarray:
     return np.stack(cols, axis=1)
 
 
-__all__ = ["N_X", "ICB", "ICD", "IISB", "IBARO", "STATE_NAMES", "Nominal", "apply_error", "PseudorangeModel",
+__all__ = ["N_X", "ICB", "ICD", "IISB", "IBARO", "IIONO", "ITROPO", "STATE_NAMES", "Nominal", "apply_error", "PseudorangeModel",
            "RangeRateModel", "BaroHeightModel", "numerical_jacobian"]

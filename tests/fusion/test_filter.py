@@ -1,0 +1,211 @@
+"""Tightly coupled filter (oins.fusion.filter): measurement Jacobians, segment-wise strapdown,
+noiseless run, accuracy against SPP and free inertial, NEES, gating of a pseudorange step,
+coasting through total GNSS jamming."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from oins import earth
+from oins.errors import ValidationError
+from oins.fusion import error_model as em
+from oins.fusion.filter import check_covariance
+from oins.fusion.filter_config import FilterConfig
+from oins.fusion.measurements import (N_X, BaroHeightModel, Nominal, PseudorangeModel, RangeRateModel,
+                                      numerical_jacobian)
+from oins.fusion.strapdown import NavState, Strapdown, errors_against_truth, segment_carry, state_from_truth
+from oins.rotations import C_nb_from_euler, quat_from_dcm
+
+PIPE = ("truth", "baro", "inertial", "gnss", "filter")
+
+
+def _fly(scenario, tmp_path, seed=None, duration_s=None):
+    """Run the stages the filter needs; returns the context (metrics and products)."""
+    from oins.scenarios.runner import STAGES, RunContext
+
+    ctx = RunContext(scenario=scenario, seed=scenario.seed if seed is None else seed, out_dir=tmp_path,
+                     duration_s=duration_s)
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    for name, stage in STAGES:
+        if name in PIPE:
+            stage(ctx)
+    return ctx
+
+
+def _demo(demo_scenario, **filter_kw):
+    return demo_scenario.model_copy(update={"filter": FilterConfig(**filter_kw), "terrain": None, "camera": None,
+                                            "radar_altimeter": None, "vision": None})
+
+
+# --- measurement models ------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def nominal():
+    C = C_nb_from_euler(0.1, 0.05, 0.7)
+    nav = NavState(math.radians(45.2), math.radians(45.3), 4000.0, np.array([20.0, 25.0, 3.0]), quat_from_dcm(C))
+    return Nominal(nav, earth.WGS84, 1000.0, 5.0, 15.0, -130.0, 0.05, -0.02)
+
+
+def _sky(nominal, n=7, seed=1):
+    r, _, _ = nominal.ecef()
+    rng = np.random.default_rng(seed)
+    up = r / np.linalg.norm(r)
+    d = rng.normal(size=(n, 3))
+    d += 1.5 * up  # above the horizon
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    sat = r + 2.2e7 * d
+    return sat, rng.normal(size=(n, 3)) * 3000.0, rng
+
+
+def test_measurement_jacobians_match_finite_differences(nominal):
+    sat, vel, rng = _sky(nominal)
+    n = len(sat)
+    glo = np.arange(n) % 2 == 1
+    models = [
+        PseudorangeModel(sat, rng.normal(size=n) * 10 + 2.2e7, glo, np.eye(n), rng.uniform(2, 20, n),
+                         rng.uniform(2, 10, n)),
+        RangeRateModel(sat, vel, rng.normal(size=n), np.eye(n)),
+        BaroHeightModel(3870.0, 1.0),
+    ]
+    for m in models:
+        res, H, R = m(nominal)
+        assert H.shape == (len(m.z), N_X) and R.shape == (len(m.z), len(m.z))
+        np.testing.assert_allclose(res, m.predict(nominal) - m.z, rtol=0, atol=1e-9)
+        Hn = numerical_jacobian(m, nominal)
+        # position columns of the rate rows are ~1e-4 (line-of-sight turn): absolute tolerance well below them
+        np.testing.assert_allclose(H, Hn, rtol=1e-6, atol=1e-8, err_msg=type(m).__name__)
+    # the rate rows do depend on position (line of sight turns), the pseudorange rows on the clock/atmosphere
+    assert np.abs(models[1](nominal)[1][:, em.IE]).max() > 1e-6
+    assert np.all(models[0](nominal)[1][:, 25] > 0)
+
+
+def test_covariance_check_rejects_non_psd():
+    P = np.eye(3)
+    P[0, 1] = P[1, 0] = 2.0
+    with pytest.raises(ValidationError):
+        check_covariance(P)
+    np.testing.assert_array_equal(check_covariance(np.diag([1.0, 0.0, 2.0])), np.diag([1.0, 0.0, 2.0]))
+
+
+# --- strapdown segment by segment --------------------------------------------------------
+
+def test_strapdown_in_segments_reproduces_one_piece(demo_scenario):
+    from oins.scenarios.trajectory import generate
+    from oins.sensors.imu import draw_errors, simulate
+
+    truth = generate(demo_scenario.route.spec(), duration_s=20.0)
+    imu = simulate(truth, draw_errors("tactical", np.random.default_rng(3)), np.random.default_rng(4))
+    sd = Strapdown(truth.ellipsoid, "free")
+    s0 = state_from_truth(truth, 0)
+    whole = sd.run(s0, imu.t_s, imu.dtheta_rad, imu.dv_mps)
+    carry, state, parts = (None, None), s0, []
+    for a, b in ((0, 300), (300, 301), (301, 1250), (1250, len(imu))):
+        sol = sd.run(state, imu.t_s[a:b + 1], imu.dtheta_rad[a:b], imu.dv_mps[a:b], prev_increments=carry[0],
+                     prev_state=carry[1])
+        carry = segment_carry(sol, imu.dtheta_rad[a:b], imu.dv_mps[a:b])
+        state = sol.state(len(sol) - 1)
+        parts.append(sol)
+    for name in ("lat_rad", "lon_rad", "h_m"):
+        assert getattr(parts[-1], name)[-1] == getattr(whole, name)[-1]
+    np.testing.assert_array_equal(parts[-1].q_nb_wxyz[-1], whole.q_nb_wxyz[-1])
+    np.testing.assert_array_equal(parts[1].v_n_mps[-1], whole.v_n_mps[301])
+
+
+# --- whole runs ----------------------------------------------------------------------------
+
+def test_noiseless_run_keeps_the_error_near_zero(demo_scenario, tmp_path):
+    g = demo_scenario.gnss.model_copy(update=dict(
+        iono_residual=0.0, tropo_residual=0.0, multipath_zenith_m=0.0, multipath_low_m=0.0, sis_sigma_m=0.0,
+        dll_bandwidth_hz=0.01, fll_bandwidth_hz=0.01, oscillator="OCXO"))
+    sc = _demo(demo_scenario, baro=False, seed_initial_errors=False)
+    sc = sc.model_copy(update={"gnss": g, "imu": sc.imu.model_copy(update={"grade": "ideal"}), "baro": None})
+    ctx = _fly(sc, tmp_path, duration_s=90.0)
+    m = ctx.metrics["filter"]
+    assert m["horizontal_error_max_m"] < 0.3
+    assert m["vertical_error_95_m"] < 0.3
+    assert m["velocity_error_rms_mps"] < 5e-3
+    assert m["rejected_rows"] == 0
+    assert (tmp_path / "nav.csv").exists()
+
+
+@pytest.fixture(scope="module")
+def nominal_runs(demo_scenario, tmp_path_factory):
+    """Tactical IMU + nominal GNSS + baro on the whole demo, seeds 7 (the scenario's), 1, 2, 3."""
+    sc = _demo(demo_scenario)
+    return {s: _fly(sc, tmp_path_factory.mktemp(f"seed{s}"), seed=s) for s in (7, 1, 2, 3)}
+
+
+def test_filter_beats_spp_and_free_inertial(nominal_runs):
+    for seed, ctx in nominal_runs.items():
+        f, g, fi = ctx.metrics["filter"], ctx.metrics["gnss"], ctx.metrics["free_inertial"]
+        assert f["horizontal_error_95_m"] <= g["spp_horizontal_error_95_m"], seed
+        assert f["horizontal_error_max_m"] < fi["horizontal_error_max_m"] / 30.0, seed
+        assert f["velocity_error_rms_mps"] < 0.05, seed
+        assert f["attitude_error_rms_deg"] < 0.1, seed
+        assert f["rejected_rows"] <= 3, seed  # nominal data: the gate (pfa 1e-3 per test) hardly fires
+
+
+def test_time_averaged_nees_inside_chi_square_bounds(nominal_runs):
+    # one time-averaged NEES per seed; their mean treated (conservatively, the samples of a run
+    # being correlated) as the mean of one 9-dof chi-square draw per seed
+    nees = np.array([ctx.metrics["filter"]["nees_mean"] for ctx in nominal_runs.values()])
+    M = len(nees)
+    lo, hi = stats.chi2.ppf([0.005, 0.995], 9 * M) / M
+    assert lo < nees.mean() < hi, (nees, lo, hi)
+
+
+def test_pseudorange_step_is_rejected_by_the_gate(demo_scenario, nominal_runs, tmp_path):
+    from oins.sensors.gnss.config import GnssStepFault
+
+    base = nominal_runs[7]
+    meas = base.products["gnss"]
+    # a GPS satellite tracked over the whole fault window
+    win = (meas.t_s >= 100) & (meas.t_s <= 180)
+    cand = [j for j in range(len(meas.prn)) if meas.system[j] == 1 and meas.tracked[win, j].all()]
+    j = max(cand, key=lambda c: meas.el_rad[win, c].min())
+    fault = GnssStepFault(kind="gnss_step", system="GPS", prn=int(meas.prn[j]), start_s=100.0, end_s=180.0,
+                          step_m=30.0)
+    sc = _demo(demo_scenario).model_copy(update={"faults": [fault]})
+    ctx = _fly(sc, tmp_path, duration_s=180.0)
+    res = ctx.products["filter"]
+    on = [r for r in res.rejections if r.kind == "pr" and r.sat == j and 100 <= r.t_s <= 180]
+    n_epochs = int(np.sum((meas.t_s >= 100) & (meas.t_s <= 180)))
+    assert len(on) >= 0.95 * n_epochs
+    assert not [r for r in res.rejections if r.kind == "pr" and r.sat == j and r.t_s < 100]
+    # the step does not leak into the solution
+    err = errors_against_truth(res.solution, ctx.truth, stride=100)
+    k = (res.solution.t_s >= 100) & (res.solution.t_s <= 180)
+    base_err = errors_against_truth(base.products["filter"].solution, base.truth, stride=100)
+    assert np.max(err["horizontal_m"][k]) < np.max(base_err["horizontal_m"][:181]) + 1.0
+
+
+def test_filter_coasts_through_total_jamming(demo_scenario, tmp_path):
+    from oins.sensors.gnss.config import GnssJammingFault
+
+    # the jammer of the built-in gnss-jamming scenario, switched on after the demo's turn (about
+    # 140-160 s): the turn separates the accelerometer biases from the tilts and the heading error,
+    # so the INS the filter coasts on is calibrated. (Jammed from 60 s, before the turn, the
+    # outage starts with the turn and the filter's error grows about 0.35 times the free one.)
+    jam = GnssJammingFault(kind="gnss_jamming", start_s=170.0, end_s=300.0, ramp_end_s=190.0, js_start_db=10.0,
+                           js_end_db=50.0)
+    sc = _demo(demo_scenario).model_copy(update={"faults": [jam]})
+    ctx = _fly(sc, tmp_path)
+    res = ctx.products["filter"]
+    out = np.flatnonzero(res.n_used[:, 0] == 0)
+    assert out.size >= 30  # a total outage of at least 30 s
+    a, b = out[0] - 1, out[-1]
+    err = errors_against_truth(res.solution, ctx.truth, stride=100)["horizontal_m"]
+    free = ctx.products["free_inertial"]
+    ferr = errors_against_truth(free, ctx.truth, stride=1)["horizontal_m"]
+    fa, fb = (int(np.argmin(np.abs(free.t_s - res.solution.t_s[i]))) for i in (a, b))
+    growth, free_growth = err[b] - err[a], ferr[fb] - ferr[fa]
+    assert free_growth > 50.0
+    assert growth < 0.1 * free_growth, (growth, free_growth)
+    assert err[b] < 10.0
+    # the 1-sigma follows the coasting (grows during the outage)
+    s = np.hypot(res.sigma[:, em.IE], res.sigma[:, em.IN])
+    assert s[b] > 2.0 * s[a]
