@@ -57,6 +57,26 @@ class Route(_Strict):
             raise ValueError("give exactly one of ground_speed_mps or ground_speed_kmh")
         return self
 
+    @model_validator(mode="after")
+    def _climbs_reachable(self):
+        # a climb steeper than max_pitch_deg was flown at max pitch until the leg ended, and the
+        # waypoint's height silently never reached
+        from geographiclib.geodesic import Geodesic
+
+        ell = earth.get_ellipsoid(self.ellipsoid)
+        geod = Geodesic(ell.a_m, ell.f)
+        tan_max = math.tan(math.radians(self.max_pitch_deg))
+        for i in range(1, len(self.waypoints)):
+            a, b = self.waypoints[i - 1], self.waypoints[i]
+            length = geod.Inverse(a.lat_deg, a.lon_deg, b.lat_deg, b.lon_deg)["s12"]
+            dh = b.h_m - a.h_m
+            if abs(dh) > tan_max * length:
+                need = math.degrees(math.atan2(abs(dh), length))
+                raise ValueError(f"waypoints {i - 1} -> {i}: {dh:+.0f} m of height over {length / 1000:.3f} km "
+                                 f"needs a flight-path angle of {need:.1f} deg, above max_pitch_deg = "
+                                 f"{self.max_pitch_deg:g}")
+        return self
+
     @field_validator("start_time_utc")
     @classmethod
     def _utc(cls, v: dt.datetime) -> dt.datetime:

@@ -98,3 +98,14 @@ def test_cross_section_problems_found_at_load(tmp_path, case):
         load_scenario(p)
     msg = str(exc.value)
     assert str(p) in msg and f"'{key}'" in msg and fragment in msg and "\n" not in msg
+
+
+def test_climb_steeper_than_max_pitch_is_rejected(tmp_path):
+    # flown at max pitch until the leg ended: the waypoint's 9000 m were silently never reached
+    p = tmp_path / "climb.toml"
+    p.write_text(GOOD.replace("{ lat_deg = 45.0, lon_deg = 45.0, h_m = 4000.0 }",
+                              "{ lat_deg = 45.0, lon_deg = 45.0, h_m = 1000.0 }")
+                 .replace("{ lat_deg = 45.1, lon_deg = 45.1, h_m = 4000.0 }",
+                          "{ lat_deg = 45.01, lon_deg = 45.0, h_m = 9000.0 }"))
+    with pytest.raises(ScenarioError, match=r"'route'.*waypoints 0 -> 1.*max_pitch_deg"):
+        load_scenario(p)
