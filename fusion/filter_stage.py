@@ -1,14 +1,16 @@
 """Pipeline stage ``filter`` (after ``gnss``): the tightly coupled filter of :mod:`oins.fusion.filter`.
 
-Runs when the scenario has a ``[filter]`` section (:class:`oins.fusion.filter_config.FilterConfig`);
-needs ``[imu]`` and ``[gnss]`` (their products ``"imu"`` and ``"gnss"``), uses ``"baro"``
-when present. Writes ``nav.csv`` (:data:`NAV_FILTER_COLUMNS`, one row per GNSS epoch: the
+Runs when the scenario has a ``[filter]`` section (:class:`oins.fusion.filter_config.FilterConfig`)
+and ``[imu]`` and ``[gnss]`` (their products ``"imu"`` and ``"gnss"``; without them it logs a
+warning and does nothing); uses ``"baro"`` when present. The GNSS epochs must fall on the
+IMU interval edges and the truth's time steps. Writes ``nav.csv`` (:data:`NAV_FILTER_COLUMNS`, one row per GNSS epoch: the
 filter solution, its 1-sigma, its errors against the truth, rows used / rejected, NEES) and
 ``filter_rejections.csv`` (:data:`REJECTION_COLUMNS`), and adds ``metrics["filter"]``.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 
 import numpy as np
@@ -32,6 +34,7 @@ NAV_FILTER_COLUMNS = (
 )
 REJECTION_COLUMNS = ("t_s", "kind", "system", "prn", "w")
 KIND_CODE = {"pr": 1, "rate": 2, "baro": 3}
+log = logging.getLogger(__name__)
 
 
 def initial_covariance(cfg, grade: imu_model.ImuGrade, tilt_sigma_rad: float, heading_sigma_rad: float,
@@ -125,6 +128,9 @@ def summarize(res, err, nz) -> dict:
 def stage_filter(ctx) -> None:
     cfg = ctx.scenario.filter
     if cfg is None:
+        return
+    if ctx.scenario.imu is None or "imu" not in ctx.products or "gnss" not in ctx.products:
+        log.warning("[filter] skipped: it needs the [imu] and [gnss] sections")
         return
     res, err, nz, _ = run_scenario_filter(ctx.scenario, ctx.truth, ctx.products, ctx.rng, ctx.progress("filter"))
     ctx.products["filter"] = res
