@@ -209,3 +209,20 @@ def test_filter_coasts_through_total_jamming(demo_scenario, tmp_path):
     # the 1-sigma follows the coasting (grows during the outage)
     s = np.hypot(res.sigma[:, em.IE], res.sigma[:, em.IN])
     assert s[b] > 2.0 * s[a]
+
+
+def test_filter_section_is_validated_at_load(demo_scenario):
+    from oins.errors import ScenarioError
+    from oins.scenarios.schema import parse_scenario
+
+    assert demo_scenario.filter is not None  # the demo flies the filter
+    data = demo_scenario.model_dump(mode="json", exclude_none=True)
+    data["filter"] = {"gate_probabilty": 0.01}
+    with pytest.raises(ScenarioError, match="gate_probabilty"):
+        parse_scenario(data, "x.toml")
+    data["filter"] = {}
+    data.pop("imu")
+    with pytest.raises(ScenarioError, match="filter"):
+        parse_scenario(data, "x.toml")
+    data.pop("filter")
+    assert parse_scenario(data, "x.toml").filter is None
