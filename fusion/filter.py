@@ -2,10 +2,10 @@
 
 The strapdown mechanization (:class:`oins.fusion.strapdown.Strapdown`, free vertical
 channel) integrates the IMU increments, corrected by the filter's current sensor-error
-estimates. The error state (25, :mod:`oins.fusion.measurements`: the 21 INS errors of
+estimates. The error state (27, :mod:`oins.fusion.measurements`: the 21 INS errors of
 :mod:`oins.fusion.error_model`, receiver clock bias and drift, GLONASS-minus-GPS bias, baro
-bias; all *computed minus true*, sensor states = the errors left in the corrected
-increments) is propagated at its own rate (``propagation_step_s``) with ``Phi`` and ``Qd``
+bias, common iono / tropo model errors; all *computed minus true*, sensor states = the
+errors left in the corrected increments) is propagated at its own rate (``propagation_step_s``) with ``Phi`` and ``Qd``
 of :func:`oins.fusion.discretize.discretize` (series of seed eq 38), the model rebuilt
 each step from the navigation solution and the mean rates of the step.
 
@@ -19,6 +19,12 @@ exclusion of bad pseudoranges by their INS-predicted values. The update is Josep
 ``P`` is symmetrized and checked positive semi-definite after every step. Feedback: the
 estimate corrects the navigation state, the clock/baro states and the sensor-error
 estimates, and the error state is reset to zero.
+
+Known limit: what is left per satellite after the common-error states (signal-in-space
+error, per-satellite iono / tropo residuals, multipath) is correlated over minutes but
+modelled as white noise de-weighted by ``pr_sigma_scale``; over long flights the filter
+still averages it down and becomes optimistic (mean NEES about 19 over the first 10 min of
+seed-male against 11 on the 5-min demo). Per-satellite bias states would remove that.
 
 Camera (pixel) rows would be added as one more model in :meth:`run_filter`'s epoch
 update (:mod:`oins.fusion.measurements` docstring); not implemented yet.

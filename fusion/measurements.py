@@ -8,7 +8,7 @@ that ``residual = H dx + v`` for the error state ``dx = computed - true`` of
 ``predict(nominal)``, the nonlinear prediction, so that its analytic ``H`` can be checked
 against finite differences of ``predict(apply_error(true, dx))``.
 
-Filter state (N_X = 25): the 21 INS error states of :mod:`oins.fusion.error_model`, then
+Filter state (N_X = 27): the 21 INS error states of :mod:`oins.fusion.error_model`, then
 
 ====  =========  =================================================================
 idx   name       definition (computed minus true)
