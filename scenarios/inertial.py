@@ -28,12 +28,16 @@ COVARIANCE_STEP_S = 1.0
 
 
 def initial_covariance(errors: imu_model.ImuErrors, grade: imu_model.ImuGrade, attitude_sigma_rad) -> np.ndarray:
-    """P0 (21, 21): grade sigmas for the sensor states, given attitude sigmas, zero elsewhere."""
+    """P0 (21, 21): grade sigmas for the sensor states, given attitude sigmas, zero elsewhere.
+
+    The bias states hold the turn-on bias and the bias instability together (the IMU's
+    Gauss-Markov bias starts stationary, so it is there from t = 0 with its steady sigma).
+    """
     s = np.zeros(em.N_STATES)
     s[em.IPHI] = attitude_sigma_rad
-    s[em.IBG] = grade.gyro_bias_radps
+    s[em.IBG] = np.hypot(grade.gyro_bias_radps, errors.gyro_gm_sigma_radps)
     s[em.IKG] = grade.gyro_scale
-    s[em.IBA] = grade.accel_bias_mps2
+    s[em.IBA] = np.hypot(grade.accel_bias_mps2, errors.accel_gm_sigma_mps2)
     s[em.IKA] = grade.accel_scale
     return np.diag(s**2)
 
@@ -77,10 +81,13 @@ def stage_inertial(ctx) -> None:
     grade = imu_model.GRADES[cfg.grade]
     att_sigma = np.abs(np.array(cfg.initial_attitude_error_rad()))[[1, 0, 2]]
     P0 = initial_covariance(errors, grade, att_sigma)
-    tau_g = errors.gyro_gm_tau_s if np.any(errors.gyro_gm_sigma_radps > 0) else None
-    tau_a = errors.accel_gm_tau_s if np.any(errors.accel_gm_sigma_mps2 > 0) else None
-    _, sig, _ = propagate_covariance(sol, data, P0, em.noise_psd(errors), spec.ellipsoid, cfg.vertical, cov_every,
-                                     gyro_bias_tau_s=tau_g, accel_bias_tau_s=tau_a)
+    # one bias state per axis, turn-on bias + bias instability: a random constant of their combined
+    # sigma. (As a Gauss-Markov state the turn-on bias decayed with tau and its initial variance
+    # lacked the instability: adding bias instability lowered the prediction, 36 % under the
+    # Monte Carlo RMS after 600 s of seed-male, tactical.)
+    Q = em.noise_psd(errors)
+    Q[6:, 6:] = 0.0  # no Gauss-Markov drive: its steady variance is in P0
+    _, sig, _ = propagate_covariance(sol, data, P0, Q, spec.ellipsoid, cfg.vertical, cov_every)
     dv = err["v_n_mps"]
     ctx.metrics["free_inertial"] = {
         "grade": cfg.grade,

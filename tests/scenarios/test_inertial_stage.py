@@ -50,3 +50,18 @@ def test_ideal_grade_free_inertial_is_the_truth(tmp_path, demo_scenario):
     sc = demo_scenario.model_copy(update={"imu": ImuSection(grade="ideal")})
     m = fly(sc, tmp_path, duration_s=120.0)
     assert m["free_inertial"]["horizontal_error_max_m"] < 0.05
+
+
+def test_bias_instability_does_not_lower_the_predicted_error(tmp_path):
+    # the bias state was a Gauss-Markov one with P0 = the turn-on bias only: the turn-on bias
+    # decayed with tau, and adding bias instability lowered the predicted sigma (2.68 km with,
+    # 3.43 km without after 600 s; Monte Carlo RMS over 24 seeds 3.65 km with it)
+    from oins.scenarios.schema import load_scenario
+
+    sc = load_scenario("seed-male")
+    sc = sc.model_copy(update={"gnss": None})
+    quiet = sc.model_copy(update={"imu": sc.imu.model_copy(update={
+        "accel_bias_instability_mg": (0.0, 0.0, 0.0), "gyro_bias_instability_deg_h": (0.0, 0.0, 0.0)})})
+    with_gm = fly(sc, tmp_path / "a", duration_s=600.0)["free_inertial"]["predicted_horizontal_sigma_final_m"]
+    without = fly(quiet, tmp_path / "b", duration_s=600.0)["free_inertial"]["predicted_horizontal_sigma_final_m"]
+    assert without < with_gm < 1.1 * without  # the instability (0.3 deg/h, 0.1 mg) adds a little
