@@ -96,7 +96,15 @@ class GnssJammingFault(_Fault):
     kind: Literal["gnss_jamming"]
     js_start_db: float = Field(default=10.0, ge=-50.0, le=120.0)
     js_end_db: float = Field(default=50.0, ge=-50.0, le=120.0)
-    ramp_end_s: float | None = None  #: default end_s (or the end of the flight)
+    ramp_end_s: float | None = None  #: default end_s; one of the two is needed for a ramp
+
+    @model_validator(mode="after")
+    def _ramp_end(self):
+        # "the end of the flight" was the end of the run: --duration changed the J/S at every time
+        if self.ramp_end_s is None and self.end_s is None and self.js_start_db != self.js_end_db:
+            raise ValueError("a J/S ramp (js_start_db != js_end_db) needs ramp_end_s or end_s "
+                             "(the end of the run would make the ramp depend on --duration)")
+        return self
 
 
 class GnssSpoofingFault(_Fault):

@@ -190,3 +190,14 @@ def test_gnss_csv_truth_components_close_the_pseudorange(tmp_path):
     model = rho + t[k, tc.index("clock_bias_m")] + isb - c["sat_clock_m"] + sum(
         c[n] for n in cols if n.startswith("truth_"))
     assert np.abs(c["pr_m"] - model).max() < 0.01
+
+
+def test_jamming_ramp_needs_its_end():
+    # without ramp_end_s / end_s the ramp ran to the end of the *run*: J/S at 80 s was 30 dB with
+    # --duration 100 and 15.7 dB with --duration 200
+    import pydantic
+
+    with pytest.raises(pydantic.ValidationError, match="ramp_end_s or end_s"):
+        GnssJammingFault(kind="gnss_jamming", start_s=60.0, js_start_db=10.0, js_end_db=50.0)
+    GnssJammingFault(kind="gnss_jamming", start_s=60.0, js_start_db=40.0, js_end_db=40.0)  # constant: fine
+    GnssJammingFault(kind="gnss_jamming", start_s=60.0, ramp_end_s=200.0)
