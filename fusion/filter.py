@@ -2,7 +2,7 @@
 
 The strapdown mechanization (:class:`oins.fusion.strapdown.Strapdown`, free vertical
 channel) integrates the IMU increments, corrected by the filter's current sensor-error
-estimates. The error state (27, :mod:`oins.fusion.measurements`: the 21 INS errors of
+estimates. The error state (27 + one per satellite in use, :mod:`oins.fusion.measurements`: the 21 INS errors of
 :mod:`oins.fusion.error_model`, receiver clock bias and drift, GLONASS-minus-GPS bias, baro
 bias, common iono / tropo model errors; all *computed minus true*, sensor states = the
 errors left in the corrected increments) is propagated at its own rate (``propagation_step_s``) with ``Phi`` and ``Qd``
@@ -20,13 +20,16 @@ exclusion of bad pseudoranges by their INS-predicted values. The update is Josep
 estimate corrects the navigation state, the clock/baro states and the sensor-error
 estimates, and the error state is reset to zero.
 
-Known limit: what is left per satellite after the common-error states (signal-in-space
-error, per-satellite iono / tropo residuals, multipath) is correlated over minutes but
-modelled as white noise de-weighted by ``pr_sigma_scale``; over long flights the filter
-still averages it down and becomes optimistic (mean NEES about 19 over the first 10 min of
-seed-male against 11 on the 5-min demo). Per-satellite bias states would remove that.
+Pseudorange errors: the common iono / tropo model errors are states; with
+``satellite_bias_states`` (default) so is the slow part of each tracked satellite's error
+(signal in space, per-satellite iono / tropo residuals; one Gauss-Markov state per
+satellite, started at acquisition, dropped at loss of lock, only the states in use enter
+the products). The rows keep code noise and multipath (:func:`pseudorange_split`), times
+``pr_sigma_scale``. Treated as white, the slow errors are averaged down epoch after epoch
+and the filter turns optimistic (mean NEES 19 instead of 11 over the first 10 min of
+seed-male).
 
-Camera (pixel) rows would be added as one more model in :meth:`run_filter`'s epoch
+Camera (pixel) rows would be added as one more model in :func:`epoch_models`
 update (:mod:`oins.fusion.measurements` docstring); not implemented yet.
 """
 
@@ -96,14 +99,22 @@ class ErrorStateFilter:
     gate_probability : false-alarm probability of each innovation test
     atmo_gm : ((sigma, tau_s) iono, (sigma, tau_s) tropo) Gauss-Markov models of the common
         relative model errors
+    sat_bias_tau_s : correlation time of the per-satellite pseudorange-error states (when the
+        nominal has them; their sigmas are :attr:`sat_sigma_m`, set per epoch)
     """
 
     def __init__(self, nominal: Nominal, P0, imu_psd, clock_psd, isb_psd: float, baro_psd: float,
-                 gate_probability: float = 1e-3, atmo_gm=((0.0, 1800.0), (0.0, 3600.0))):
+                 gate_probability: float = 1e-3, atmo_gm=((0.0, 1800.0), (0.0, 3600.0)), sat_bias_tau_s: float = 600.0):
         self.nominal = nominal
+        self.n = nominal.n_states
         self.P = check_covariance(np.array(P0, float), "P0")
-        if self.P.shape != (N_X, N_X):
-            raise ValidationError("P0", f"shape ({N_X}, {N_X})", self.P.shape)
+        if self.P.shape != (self.n, self.n):
+            raise ValidationError("P0", f"shape ({self.n}, {self.n})", self.P.shape)
+        self.sat_bias_tau_s = sat_bias_tau_s
+        self.sat_sigma_m = np.zeros(self.n - N_X)
+        #: satellites whose states are in use; the others are decoupled (zero rows of P) and
+        #: left out of the products
+        self.active = np.zeros(self.n - N_X, bool)
         self.Q = np.asarray(imu_psd, float)
         self.clock_psd = clock_psd
         self.isb_psd = isb_psd
@@ -124,15 +135,21 @@ class ErrorStateFilter:
         dt = np.asarray(dt_s, float)[:, None]
         return (dtheta_rad - self.bg * dt) / (1.0 + self.kg), (dv_mps - self.ba * dt) / (1.0 + self.ka)
 
+    def _act(self) -> np.ndarray:
+        """State indices in use: the N_X core states and the active satellites' states."""
+        return np.concatenate([np.arange(N_X), N_X + np.flatnonzero(self.active)])
+
     def propagate(self, nav: NavState, f_ib_b_mps2, omega_ib_b_radps, T: float) -> None:
         """Propagate ``P`` over ``T`` with the model at ``nav`` (the step's start) and the step's mean rates."""
         ell = self.nominal.ellipsoid
         C = nav.C_nb
-        F = np.zeros((N_X, N_X))
+        act = self._act()
+        n = len(act)
+        F = np.zeros((n, n))
         F[:21, :21] = em.system_matrix(nav.lat_rad, nav.h_m, nav.v_n_mps, C, f_ib_b_mps2, omega_ib_b_radps, ell,
                                        vertical="free")
         F[ICB, ICD] = 1.0
-        GQG = np.zeros((N_X, N_X))
+        GQG = np.zeros((n, n))
         G = em.noise_matrix(C, "free")
         GQG[:21, :21] = G @ self.Q @ G.T
         GQG[ICB, ICB], GQG[ICD, ICD] = self.clock_psd
@@ -141,29 +158,57 @@ class ErrorStateFilter:
         for i, (sig, tau) in zip((IIONO, ITROPO), self.atmo_gm):
             F[i, i] = -1.0 / tau
             GQG[i, i] = 2.0 * sig**2 / tau
+        if n > N_X:
+            j = np.arange(N_X, n)
+            F[j, j] = -1.0 / self.sat_bias_tau_s
+            GQG[j, j] = 2.0 * self.sat_sigma_m[self.active] ** 2 / self.sat_bias_tau_s
         Phi, Qd = discretize(F, GQG, T, "series")
-        self.P = check_covariance(Phi @ self.P @ Phi.T + Qd, f"propagation to t = {self.t_s + T:.3f} s")
+        ix = np.ix_(act, act)
+        self.P[ix] = check_covariance(Phi @ self.P[ix] @ Phi.T + Qd, f"propagation to t = {self.t_s + T:.3f} s")
         self.t_s += T
 
     # -- update --------------------------------------------------------------------------
+    def reset_satellite(self, col: int, sigma_m: float) -> None:
+        """(Re)start the pseudorange-error state of satellite column ``col``: zero estimate, prior ``sigma_m``."""
+        i = N_X + int(col)
+        self.P[i, :] = 0.0
+        self.P[:, i] = 0.0
+        self.P[i, i] = sigma_m**2
+        self.sat_sigma_m[col] = sigma_m
+        self.active[col] = True
+        self.nominal.sat_bias_m[col] = 0.0
+        self.nominal._cache.clear()
+
+    def drop_satellite(self, col: int) -> None:
+        """Stop the state of a satellite no longer tracked (restarted by :meth:`reset_satellite`)."""
+        i = N_X + int(col)
+        self.P[i, :] = 0.0
+        self.P[:, i] = 0.0
+        self.active[col] = False
+
     def update(self, models) -> tuple[np.ndarray, UpdateInfo]:
-        """Gate, then Joseph-update with the rows of ``models``; returns ``(dx (N_X,), info)``.
+        """Gate, then Joseph-update with the rows of ``models``; returns ``(dx (n,), info)``.
 
         The state correction is *not* applied here (see :meth:`feedback`).
         """
         info = UpdateInfo()
         blocks = [m(self.nominal) for m in models]
         if not blocks:
-            return np.zeros(N_X), info
+            return np.zeros(self.n), info
+        act = self._act()
         y = np.concatenate([b[0] for b in blocks])
         H = np.vstack([b[1] for b in blocks])
+        if np.any(np.delete(H, act, axis=1)):
+            raise ValidationError("H", "zero on the states of satellites not in use", None, f"t = {self.t_s:.3f} s")
+        H = H[:, act]
         R = linalg.block_diag(*[b[2] for b in blocks])
         # the gate tests one epoch's innovation: the models' single-epoch covariance when they
         # de-weight their rows for time-correlated errors (R_gate), else R
         R_gate = linalg.block_diag(*[getattr(m, "R_gate", b[2]) for m, b in zip(models, blocks)])
         labels = [(m.kind, i) for m in models for i in range(len(m.z))]
         keep = np.ones(len(y), bool)
-        P = self.P
+        ix = np.ix_(act, act)
+        P = self.P[ix]
         while keep.any():
             idx = np.flatnonzero(keep)
             Hk = H[idx]
@@ -181,15 +226,17 @@ class ErrorStateFilter:
             info.rejected.append((*labels[idx[j]], float(w[j])))
         idx = np.flatnonzero(keep)
         if idx.size == 0:
-            return np.zeros(N_X), info
+            return np.zeros(self.n), info
         Hk, yk, Rk = H[idx], y[idx], R[np.ix_(idx, idx)]
         S = Hk @ P @ Hk.T + Rk
         S = 0.5 * (S + S.T)
-        K = linalg.solve(S, Hk @ P, assume_a="pos").T
-        dx = K @ yk
-        A = np.eye(N_X) - K @ Hk
-        self.P = check_covariance(A @ P @ A.T + K @ Rk @ K.T, f"update at t = {self.t_s:.3f} s")
-        info.test_statistic = float(yk @ linalg.solve(S, yk, assume_a="pos"))
+        Sinv = np.linalg.inv(S)
+        K = P @ Hk.T @ Sinv
+        dx = np.zeros(self.n)
+        dx[act] = K @ yk
+        A = np.eye(len(act)) - K @ Hk
+        self.P[ix] = check_covariance(A @ P @ A.T + K @ Rk @ K.T, f"update at t = {self.t_s:.3f} s")
+        info.test_statistic = float(yk @ Sinv @ yk)
         info.dof = int(idx.size)
         for kind, _ in (labels[i] for i in idx):
             info.used[kind] = info.used.get(kind, 0) + 1
@@ -208,7 +255,7 @@ class ErrorStateFilter:
 class FilterResult:
     """Filter output at the GNSS epochs (after the update).
 
-    solution : NavSolution; sigma : (N, N_X) 1-sigma; clock : (N, 4) bias m, drift m/s, isb m,
+    solution : NavSolution; sigma : (N, N_X) 1-sigma (the per-satellite states left out); clock : (N, 4) bias m, drift m/s, isb m,
     baro bias m; n_used : (N, 3) pseudorange, rate and baro rows used; n_rejected : (N,);
     rejections : list of :class:`Rejection`; P_nees : (N, 9, 9) covariance of :data:`NEES_IDX`;
     sensor : (N, 12) gyro bias rad/s, gyro scale, accel bias m/s^2, accel scale estimates.
@@ -224,8 +271,31 @@ class FilterResult:
     sensor: np.ndarray
 
 
-def epoch_models(meas, k: int, cfg, baro=None):
-    """Measurement models of GNSS epoch ``k``: ``(models, satellite columns per model)``."""
+def pseudorange_split(meas, k: int, cols, gnss_cfg):
+    """(white sigma (m,), slowly varying sigma (m,)) of the corrected pseudoranges of satellites
+    ``cols`` at epoch ``k``: code noise (from C/N0, the receiver's DLL) and multipath are the
+    fast part; the rest of the receiver's sigma (signal in space, per-satellite iono / tropo
+    residuals) the slow one."""
+    from oins.sensors.gnss import multipath, signal
+    from oins.sensors.gnss.receiver import SYSTEM_ID
+
+    glo = meas.system[cols] == SYSTEM_ID["GLONASS"]
+    chip = np.where(glo, signal.CHIP_RATE_GLO_HZ, signal.CHIP_RATE_GPS_HZ)
+    cn0 = np.maximum(meas.cn0_dbhz[k, cols], 10.0)
+    code = signal.code_sigma_m(cn0, chip, gnss_cfg.dll_bandwidth_hz, gnss_cfg.correlator_spacing_chips)
+    mp = multipath.sigma_m(np.maximum(meas.el_rad[k, cols], math.radians(1.0)), gnss_cfg.multipath_zenith_m,
+                           gnss_cfg.multipath_low_m)
+    white2 = code**2 + mp**2
+    total2 = meas.sigma_pr_m[k, cols] ** 2
+    return np.sqrt(np.minimum(white2, total2)), np.sqrt(np.maximum(total2 - white2, 0.0))
+
+
+def epoch_models(meas, k: int, cfg, baro=None, gnss_cfg=None):
+    """Measurement models of GNSS epoch ``k``: ``(models, satellite columns per model)``.
+
+    With ``gnss_cfg`` (the receiver's settings) the pseudorange rows carry only the fast part
+    of the error (:func:`pseudorange_split`): the slow part is the per-satellite states.
+    """
     from oins.sensors.gnss.receiver import SYSTEM_ID
 
     cols = np.flatnonzero(meas.tracked[k] & np.isfinite(meas.pr_m[k]))
@@ -233,9 +303,10 @@ def epoch_models(meas, k: int, cfg, baro=None):
     if cols.size and cfg.pseudorange:
         glo = meas.system[cols] == SYSTEM_ID["GLONASS"]
         # per-satellite errors only: the common model errors are states
-        R = np.diag(meas.sigma_pr_m[k, cols] ** 2)
+        sig = meas.sigma_pr_m[k, cols] if gnss_cfg is None else pseudorange_split(meas, k, cols, gnss_cfg)[0]
+        R = np.diag(sig**2)
         m = PseudorangeModel(meas.sat_pos_m[k, cols], meas.pr_corrected_m[k, cols], glo, R * cfg.pr_sigma_scale**2,
-                             meas.iono_corr_m[k, cols], meas.tropo_corr_m[k, cols])
+                             meas.iono_corr_m[k, cols], meas.tropo_corr_m[k, cols], cols)
         m.R_gate = R
         models.append(m)
         sats.append(cols)
@@ -271,7 +342,7 @@ def _init_clock(filt: ErrorStateFilter, models) -> None:
 
 
 def run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, imu_psd, clock_psd, baro=None,
-               progress=None) -> FilterResult:
+               progress=None, gnss_cfg=None) -> FilterResult:
     """Fly the filter over the IMU record and the GNSS epochs.
 
     Parameters
@@ -282,15 +353,24 @@ def run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, i
 
     The common iono / tropo states use the receiver's reported common model errors
     (``meas.iono_common``, ``meas.tropo_common``) and the correlation times of ``cfg``.
+    With ``gnss_cfg`` (the receiver's settings) and ``cfg.satellite_bias_states``, one
+    pseudorange-error state per satellite column is added (``P0`` stays (N_X, N_X): those
+    states start when their satellite is acquired).
     """
     t_imu = np.asarray(imu.t_s, float)
     t_g = np.asarray(meas.t_s, float)
     if abs(t_imu[0] - t_g[0]) > 1e-9:
         raise ValidationError("imu.t_s[0]", f"the first GNSS epoch ({t_g[0]} s)", t_imu[0])
     t_g = t_g[t_g <= t_imu[-1] + 1e-9]
-    filt = ErrorStateFilter(Nominal(nav0, ellipsoid), P0, imu_psd, clock_psd,
+    sat_states = bool(cfg.satellite_bias_states and gnss_cfg is not None)
+    S = len(meas.prn) if sat_states else 0
+    P0 = linalg.block_diag(np.asarray(P0, float), np.zeros((S, S)))
+    nom0 = Nominal(nav0, ellipsoid, sat_bias_m=np.zeros(S) if sat_states else None)
+    filt = ErrorStateFilter(nom0, P0, imu_psd, clock_psd,
                             cfg.isb_random_walk_m_sqrts**2, cfg.baro_bias_random_walk_m_sqrts**2, cfg.gate_probability,
-                            ((meas.iono_common, cfg.iono_tau_s), (meas.tropo_common, cfg.tropo_tau_s)))
+                            ((meas.iono_common, cfg.iono_tau_s), (meas.tropo_common, cfg.tropo_tau_s)),
+                            cfg.satellite_bias_tau_s)
+    was_tracked = np.zeros(S, bool)
     sd = Strapdown(ellipsoid, "free")
     n = len(t_g)
     rec = {"t": [], "lat": [], "lon": [], "h": [], "v": [], "q": []}
@@ -322,8 +402,24 @@ def run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, i
                 filt.nominal = Nominal(sol.state(len(sol) - 1), ellipsoid, nm.clock_bias_m + nm.clock_drift_mps * T,
                                        nm.clock_drift_mps, nm.isb_m, nm.baro_bias_m,
                                        nm.iono_scale * math.exp(-T / cfg.iono_tau_s),
-                                       nm.tropo_scale * math.exp(-T / cfg.tropo_tau_s))
-        models, sats = epoch_models(meas, k, cfg, baro)
+                                       nm.tropo_scale * math.exp(-T / cfg.tropo_tau_s),
+                                       None if nm.sat_bias_m is None
+                                       else nm.sat_bias_m * math.exp(-T / cfg.satellite_bias_tau_s))
+        models, sats = epoch_models(meas, k, cfg, baro, gnss_cfg if sat_states else None)
+        if sat_states:
+            cols = np.flatnonzero(meas.tracked[k] & np.isfinite(meas.pr_m[k]))
+            if cols.size:
+                slow = pseudorange_split(meas, k, cols, gnss_cfg)[1]
+                for c, sg in zip(cols, slow):
+                    if not was_tracked[c]:
+                        filt.reset_satellite(c, max(sg, 1e-3))
+                    else:
+                        filt.sat_sigma_m[c] = max(sg, 1e-3)
+            for c in np.flatnonzero(was_tracked):
+                if c not in cols:
+                    filt.drop_satellite(c)
+            was_tracked[:] = False
+            was_tracked[cols] = True
         if models and not clock_ready and any(isinstance(m, PseudorangeModel) for m in models):
             _init_clock(filt, models)
             clock_ready = True
@@ -350,7 +446,7 @@ def run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, i
         rec["h"].append(nav.h_m)
         rec["v"].append(np.asarray(nav.v_n_mps, float).copy())
         rec["q"].append(np.asarray(nav.q_nb_wxyz, float).copy())
-        sigma[k] = np.sqrt(np.diag(filt.P))
+        sigma[k] = np.sqrt(np.diag(filt.P)[:N_X])
         P_nees[k] = filt.P[np.ix_(NEES_IDX, NEES_IDX)]
         nm = filt.nominal
         clock[k] = (nm.clock_bias_m, nm.clock_drift_mps, nm.isb_m, nm.baro_bias_m)

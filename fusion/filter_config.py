@@ -43,11 +43,12 @@ class FilterConfig(BaseModel):
     iono_tau_s: float = Field(default=1800.0, gt=0.0)  #: correlation time of the common iono model error
     tropo_tau_s: float = Field(default=3600.0, gt=0.0)  #: ... of the common tropo model error
     process_noise_scale: float = Field(default=1.0, gt=0.0, le=1e4)  #: multiplies the IMU noise PSDs
-    #: multiplies the receiver's pseudorange sigmas in the update (not in the gate): what is left
-    #: per satellite after the common-error states (signal-in-space, the per-satellite iono /
-    #: tropo residuals, multipath) is correlated over minutes, and white rows of the receiver's
-    #: sigma would be averaged down epoch after epoch (NEES 30-90 on demo). 8 makes the filter
-    #: consistent on seeded demo runs (mean NEES 11 over 4 seeds, 9 dof).
-    pr_sigma_scale: float = Field(default=8.0, gt=0.0, le=100.0)
+    #: multiplies the pseudorange rows' sigmas in the update (not in the gate): the multipath
+    #: left in the rows is correlated over ~20 s, not white
+    pr_sigma_scale: float = Field(default=2.0, gt=0.0, le=100.0)
     rate_sigma_scale: float = Field(default=1.0, gt=0.0, le=100.0)
+    #: one pseudorange-error state per satellite (the slow part of its error: signal in space,
+    #: per-satellite iono / tropo residuals), the rows keeping code noise and multipath
+    satellite_bias_states: bool = True
+    satellite_bias_tau_s: float = Field(default=600.0, gt=0.0)
     seed_initial_errors: bool = True  #: draw the initial position/velocity errors from the initial sigmas

@@ -94,7 +94,7 @@ def run_scenario_filter(scenario, truth, products, rng, progress=None):
     osc = gnss_clock.OSCILLATORS[(scenario.gnss.oscillator if scenario.gnss else "TCXO")]
     baro = products.get("baro") if cfg.baro else None
     res = run_filter(data, meas, nav0, truth.ellipsoid, cfg, P0, imu_process_psd(grade, cfg.process_noise_scale),
-                     gnss_clock.clock_psd(osc), baro=baro, progress=progress)
+                     gnss_clock.clock_psd(osc), baro=baro, progress=progress, gnss_cfg=scenario.gnss)
     dt_truth = float(truth.t_s[1] - truth.t_s[0])
     steps = res.solution.t_s / dt_truth
     stride = int(round(steps[1])) if len(steps) > 1 else 1

@@ -22,6 +22,10 @@ idx   name       definition (computed minus true)
 26    dtropo     the same for the troposphere model
 ====  =========  =================================================================
 
+Optionally (``Nominal.sat_bias_m`` not None) one more state per satellite column ``j`` of
+the receiver, index ``N_X + j``: the slowly varying pseudorange error of that satellite
+(signal-in-space error, the per-satellite parts of the iono / tropo model errors), m.
+
 The common model errors are states because they are common to every satellite and
 correlated over tens of minutes: as white noise the filter would average them away and
 become overconfident. What is left per satellite (code noise, multipath, the independent
@@ -60,6 +64,7 @@ class Nominal:
     clock_bias_m, clock_drift_mps, isb_m : receiver clock bias (m), drift (m/s), GLONASS-minus-GPS bias (m)
     baro_bias_m : indicated-minus-true baro height, m
     iono_scale, tropo_scale : estimated common relative errors of the receiver's iono / tropo models
+    sat_bias_m : (S,) estimated per-satellite pseudorange errors, m, or None (no such states)
     """
 
     nav: NavState
@@ -70,7 +75,13 @@ class Nominal:
     baro_bias_m: float = 0.0
     iono_scale: float = 0.0
     tropo_scale: float = 0.0
+    sat_bias_m: np.ndarray | None = None
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def n_states(self) -> int:
+        """Length of the error state: N_X plus one per satellite column when those states exist."""
+        return N_X + (0 if self.sat_bias_m is None else len(self.sat_bias_m))
 
     def ecef(self):
         """(position (3,) m, velocity (3,) m/s, C_en (3, 3)) in ECEF of the ellipsoid's datum."""
@@ -108,7 +119,8 @@ def apply_error(nom: Nominal, dx) -> Nominal:
     nav = NavState(float(lat), float(lon), float(n.h_m + dx[em.IH]), v, quat_from_dcm(C))
     return replace(nom, nav=nav, clock_bias_m=nom.clock_bias_m + dx[ICB], clock_drift_mps=nom.clock_drift_mps + dx[ICD],
                    isb_m=nom.isb_m + dx[IISB], baro_bias_m=nom.baro_bias_m + dx[IBARO],
-                   iono_scale=nom.iono_scale + dx[IIONO], tropo_scale=nom.tropo_scale + dx[ITROPO], _cache={})
+                   iono_scale=nom.iono_scale + dx[IIONO], tropo_scale=nom.tropo_scale + dx[ITROPO],
+                   sat_bias_m=None if nom.sat_bias_m is None else nom.sat_bias_m + dx[N_X:], _cache={})
 
 
 def _check_rows(name, sat_pos_m, meas, R):
@@ -131,11 +143,13 @@ class PseudorangeModel:
 
     sat_pos_m : (m, 3) ECEF; pr_corrected_m : (m,); glonass : (m,) bool; R : (m, m) m^2;
     iono_m, tropo_m : (m,) the receiver's model delays (None: those states unobserved)
+    sat_cols : (m,) int, the satellites' receiver columns (their bias states, when the
+        nominal has them)
     """
 
     kind = "pr"
 
-    def __init__(self, sat_pos_m, pr_corrected_m, glonass, R, iono_m=None, tropo_m=None):
+    def __init__(self, sat_pos_m, pr_corrected_m, glonass, R, iono_m=None, tropo_m=None, sat_cols=None):
         self.sat_pos_m = np.asarray(sat_pos_m, float)
         self.z = np.asarray(pr_corrected_m, float)
         self.glonass = np.asarray(glonass, bool)
@@ -143,11 +157,15 @@ class PseudorangeModel:
         m = len(self.z)
         self.iono_m = np.zeros(m) if iono_m is None else np.asarray(iono_m, float)
         self.tropo_m = np.zeros(m) if tropo_m is None else np.asarray(tropo_m, float)
+        self.sat_cols = np.arange(m) if sat_cols is None else np.asarray(sat_cols, int)
         _check_rows("pseudorange", self.sat_pos_m, self.z, self.R)
 
     def _common(self, nom):
-        return (nom.clock_bias_m + np.where(self.glonass, nom.isb_m, 0.0) + nom.iono_scale * self.iono_m
-                + nom.tropo_scale * self.tropo_m)
+        out = (nom.clock_bias_m + np.where(self.glonass, nom.isb_m, 0.0) + nom.iono_scale * self.iono_m
+               + nom.tropo_scale * self.tropo_m)
+        if nom.sat_bias_m is not None:
+            out = out + nom.sat_bias_m[self.sat_cols]
+        return out
 
     def predict(self, nom: Nominal) -> np.ndarray:
         r, _, _ = nom.ecef()
@@ -159,7 +177,9 @@ class PseudorangeModel:
         d = self.sat_pos_m - r
         rho = np.linalg.norm(d, axis=1)
         u_n = (d / rho[:, None]) @ C  # line of sight in ENU
-        H = np.zeros((len(self.z), N_X))
+        H = np.zeros((len(self.z), nom.n_states))
+        if nom.sat_bias_m is not None:
+            H[np.arange(len(self.z)), N_X + self.sat_cols] = 1.0
         H[:, IPOS3] = -u_n
         H[:, ICB] = 1.0
         H[:, IISB] = self.glonass
@@ -209,7 +229,7 @@ class RangeRateModel:
         u = d / rho[:, None]
         dv = self.sat_vel_mps - v
         along = np.einsum("si,si->s", u, dv)
-        H = np.zeros((len(self.z), N_X))
+        H = np.zeros((len(self.z), nom.n_states))
         H[:, em.IV3] = -(u @ C)
         # line of sight turns with the position: d(u.dv)/dr = -(dv - (u.dv) u)^T / rho
         g_r = -(dv - along[:, None] * u) / rho[:, None]
@@ -237,25 +257,26 @@ class BaroHeightModel:
         return np.array([nom.nav.h_m + nom.baro_bias_m])
 
     def __call__(self, nom: Nominal):
-        H = np.zeros((1, N_X))
+        H = np.zeros((1, nom.n_states))
         H[0, em.IH] = 1.0
         H[0, IBARO] = 1.0
         return self.predict(nom) - self.z, H, self.R
 
 
 def numerical_jacobian(model, nom: Nominal, step=None) -> np.ndarray:
-    """Central finite differences of ``model.predict(apply_error(nom, dx))`` at ``dx = 0``, (m, N_X).
+    """Central finite differences of ``model.predict(apply_error(nom, dx))`` at ``dx = 0``, (m, n_states).
 
-    ``step`` (N_X,): default 1 m, 0.01 m/s, 1e-5 rad, 1 m for the clock/baro states (the
+    ``step`` (n_states,): default 1 m, 0.01 m/s, 1e-5 rad, 1 m for the clock/baro states (the
     predictions are smooth and nearly linear at those scales).
     """
+    n = nom.n_states
     if step is None:
-        step = np.full(N_X, 1.0)
+        step = np.full(n, 1.0)
         step[em.IV3] = 0.01
         step[em.IPHI] = 1e-5
     cols = []
-    for j in range(N_X):
-        e = np.zeros(N_X)
+    for j in range(n):
+        e = np.zeros(n)
         e[j] = step[j]
         cols.append((model.predict(apply_error(nom, e)) - model.predict(apply_error(nom, -e))) / (2.0 * step[j]))
     return np.stack(cols, axis=1)

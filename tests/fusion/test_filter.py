@@ -47,7 +47,7 @@ def _demo(demo_scenario, **filter_kw):
 def nominal():
     C = C_nb_from_euler(0.1, 0.05, 0.7)
     nav = NavState(math.radians(45.2), math.radians(45.3), 4000.0, np.array([20.0, 25.0, 3.0]), quat_from_dcm(C))
-    return Nominal(nav, earth.WGS84, 1000.0, 5.0, 15.0, -130.0, 0.05, -0.02)
+    return Nominal(nav, earth.WGS84, 1000.0, 5.0, 15.0, -130.0, 0.05, -0.02, sat_bias_m=np.linspace(-2.0, 3.0, 10))
 
 
 def _sky(nominal, n=7, seed=1):
@@ -67,13 +67,13 @@ def test_measurement_jacobians_match_finite_differences(nominal):
     glo = np.arange(n) % 2 == 1
     models = [
         PseudorangeModel(sat, rng.normal(size=n) * 10 + 2.2e7, glo, np.eye(n), rng.uniform(2, 20, n),
-                         rng.uniform(2, 10, n)),
+                         rng.uniform(2, 10, n), sat_cols=np.array([0, 2, 3, 5, 6, 8, 9])),
         RangeRateModel(sat, vel, rng.normal(size=n), np.eye(n)),
         BaroHeightModel(3870.0, 1.0),
     ]
     for m in models:
         res, H, R = m(nominal)
-        assert H.shape == (len(m.z), N_X) and R.shape == (len(m.z), len(m.z))
+        assert H.shape == (len(m.z), N_X + 10) and R.shape == (len(m.z), len(m.z))
         np.testing.assert_allclose(res, m.predict(nominal) - m.z, rtol=0, atol=1e-9)
         Hn = numerical_jacobian(m, nominal)
         # position columns of the rate rows are ~1e-4 (line-of-sight turn): absolute tolerance well below them
@@ -81,6 +81,7 @@ def test_measurement_jacobians_match_finite_differences(nominal):
     # the rate rows do depend on position (line of sight turns), the pseudorange rows on the clock/atmosphere
     assert np.abs(models[1](nominal)[1][:, em.IE]).max() > 1e-6
     assert np.all(models[0](nominal)[1][:, 25] > 0)
+    assert models[0](nominal)[1][:, N_X:].sum() == n  # one per-satellite state per row
 
 
 def test_covariance_check_rejects_non_psd():
