@@ -30,7 +30,7 @@ and the filter turns optimistic (mean NEES 19 instead of 11 over the first 10 mi
 seed-male).
 
 Camera (pixel) rows would be added as one more model in :func:`epoch_models`
-update (:mod:`oins.fusion.measurements` docstring); not implemented yet.
+(see the :mod:`oins.fusion.measurements` docstring); not implemented yet.
 """
 
 from __future__ import annotations
