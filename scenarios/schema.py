@@ -17,12 +17,15 @@ from pathlib import Path
 from typing import Literal
 
 import pydantic
+from geographiclib.geodesic import Geodesic
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from oins import earth
 from oins.errors import ScenarioError
 
 KMH_TO_MPS = 1000.0 / 3600.0
+#: Routes keep clear of the poles, where latitude/longitude/heading kinematics are singular.
+MAX_ROUTE_LAT_DEG = 85.0
 
 
 class _Strict(BaseModel):
@@ -58,11 +61,23 @@ class Route(_Strict):
         return self
 
     @model_validator(mode="after")
+    def _clear_of_the_poles(self):
+        # the ENU mechanization (lat, lon, heading) is singular at the poles
+        ell = earth.get_ellipsoid(self.ellipsoid)
+        geod = Geodesic(ell.a_m, ell.f)
+        for i, (a, b) in enumerate(zip(self.waypoints[:-1], self.waypoints[1:])):
+            line = geod.InverseLine(a.lat_deg, a.lon_deg, b.lat_deg, b.lon_deg)
+            n = max(2, int(line.s13 / 10000.0) + 2)
+            top = max(abs(line.Position(line.s13 * k / (n - 1))["lat2"]) for k in range(n))
+            if top > MAX_ROUTE_LAT_DEG:
+                raise ValueError(f"leg {i}-{i + 1} reaches latitude {top:.2f} deg; routes must stay within "
+                                 f"+-{MAX_ROUTE_LAT_DEG:g} deg (the local-level mechanization is singular at the poles)")
+        return self
+
+    @model_validator(mode="after")
     def _climbs_reachable(self):
         # a climb steeper than max_pitch_deg was flown at max pitch until the leg ended, and the
         # waypoint's height silently never reached
-        from geographiclib.geodesic import Geodesic
-
         ell = earth.get_ellipsoid(self.ellipsoid)
         geod = Geodesic(ell.a_m, ell.f)
         tan_max = math.tan(math.radians(self.max_pitch_deg))

@@ -29,6 +29,7 @@ with ``g`` the Somigliana normal gravity (with height) of the route's ellipsoid.
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass
 from typing import Callable
@@ -39,6 +40,8 @@ from geographiclib.geodesic import Geodesic
 from oins import earth
 from oins.errors import ValidationError
 from oins.rotations import C_nb_from_euler
+
+log = logging.getLogger(__name__)
 
 DEG = math.pi / 180.0
 
@@ -186,6 +189,10 @@ def build_legs(spec: RouteSpec) -> list[_Leg]:
         _, lead, _ = fly_by_geometry(dchi, spec.speed_mps, spec.max_bank_rad, spec.max_roll_rate_radps, g)
         legs[i].lead_m = min(lead, 0.45 * legs[i].length_m, 0.45 * legs[i + 1].length_m)
         legs[i].turn_rad = dchi
+        if legs[i].lead_m < lead:
+            log.warning("waypoint %d: a %.0f deg turn needs %.0f m of lead before the waypoint but the legs "
+                        "allow %.0f m; the turn starts late and overshoots the next leg (no fly-over/"
+                        "teardrop turns yet)", i + 1, math.degrees(abs(dchi)), lead, legs[i].lead_m)
     return legs
 
 

@@ -109,3 +109,23 @@ def test_climb_steeper_than_max_pitch_is_rejected(tmp_path):
                           "{ lat_deg = 45.01, lon_deg = 45.0, h_m = 9000.0 }"))
     with pytest.raises(ScenarioError, match=r"'route'.*waypoints 0 -> 1.*max_pitch_deg"):
         load_scenario(p)
+
+
+def test_routes_keep_clear_of_the_poles(tmp_path):
+    p = tmp_path / "pole.toml"
+    p.write_text(GOOD.replace("lat_deg = 45.0, lon_deg = 45.0", "lat_deg = 84.0, lon_deg = 0.0")
+                 .replace("lat_deg = 45.1, lon_deg = 45.1", "lat_deg = 84.0, lon_deg = 180.0"))
+    with pytest.raises(ScenarioError, match=r"key .route.: .*leg 0-1 reaches latitude 89\.\d+ deg.*singular at the poles"):
+        load_scenario(p)
+
+
+def test_unflyable_fly_by_turn_is_reported(tmp_path, caplog):
+    from oins.scenarios.trajectory import build_legs
+
+    p = tmp_path / "uturn.toml"
+    p.write_text(GOOD.replace("    { lat_deg = 45.1, lon_deg = 45.1, h_m = 4000.0 },\n",
+                              "    { lat_deg = 45.01, lon_deg = 45.0, h_m = 4000.0 },\n"
+                              "    { lat_deg = 45.0, lon_deg = 45.0001, h_m = 4000.0 },\n"))
+    with caplog.at_level("WARNING"):
+        build_legs(load_scenario(p).route.spec())
+    assert "waypoint 1" in caplog.text and "turn needs" in caplog.text
