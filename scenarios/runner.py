@@ -102,9 +102,12 @@ def fly(
         progress=progress or _no_progress,
     )
     ctx.out_dir.mkdir(parents=True, exist_ok=True)
-    # metrics.json is written last and marks a finished run: a rerun that fails must not leave
-    # the previous run's report beside its own new files
+    # a rerun into the same folder first removes what the previous run wrote (listed in its
+    # metrics.json), so no stale file of another scenario stays beside the new ones; metrics.json
+    # is written last and marks a finished run
+    _remove_previous_outputs(ctx.out_dir)
     (ctx.out_dir / "metrics.json").unlink(missing_ok=True)
+    started = time.time() - 1.0
     ctx.metrics.update({"scenario": scenario.name, "seed": ctx.seed})
     t0 = time.perf_counter()
     stage_s = {}
@@ -119,5 +122,27 @@ def fly(
         "realtime_factor": ctx.metrics.get("duration_s", 0.0) / wall if wall > 0 else float("inf"),
         "stages_s": stage_s,
     })
+    ctx.metrics["files"] = sorted(
+        {p.relative_to(ctx.out_dir).as_posix() for p in ctx.out_dir.rglob("*")
+         if p.is_file() and p.stat().st_mtime >= started} | {"metrics.json"})
     io.write_json(ctx.out_dir / "metrics.json", ctx.metrics)
     return ctx.metrics
+
+
+def _remove_previous_outputs(out_dir: Path) -> None:
+    """Delete the files a previous run listed in ``out_dir/metrics.json`` (and folders left empty)."""
+    import json
+
+    try:
+        files = json.loads((out_dir / "metrics.json").read_text(encoding="utf-8")).get("files", [])
+    except (OSError, ValueError, AttributeError):
+        return
+    root = out_dir.resolve()
+    for rel in files if isinstance(files, list) else []:
+        p = (out_dir / str(rel)).resolve()
+        if root in p.parents and p.is_file():
+            p.unlink()
+            for d in p.parents:
+                if d == root or any(d.iterdir()):
+                    break
+                d.rmdir()

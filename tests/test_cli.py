@@ -97,3 +97,16 @@ def test_failed_rerun_leaves_no_stale_report(tmp_path):
     assert (out / "metrics.json").is_file()
     assert main(["fly", str(bad), "--out", str(out), "--duration", "2"]) == 2
     assert not (out / "metrics.json").exists()
+
+
+def test_rerun_into_the_same_folder_leaves_no_stale_files(tmp_path):
+    out = tmp_path / "run"
+    assert main(["fly", "demo", "--out", str(out), "--duration", "2"]) == 0
+    first = json.loads((out / "metrics.json").read_text())["files"]
+    assert {"truth.csv", "imu.csv", "features.csv", "metrics.json"} <= set(first)
+    (out / "notes.txt").write_text("mine")  # not written by oins: must survive
+    assert main(["fly", "gnss-jamming", "--out", str(out), "--duration", "2"]) == 0
+    second = json.loads((out / "metrics.json").read_text())["files"]
+    on_disk = {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()}
+    assert on_disk == set(second) | {"notes.txt"}
+    assert "features.csv" not in on_disk and not (out / "frames").exists()
