@@ -207,8 +207,6 @@ def _check_across_sections(sc: Scenario, source: str) -> None:
                                 f"with time_step_s = {sc.route.time_step_s} s (got {sc.imu.rate_hz!r})") from None
     if sc.faults and sc.gnss is None:
         raise ScenarioError(f"{source}: key 'faults': GNSS faults need a [gnss] section (none in this file)")
-    if sc.filter is not None and (sc.imu is None or sc.gnss is None):
-        raise ScenarioError(f"{source}: key 'filter': the filter needs the [imu] and [gnss] sections")
     files = []
     if sc.gnss is not None and sc.gnss.almanac is not None:
         files += [("gnss.almanac", p) for p in sc.gnss.almanac_paths()]

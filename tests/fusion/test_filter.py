@@ -212,7 +212,7 @@ def test_filter_coasts_through_total_jamming(demo_scenario, tmp_path):
     assert s[b] > 2.0 * s[a]
 
 
-def test_filter_section_is_validated_at_load(demo_scenario):
+def test_filter_section_is_validated(demo_scenario):
     from oins.errors import ScenarioError
     from oins.scenarios.schema import parse_scenario
 
@@ -221,9 +221,13 @@ def test_filter_section_is_validated_at_load(demo_scenario):
     data["filter"] = {"gate_probabilty": 0.01}
     with pytest.raises(ScenarioError, match="gate_probabilty"):
         parse_scenario(data, "x.toml")
-    data["filter"] = {}
-    data.pop("imu")
-    with pytest.raises(ScenarioError, match="filter"):
-        parse_scenario(data, "x.toml")
     data.pop("filter")
     assert parse_scenario(data, "x.toml").filter is None
+
+
+def test_filter_without_imu_is_skipped(demo_scenario, tmp_path, caplog):
+    # (a scenario derived from the demo without [imu] keeps [filter]: the stage warns and does nothing)
+    sc = _demo(demo_scenario).model_copy(update={"imu": None})
+    ctx = _fly(sc, tmp_path, duration_s=3.0)
+    assert "filter" not in ctx.metrics and not (tmp_path / "nav.csv").exists()
+    assert "skipped" in caplog.text
