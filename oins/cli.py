@@ -33,12 +33,12 @@ def _cmd_scenarios(args) -> int:
 def _cmd_trajectory(args) -> int:
     from oins import io
     from oins.scenarios.schema import load_scenario
-    from oins.scenarios.trajectory import TRUTH_COLUMNS, generate
+    from oins.scenarios.trajectory import TRUTH_COLUMNS, generate, output_stride
 
     sc = load_scenario(args.scenario)
     spec = sc.route.spec()
     tr = generate(spec, duration_s=args.duration, progress=_tqdm_progress("trajectory"))
-    every = 1 if args.rate is None else max(1, int(round(1.0 / (args.rate * spec.time_step_s))))
+    every = 1 if args.rate is None else output_stride(args.rate, spec.time_step_s, "--rate")
     io.write_csv(args.out, TRUTH_COLUMNS, tr.table(every))
     print(f"wrote {args.out}: {len(tr.t_s[::every])} rows, {tr.t_s[-1]:.1f} s, {tr.distance_m() / 1000:.3f} km")
     return 0

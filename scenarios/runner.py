@@ -21,7 +21,7 @@ from oins.errors import ValidationError
 from oins.scenarios.schema import Scenario
 from oins.render.stage import stage_render
 from oins.scenarios.inertial import stage_inertial
-from oins.scenarios.trajectory import TRUTH_COLUMNS, Trajectory, generate
+from oins.scenarios.trajectory import TRUTH_COLUMNS, Trajectory, generate, output_stride
 from oins.sensors.baro import stage_baro
 from oins.sensors.gnss.stage import stage_gnss
 from oins.fusion.filter_stage import stage_filter
@@ -61,7 +61,7 @@ def stage_truth(ctx: RunContext) -> None:
     """Fly the route; write ``truth.csv`` at ``truth_rate_hz``."""
     spec = ctx.scenario.route.spec()
     ctx.truth = generate(spec, duration_s=ctx.duration_s, progress=ctx.progress("trajectory"))
-    every = max(1, int(round(1.0 / (ctx.truth_rate_hz * spec.time_step_s))))
+    every = output_stride(ctx.truth_rate_hz, spec.time_step_s, "--truth-rate")
     io.write_csv(ctx.out_dir / "truth.csv", TRUTH_COLUMNS, ctx.truth.table(every))
     ctx.metrics["duration_s"] = float(ctx.truth.t_s[-1])
     ctx.metrics["distance_m"] = ctx.truth.distance_m()
@@ -93,6 +93,7 @@ def fly(
         raise ValidationError("--duration", "a positive number of seconds", duration_s)
     if not truth_rate_hz > 0:
         raise ValidationError("truth_rate_hz", "> 0", truth_rate_hz)
+    output_stride(truth_rate_hz, scenario.route.time_step_s, "--truth-rate")  # fail before any work
     ctx = RunContext(
         scenario=scenario,
         seed=scenario.seed if seed is None else seed,

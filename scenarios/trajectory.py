@@ -140,6 +140,18 @@ class Trajectory:
         )
 
 
+def output_stride(rate_hz: float, time_step_s: float, name: str = "rate") -> int:
+    """Every how many steps a ``rate_hz`` output samples the truth; the rate must divide the
+    step rate ``1 / time_step_s`` (a 3 Hz table from a 100 Hz truth would really be 3.03 Hz)."""
+    steps = 1.0 / (rate_hz * time_step_s)
+    k = int(round(steps))
+    if k < 1 or abs(steps - k) > 1e-6 * k:
+        step_hz = 1.0 / time_step_s
+        raise ValidationError(name, f"the truth rate {step_hz:g} Hz divided by an integer (e.g. {step_hz:g}, "
+                                    f"{step_hz / 10:g}, {step_hz / 100:g} Hz)", rate_hz)
+    return k
+
+
 def _geodesic(ell: earth.Ellipsoid) -> Geodesic:
     return Geodesic(ell.a_m, ell.f)
 

@@ -110,3 +110,12 @@ def test_rerun_into_the_same_folder_leaves_no_stale_files(tmp_path):
     on_disk = {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()}
     assert on_disk == set(second) | {"notes.txt"}
     assert "features.csv" not in on_disk and not (out / "frames").exists()
+
+
+@pytest.mark.parametrize("rate", ["3", "1000"])
+def test_output_rate_must_divide_the_truth_rate(tmp_path, capsys, rate):
+    assert main(["trajectory", "demo", "--out", str(tmp_path / "t.csv"), "--rate", rate, "--duration", "2"]) == 2
+    assert main(["fly", "demo", "--out", str(tmp_path / "f"), "--truth-rate", rate, "--duration", "2"]) == 2
+    err = capsys.readouterr().err
+    assert "divided by an integer" in err and "Traceback" not in err
+    assert not (tmp_path / "t.csv").exists() and not (tmp_path / "f" / "truth.csv").exists()
