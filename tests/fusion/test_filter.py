@@ -130,7 +130,13 @@ def test_noiseless_run_keeps_the_error_near_zero(demo_scenario, tmp_path):
     assert m["vertical_error_95_m"] < 0.3
     assert m["velocity_error_rms_mps"] < 5e-3
     assert m["rejected_rows"] == 0
-    assert (tmp_path / "nav.csv").exists()
+    from oins.fusion.filter_stage import NAV_FILTER_COLUMNS
+    from oins.io import read_csv
+
+    cols, nav = read_csv(tmp_path / "nav.csv")
+    assert tuple(cols) == NAV_FILTER_COLUMNS and len(nav) == 91
+    e = nav[:, cols.index("err_e_m")]
+    assert np.max(np.abs(e)) < 0.3 and np.all(nav[:, cols.index("sigma_e_m")] > 0)
 
 
 @pytest.fixture(scope="module")
@@ -177,6 +183,10 @@ def test_pseudorange_step_is_rejected_by_the_gate(demo_scenario, nominal_runs, t
     n_epochs = int(np.sum((meas.t_s >= 100) & (meas.t_s <= 180)))
     assert len(on) >= 0.95 * n_epochs
     assert not [r for r in res.rejections if r.kind == "pr" and r.sat == j and r.t_s < 100]
+    from oins.io import read_csv
+
+    cols, rej = read_csv(tmp_path / "filter_rejections.csv")
+    assert np.sum((rej[:, cols.index("prn")] == meas.prn[j]) & (rej[:, cols.index("kind")] == 1)) == len(on)
     # the step does not leak into the solution
     err = errors_against_truth(res.solution, ctx.truth, stride=100)
     k = (res.solution.t_s >= 100) & (res.solution.t_s <= 180)
