@@ -118,9 +118,9 @@ def test_scenario_section_and_overrides(demo_scenario):
     data["imu"] = {"oversample": 3}
     with pytest.raises(ScenarioError, match="oversample"):
         parse_scenario(data, "test")
-    data["imu"] = {"rate_hz": 30.0}
-    with pytest.raises(ValidationError, match="rate_hz"):
-        parse_scenario(data, "test").imu.decimation(0.01)
+    data["imu"] = {"rate_hz": 30.0}  # not 100 Hz / integer: refused when the scenario loads
+    with pytest.raises(ScenarioError, match="imu.rate_hz"):
+        parse_scenario(data, "test")
 
 
 def test_demo_ideal_increments_are_exact_integrals(demo_scenario):
