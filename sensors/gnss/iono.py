@@ -15,7 +15,7 @@ Truth: the model times ``(1 + e_c(t) + e_s(t))`` with Gauss-Markov relative erro
 common one (TEC scale, tau 30 min, 85 % of the variance) and one per satellite (pierce-point
 structure, 10 min), of total rms ``residual`` (seed: about 25 % left after a
 single-frequency model). The receiver's correction is the model itself; its error
-covariance is ``diag((s_ind I_i)^2) + s_c^2 I I^T`` (see :func:`residual_split`).
+covariance is ``diag((s_ind I_i)^2) + s_c^2 I I^T`` (see :class:`oins.sensors.gnss.model_error.DelayModelError`).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from oins.sensors.gauss_markov import gauss_markov
+from oins.sensors.gnss.model_error import DelayModelError
 
 F_L1_HZ = 1575.42e6
 F_GLO_L1_HZ = 1602.0e6
@@ -35,6 +35,8 @@ PERIOD_S = 86400.0
 #: share of the residual variance that is common to all satellites (a TEC scale error: the
 #: dominant error of Klobuchar-type models)
 COMMON_SHARE = 0.85
+#: Residual after the receiver's correction (common share, correlation times common / per satellite).
+MODEL_ERROR = DelayModelError(COMMON_SHARE, 1800.0, 600.0)
 
 
 def glonass_l1_hz(channel):
@@ -68,16 +70,3 @@ class KlobucharIono:
         t_local = np.mod(43200.0 * lam_i + t_gps_s, 86400.0)
         scale = (F_L1_HZ / np.asarray(freq_hz, dtype=float)) ** 2
         return self.obliquity(el_rad) * self.zenith_delay_m(t_local) * scale
-
-
-def residual_split(residual: float) -> tuple[float, float]:
-    """(common, independent) rms relative errors of a model with total rms relative error ``residual``."""
-    return residual * math.sqrt(COMMON_SHARE), residual * math.sqrt(1.0 - COMMON_SHARE)
-
-
-def iono_relative_errors(n_epochs: int, n_sats: int, dt_s: float, residual: float, rng: np.random.Generator) -> np.ndarray:
-    """Relative model errors (n_epochs, n_sats): truth = model * (1 + e)."""
-    s_c, s_i = residual_split(residual)
-    common = gauss_markov((n_epochs, 1), dt_s, 1800.0, rng) * s_c
-    per_sat = gauss_markov((n_epochs, n_sats), dt_s, 600.0, rng) * s_i
-    return common + per_sat

@@ -168,8 +168,8 @@ def pseudorange_sigma_m(cfg: Gnss, el_rad, cn0, chip_rate_hz, iono_m, tropo_m):
     """
     code = signal.code_sigma_m(cn0, chip_rate_hz, cfg.dll_bandwidth_hz, cfg.correlator_spacing_chips)
     mp = multipath.sigma_m(el_rad, cfg.multipath_zenith_m, cfg.multipath_low_m)
-    _, si = iono.residual_split(cfg.iono_residual)
-    _, st = tropo.residual_split(cfg.tropo_residual)
+    _, si = iono.MODEL_ERROR.split(cfg.iono_residual)
+    _, st = tropo.MODEL_ERROR.split(cfg.tropo_residual)
     return np.sqrt(code**2 + mp**2 + (si * iono_m) ** 2 + (st * tropo_m) ** 2 + cfg.sis_sigma_m**2)
 
 
@@ -282,8 +282,8 @@ def simulate(cfg: Gnss, almanacs: dict[str, Almanac], truth: ReceiverTruth, t0_g
     iono_model = iono.KlobucharIono(cfg.iono_night_zenith_m, cfg.iono_day_zenith_m).delay_m(
         t_gps[:, None], truth.lat_rad[:, None], truth.lon_rad[:, None], el_c, az, carrier[None, :])
     tropo_model = tropo.delay_m(truth.lat_rad[:, None], truth.h_m[:, None], el_c)
-    iono_true = iono_model * (1.0 + iono.iono_relative_errors(n, S, dt, cfg.iono_residual, rng_factory("gnss.iono")))
-    tropo_true = tropo_model * (1.0 + tropo.tropo_relative_errors(n, S, dt, cfg.tropo_residual, rng_factory("gnss.tropo")))
+    iono_true = iono_model * (1.0 + iono.MODEL_ERROR.draw(n, S, dt, cfg.iono_residual, rng_factory("gnss.iono")))
+    tropo_true = tropo_model * (1.0 + tropo.MODEL_ERROR.draw(n, S, dt, cfg.tropo_residual, rng_factory("gnss.tropo")))
     mp = multipath.multipath_m(el_c, dt, cfg.multipath_tau_s, cfg.multipath_zenith_m, cfg.multipath_low_m,
                                rng_factory("gnss.multipath"))
     cn0_c = np.maximum(cn0, 10.0)
@@ -329,8 +329,8 @@ def simulate(cfg: Gnss, almanacs: dict[str, Almanac], truth: ReceiverTruth, t0_g
         sat_clock_m=sat_clock_alm_m, sat_clock_rate_mps=C_MPS * clk_dot, iono_corr_m=iono_model, tropo_corr_m=tropo_model, sigma_pr_m=sigma,
         sigma_rate_mps=rate_sigma, errors=errors, rx_pos_m=rx_pos, rx_vel_mps=rx_vel, clock_bias_m=bias,
         clock_drift_mps=drift, isb_m=cfg.glonass_isb_m, js_db=js, spoof_offset_enu_m=off_enu, spoofed=spoofed,
-        datum=datum, iono_common=iono.residual_split(cfg.iono_residual)[0],
-        tropo_common=tropo.residual_split(cfg.tropo_residual)[0],
+        datum=datum, iono_common=iono.MODEL_ERROR.split(cfg.iono_residual)[0],
+        tropo_common=tropo.MODEL_ERROR.split(cfg.tropo_residual)[0],
     )
 
 

@@ -16,13 +16,14 @@ Truth = model times ``(1 + e(t))`` with a Gauss-Markov relative error (tau 1 h) 
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
-from oins.sensors.gauss_markov import gauss_markov
+from oins.sensors.gnss.model_error import DelayModelError
 
 COMMON_SHARE = 0.8
+#: Residual after the receiver's correction (common share, correlation times common / per satellite).
+MODEL_ERROR = DelayModelError(COMMON_SHARE, 3600.0, 900.0)
 
 
 def standard_atmosphere(h_m):
@@ -53,16 +54,3 @@ def mapping(el_rad):
 def delay_m(lat_rad, h_m, el_rad):
     """Slant tropospheric delay, m (broadcasts)."""
     return zenith_delay_m(lat_rad, h_m) * mapping(el_rad)
-
-
-def residual_split(residual: float) -> tuple[float, float]:
-    """(common, independent) rms relative errors of a model with total rms relative error ``residual``."""
-    return residual * math.sqrt(COMMON_SHARE), residual * math.sqrt(1.0 - COMMON_SHARE)
-
-
-def tropo_relative_errors(n_epochs: int, n_sats: int, dt_s: float, residual: float, rng: np.random.Generator) -> np.ndarray:
-    """Relative model errors (n_epochs, n_sats): truth = model * (1 + e)."""
-    s_c, s_i = residual_split(residual)
-    common = gauss_markov((n_epochs, 1), dt_s, 3600.0, rng) * s_c
-    per_sat = gauss_markov((n_epochs, n_sats), dt_s, 900.0, rng) * s_i
-    return common + per_sat
