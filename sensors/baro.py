@@ -106,8 +106,9 @@ def simulate(t_s, h_true_m, cfg: BaroConfig, rng: np.random.Generator) -> BaroDa
     ts = t[0] + dt * np.arange(int(np.floor((t[-1] - t[0]) / dt + 1e-9)) + 1)
     hs = np.interp(ts, t, h)
     p = pressure_pa(hs, cfg.temperature_offset_k, cfg.sea_level_pressure_pa)
-    drift = cfg.drift_sigma_pa * gauss_markov((len(ts),), dt, cfg.drift_tau_s, rng) if cfg.drift_sigma_pa else 0.0
-    noise = cfg.noise_pa * rng.standard_normal(len(ts)) if cfg.noise_pa else 0.0
+    rng_drift, rng_noise = rng.spawn(2)  # one stream each: a shorter run is a prefix of a longer one
+    drift = cfg.drift_sigma_pa * gauss_markov((len(ts),), dt, cfg.drift_tau_s, rng_drift) if cfg.drift_sigma_pa else 0.0
+    noise = cfg.noise_pa * rng_noise.standard_normal(len(ts)) if cfg.noise_pa else 0.0
     p_meas = p + drift + noise
     h_ind = pressure_altitude_m(p_meas, cfg.sea_level_pressure_pa + cfg.qnh_error_pa)
     return BaroData(ts, p_meas, h_ind, hs)

@@ -323,20 +323,23 @@ def apply_errors(
     if noisy and rng is None:
         raise ValidationError("rng", "an np.random.Generator (the IMU errors include random terms)", None)
     n = len(dt)
+    # one child stream per random sequence: the first k samples are the same whatever the
+    # record's length (a 10 s run is the start of a 20 s run)
+    streams = rng.spawn(4) if rng is not None else [None] * 4
 
-    def one(x, bias, scale, mis, white, gm_sigma, gm_tau):
+    def one(x, bias, scale, mis, white, gm_sigma, gm_tau, rng_gm, rng_white):
         y = x @ _misalign(mis).T if np.any(mis) else x.copy()
         y *= 1.0 + scale
-        b = bias[None, :] + (_gauss_markov(n, dt, gm_sigma, gm_tau, rng) if np.any(gm_sigma > 0) else 0.0)
+        b = bias[None, :] + (_gauss_markov(n, dt, gm_sigma, gm_tau, rng_gm) if np.any(gm_sigma > 0) else 0.0)
         y += b * dt[:, None]
         if np.any(white > 0):
-            y += white[None, :] * np.sqrt(dt)[:, None] * rng.standard_normal((n, 3))
+            y += white[None, :] * np.sqrt(dt)[:, None] * rng_white.standard_normal((n, 3))
         return y
 
     dth = one(np.asarray(dtheta_ideal, float), e.gyro_bias_radps, e.gyro_scale, e.gyro_misalignment_rad,
-              e.gyro_arw_rad_sqrts, e.gyro_gm_sigma_radps, e.gyro_gm_tau_s)
+              e.gyro_arw_rad_sqrts, e.gyro_gm_sigma_radps, e.gyro_gm_tau_s, streams[0], streams[1])
     dv = one(np.asarray(dv_ideal, float), e.accel_bias_mps2, e.accel_scale, e.accel_misalignment_rad,
-             e.accel_vrw_mps_sqrts, e.accel_gm_sigma_mps2, e.accel_gm_tau_s)
+             e.accel_vrw_mps_sqrts, e.accel_gm_sigma_mps2, e.accel_gm_tau_s, streams[2], streams[3])
     return ImuData(t, dth, dv)
 
 

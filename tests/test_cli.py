@@ -119,3 +119,18 @@ def test_output_rate_must_divide_the_truth_rate(tmp_path, capsys, rate):
     err = capsys.readouterr().err
     assert "divided by an integer" in err and "Traceback" not in err
     assert not (tmp_path / "t.csv").exists() and not (tmp_path / "f" / "truth.csv").exists()
+
+
+def test_a_shorter_run_is_the_start_of_a_longer_one(tmp_path):
+    """Every random sequence has its own stream, so --duration does not change what came before."""
+    for d in ("4", "8"):
+        assert main(["fly", "demo", "--out", str(tmp_path / d), "--duration", d]) == 0
+    files = sorted(p.name for p in (tmp_path / "4").glob("*.csv"))
+    assert {"imu.csv", "gnss.csv", "baro.csv", "radalt.csv", "nav.csv", "features.csv"} <= set(files)
+    for name in files:
+        rows = []
+        for d in ("4", "8"):
+            lines = (tmp_path / d / name).read_text().splitlines()
+            t = lines[0].split(",").index("t_s")
+            rows.append([ln for ln in lines[1:] if float(ln.split(",")[t]) <= 3.0])
+        assert rows[0] == rows[1], name

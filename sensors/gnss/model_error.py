@@ -31,6 +31,7 @@ class DelayModelError:
     def draw(self, n_epochs: int, n_sats: int, dt_s: float, residual: float, rng: np.random.Generator) -> np.ndarray:
         """Relative model errors ``e`` (n_epochs, n_sats) at epochs ``dt_s`` apart."""
         s_c, s_i = self.split(residual)
-        common = gauss_markov((n_epochs, 1), dt_s, self.tau_common_s, rng) * s_c
-        per_sat = gauss_markov((n_epochs, n_sats), dt_s, self.tau_sat_s, rng) * s_i
+        rng_c, rng_i = rng.spawn(2)  # one stream each: a shorter run is a prefix of a longer one
+        common = gauss_markov((n_epochs, 1), dt_s, self.tau_common_s, rng_c) * s_c
+        per_sat = gauss_markov((n_epochs, n_sats), dt_s, self.tau_sat_s, rng_i) * s_i
         return common + per_sat

@@ -291,7 +291,7 @@ def simulate(cfg: Gnss, almanacs: dict[str, Almanac], truth: ReceiverTruth, t0_g
     code_sigma = signal.code_sigma_m(cn0_c, chip_rate, cfg.dll_bandwidth_hz, cfg.correlator_spacing_chips)
     noise = rng_noise.standard_normal(shape) * code_sigma
     rate_sigma = signal.rate_sigma_mps(cn0_c, carrier, cfg.fll_bandwidth_hz)
-    rate_noise = rng_noise.standard_normal(shape) * rate_sigma
+    rate_noise = rng_factory("gnss.rate_noise").standard_normal(shape) * rate_sigma  # own stream: prefix-stable
     sis = rng_factory("gnss.sis").standard_normal(S) * cfg.sis_sigma_m
 
     osc = clock.OSCILLATORS[cfg.oscillator]

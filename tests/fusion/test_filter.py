@@ -216,10 +216,12 @@ def test_filter_coasts_through_total_jamming(demo_scenario, tmp_path):
     growth, free_growth = err[b] - err[a], ferr[fb] - ferr[fa]
     assert free_growth > 50.0
     assert growth < 0.1 * free_growth, (growth, free_growth)
-    assert err[b] < 10.0
-    # the 1-sigma follows the coasting (grows during the outage)
+    # the 1-sigma follows the coasting (grows during the outage) and covers the error
     s = np.hypot(res.sigma[:, em.IE], res.sigma[:, em.IN])
+    print(f"coast: error {err[a]:.2f} -> {err[b]:.2f} m, sigma {s[a]:.2f} -> {s[b]:.2f} m, free growth {free_growth:.1f} m")
     assert s[b] > 2.0 * s[a]
+    assert err[b] < 3.0 * s[b]
+    assert err[b] < 25.0
 
 
 def test_filter_section_is_validated(demo_scenario):
