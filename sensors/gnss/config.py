@@ -44,7 +44,7 @@ class Gnss(_Strict):
     dll_bandwidth_hz: float = Field(default=0.5, gt=0.0, le=10.0)
     correlator_spacing_chips: float = Field(default=0.5, gt=0.0, le=1.0)
     fll_bandwidth_hz: float = Field(default=2.0, gt=0.0, le=20.0)
-    raim_pfa: float = Field(default=1e-4, gt=0.0, lt=0.5)  #: RAIM false-alarm probability per epoch
+    raim_pfa: float = Field(default=1e-3, gt=0.0, lt=0.5)  #: RAIM false-alarm probability per epoch
     raim: bool = True
 
     @model_validator(mode="after")
