@@ -1,33 +1,23 @@
 """Fixtures for the rendering tests: the demo scenario's renderer and a coarse truth, built once."""
 
 import dataclasses
-import os
 
 import pytest
 
-os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
-
 
 @pytest.fixture(scope="session")
-def demo_sc():
-    from oins.scenarios.schema import load_scenario
-
-    return load_scenario("demo")
-
-
-@pytest.fixture(scope="session")
-def demo_truth_coarse(demo_sc):
+def demo_truth_coarse(demo_scenario):
     """Demo truth at 0.1 s (poses between samples are interpolated)."""
     from oins.scenarios.trajectory import generate
 
-    return generate(dataclasses.replace(demo_sc.route.spec(), time_step_s=0.1))
+    return generate(dataclasses.replace(demo_scenario.route.spec(), time_step_s=0.1))
 
 
 @pytest.fixture(scope="session")
-def demo_renderer(demo_sc):
+def demo_renderer(demo_scenario):
     from oins.render.renderer import ScenarioRenderer
 
-    r = ScenarioRenderer(demo_sc)
+    r = ScenarioRenderer(demo_scenario)
     yield r
     r.close()
 

@@ -31,8 +31,8 @@ def test_default_terrain_has_300_harris_corners(demo_frame):
     assert n >= 300
 
 
-def test_water_frame_has_few_corners(demo_sc, demo_truth_coarse, demo_frame):
-    lake = demo_sc.model_copy(update={"terrain": TerrainConfig(lake_fraction=1.0, texel_m=8.0)})
+def test_water_frame_has_few_corners(demo_scenario, demo_truth_coarse, demo_frame):
+    lake = demo_scenario.model_copy(update={"terrain": TerrainConfig(lake_fraction=1.0, texel_m=8.0)})
     r = ScenarioRenderer(lake)
     try:
         f = r.render_time(demo_truth_coarse, 200.0)
@@ -42,8 +42,8 @@ def test_water_frame_has_few_corners(demo_sc, demo_truth_coarse, demo_frame):
     assert harris_count(f.rgb) < 0.1 * harris_count(demo_frame.rgb)
 
 
-def test_frames_bit_identical(demo_sc, demo_truth_coarse):
-    small = demo_sc.model_copy(update={"terrain": TerrainConfig(texel_m=16.0, mesh_spacing_m=64.0)})
+def test_frames_bit_identical(demo_scenario, demo_truth_coarse):
+    small = demo_scenario.model_copy(update={"terrain": TerrainConfig(texel_m=16.0, mesh_spacing_m=64.0)})
     frames = []
     for seed in (7, 7, 8):
         r = ScenarioRenderer(small, seed=seed)
@@ -56,14 +56,14 @@ def test_frames_bit_identical(demo_sc, demo_truth_coarse):
     assert not np.array_equal(frames[0].rgb, frames[2].rgb)  # another seed, another terrain
 
 
-def test_effects_reproducible_and_distorted_camera_consistent(demo_sc, demo_truth_coarse):
+def test_effects_reproducible_and_distorted_camera_consistent(demo_scenario, demo_truth_coarse):
     from oins.render.config import CameraConfig
     from oins.render.pose import world_to_pixel
     from oins.terrain.raycast import TerrainRaycaster
 
     cam = CameraConfig(width_px=320, height_px=240, noise_sigma_dn=3.0, blur_sigma_px=0.7, jpeg_quality=80,
                        dist_coeffs=[-0.1, 0.02, 0.0, 0.0, 0.0])
-    sc = demo_sc.model_copy(update={"camera": cam, "terrain": TerrainConfig(texel_m=16.0, mesh_spacing_m=64.0)})
+    sc = demo_scenario.model_copy(update={"camera": cam, "terrain": TerrainConfig(texel_m=16.0, mesh_spacing_m=64.0)})
     r = ScenarioRenderer(sc)
     try:
         a = r.render_time(demo_truth_coarse, 100.0)
@@ -87,11 +87,11 @@ def test_effects_reproducible_and_distorted_camera_consistent(demo_sc, demo_trut
         r.close()
 
 
-def test_tv_channel_1920x1280(demo_sc, demo_truth_coarse):
+def test_tv_channel_1920x1280(demo_scenario, demo_truth_coarse):
     from oins.render.config import CameraConfig
     from oins.terrain.raycast import TerrainRaycaster
 
-    sc = demo_sc.model_copy(update={"camera": CameraConfig(width_px=1920, height_px=1280),
+    sc = demo_scenario.model_copy(update={"camera": CameraConfig(width_px=1920, height_px=1280),
                                     "terrain": TerrainConfig(texel_m=16.0, mesh_spacing_m=64.0)})
     r = ScenarioRenderer(sc)
     try:
