@@ -18,7 +18,6 @@ from oins import io
 from oins.fusion import error_model as em
 from oins.fusion.propagation import propagate_covariance
 from oins.fusion.strapdown import NAV_COLUMNS, Strapdown, errors_against_truth, state_from_truth
-from oins.scenarios.trajectory import generate
 from oins.sensors import imu as imu_model
 
 #: Extra columns of ``free_inertial.csv``.
@@ -49,9 +48,7 @@ def stage_inertial(ctx) -> None:
     spec = ctx.scenario.route.spec()
     m = cfg.oversample  # 1 or even (validated)
     truth = ctx.truth
-    fine = truth if m == 1 else generate(spec, duration_s=ctx.duration_s, oversample=m, progress=ctx.progress("imu truth"))
-    if m > 1 and len(fine) != (len(truth) - 1) * m + 1:
-        m, fine = 1, truth
+    fine = ctx.products["truth_fine"]  # flown once by the truth stage at step / oversample
     dec = cfg.decimation(spec.time_step_s)
     rng = ctx.rng("imu")
     errors = cfg.errors(rng)

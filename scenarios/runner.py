@@ -58,9 +58,17 @@ class RunContext:
 
 
 def stage_truth(ctx: RunContext) -> None:
-    """Fly the route; write ``truth.csv`` at ``truth_rate_hz``."""
+    """Fly the route; write ``truth.csv`` at ``truth_rate_hz``.
+
+    With an ``[imu]`` that integrates inside a step (``oversample`` > 1) the route is flown
+    once at the finer step: ``ctx.products["truth_fine"]`` keeps it for the IMU and
+    ``ctx.truth`` is its every ``oversample``-th sample (the scenario-step instants).
+    """
     spec = ctx.scenario.route.spec()
-    ctx.truth = generate(spec, duration_s=ctx.duration_s, progress=ctx.progress("trajectory"))
+    m = ctx.scenario.imu.oversample if ctx.scenario.imu is not None else 1
+    fine = generate(spec, duration_s=ctx.duration_s, progress=ctx.progress("trajectory"), oversample=m)
+    ctx.products["truth_fine"] = fine
+    ctx.truth = fine if m == 1 else fine.slice(None, None, m)
     every = output_stride(ctx.truth_rate_hz, spec.time_step_s, "--truth-rate")
     io.write_csv(ctx.out_dir / "truth.csv", TRUTH_COLUMNS, ctx.truth.table(every))
     ctx.metrics["duration_s"] = float(ctx.truth.t_s[-1])

@@ -130,9 +130,9 @@ class Trajectory:
             ]
         )
 
-    def slice(self, start: int, stop: int) -> "Trajectory":
-        """Samples ``start:stop`` as a new trajectory."""
-        s = slice(start, stop)
+    def slice(self, start: int | None, stop: int | None, step: int | None = None) -> "Trajectory":
+        """Samples ``start:stop:step`` as a new trajectory."""
+        s = slice(start, stop, step)
         return Trajectory(
             self.t_s[s], self.lat_rad[s], self.lon_rad[s], self.h_m[s], self.v_n_mps[s], self.roll_rad[s],
             self.pitch_rad[s], self.heading_rad[s], self.f_ib_b_mps2[s], self.omega_ib_b_radps[s], self.leg[s],
