@@ -24,6 +24,7 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from oins import earth  # noqa: E402
+from oins.render.camera import sample_bilinear  # noqa: E402
 from oins.render.pose import world_to_pixel  # noqa: E402
 from oins.render.renderer import ScenarioRenderer  # noqa: E402
 from oins.rotations import C_nb_from_euler  # noqa: E402
@@ -38,15 +39,6 @@ def harris_count(rgb):
     R = cv2.cornerHarris(grey, 3, 3, 0.04)
     peak = cv2.dilate(R, np.ones((5, 5), np.uint8))
     return int(((R == peak) & (R > 1e-6)).sum())
-
-
-def bilinear(img, uv):
-    u, v = uv[:, 0], uv[:, 1]
-    u0 = np.clip(np.floor(u).astype(int), 0, img.shape[1] - 2)
-    v0 = np.clip(np.floor(v).astype(int), 0, img.shape[0] - 2)
-    a, b = u - u0, v - v0
-    return (img[v0, u0] * (1 - a) * (1 - b) + img[v0, u0 + 1] * a * (1 - b) + img[v0 + 1, u0] * (1 - a) * b
-            + img[v0 + 1, u0 + 1] * a * b)
 
 
 def main():
@@ -69,7 +61,7 @@ def main():
             pts.append(p)
     pts = np.array(pts)
     uv, depth = world_to_pixel(pts, f.cam_pos_e_m, f.C_ec, r.camera)
-    rel_depth = np.abs(bilinear(f.depth_m.astype(float), uv) - depth) / depth
+    rel_depth = np.abs(sample_bilinear(f.depth_m, uv) - depth) / depth
     # occlusion edges: the 2x2 depth neighbourhood spans two surfaces, bilinear mixes them
     u0 = np.floor(uv[:, 0]).astype(int)
     v0 = np.floor(uv[:, 1]).astype(int)

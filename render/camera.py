@@ -29,6 +29,23 @@ from oins.errors import ValidationError
 from oins.rotations import C_BC_NADIR
 
 
+def sample_bilinear(img: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Bilinear samples (N,) of a (H, W) image (e.g. a depth map) at (N, 2) pixel coordinates,
+    pixel centres at integers (the convention above); NaN outside the image."""
+    h, w = img.shape
+    u, v = uv[:, 0], uv[:, 1]
+    ok = (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
+    out = np.full(len(uv), np.nan)
+    u0 = np.clip(np.floor(u[ok]).astype(int), 0, w - 2)
+    v0 = np.clip(np.floor(v[ok]).astype(int), 0, h - 2)
+    a = u[ok] - u0
+    b = v[ok] - v0
+    d = img.astype(np.float64)
+    out[ok] = ((1 - a) * (1 - b) * d[v0, u0] + a * (1 - b) * d[v0, u0 + 1]
+               + (1 - a) * b * d[v0 + 1, u0] + a * b * d[v0 + 1, u0 + 1])
+    return out
+
+
 def intrinsics_from_hfov(width_px: int, height_px: int, hfov_rad: float) -> np.ndarray:
     """Intrinsic matrix K (3, 3) for square pixels, horizontal FOV kept, principal point at the image centre."""
     fx = 0.5 * width_px / math.tan(0.5 * hfov_rad)

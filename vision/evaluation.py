@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from oins.render.camera import sample_bilinear
 from oins.vision.geometry import project
 from oins.vision.matching import match
 
@@ -63,22 +64,6 @@ class HomographyWarp:
         return uv1, self._inside(uv1, self.size1_wh)
 
 
-def _bilinear(img: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """Bilinear samples of a (H, W) float image at (N, 2) px (NaN outside)."""
-    h, w = img.shape
-    u, v = uv[:, 0], uv[:, 1]
-    ok = (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
-    out = np.full(len(uv), np.nan)
-    u0 = np.clip(np.floor(u[ok]).astype(int), 0, w - 2)
-    v0 = np.clip(np.floor(v[ok]).astype(int), 0, h - 2)
-    a = u[ok] - u0
-    b = v[ok] - v0
-    d = img.astype(np.float64)
-    out[ok] = ((1 - a) * (1 - b) * d[v0, u0] + a * (1 - b) * d[v0, u0 + 1]
-               + (1 - a) * b * d[v0 + 1, u0] + a * b * d[v0 + 1, u0 + 1])
-    return out
-
-
 @dataclass
 class DepthWarp:
     """Correspondences between two rendered frames from their depth maps and poses.
@@ -98,14 +83,14 @@ class DepthWarp:
 
     def _map(self, uv, d_src, pose_src, d_dst, pose_dst):
         uv = np.asarray(uv, float).reshape(-1, 2)
-        z = _bilinear(d_src, uv)
+        z = sample_bilinear(d_src, uv)
         Kinv = np.linalg.inv(self.K)
         x_c = (np.column_stack([uv, np.ones(len(uv))]) @ Kinv.T) * z[:, None]
         p_src, C_src = pose_src
         X = np.asarray(p_src, float) + x_c @ np.asarray(C_src, float).T
         p_dst, C_dst = pose_dst
         uv2, z2 = project(X, p_dst, C_dst, self.K)
-        zz = _bilinear(d_dst, uv2)
+        zz = sample_bilinear(d_dst, uv2)
         valid = np.isfinite(z) & (z > 0) & np.isfinite(zz) & (z2 > 0)
         valid &= np.abs(zz - np.where(np.isfinite(z2), z2, np.inf)) <= self.rel_tol * np.abs(z2)
         return uv2, valid

@@ -29,7 +29,7 @@ from typing import Any, Callable, Iterable, Protocol
 
 import numpy as np
 
-from oins.vision.evaluation import _bilinear
+from oins.render.camera import sample_bilinear
 from oins.vision.geometry import project
 
 log = logging.getLogger(__name__)
@@ -176,7 +176,7 @@ class TruthCaster:
         if self._rc is not None:
             pts, hit = self._rc.cast(frame.cam_pos_e_m, frame.C_ec, uv, self.camera)
             return np.asarray(pts, float), np.asarray(hit, bool)
-        z = _bilinear(frame.depth_m, uv)
+        z = sample_bilinear(frame.depth_m, uv)
         # bilinear depth across an edge with "no terrain" (0) is not a point
         h, w = frame.depth_m.shape
         ui = np.clip(np.rint(uv[:, 0]).astype(int), 0, w - 1)
