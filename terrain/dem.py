@@ -175,18 +175,14 @@ def read_ascii_grid(path, crs=None) -> DemGrid:
         if key not in header:
             raise DataFormatError(str(path), k + 1, f"header lacks '{key}'")
     ncols, nrows, cs = int(header["ncols"]), int(header["nrows"]), header["cellsize"]
-    if "xllcorner" in header:
-        x0 = header["xllcorner"]
-    elif "xllcenter" in header:
-        x0 = header["xllcenter"] - 0.5 * cs
-    else:
-        raise DataFormatError(str(path), k + 1, "header lacks 'xllcorner' or 'xllcenter'")
-    if "yllcorner" in header:
-        y0 = header["yllcorner"]
-    elif "yllcenter" in header:
-        y0 = header["yllcenter"] - 0.5 * cs
-    else:
-        raise DataFormatError(str(path), k + 1, "header lacks 'yllcorner' or 'yllcenter'")
+    def corner(axis: str) -> float:  # lower-left corner, given as corner or as cell centre
+        if f"{axis}llcorner" in header:
+            return header[f"{axis}llcorner"]
+        if f"{axis}llcenter" in header:
+            return header[f"{axis}llcenter"] - 0.5 * cs
+        raise DataFormatError(str(path), k + 1, f"header lacks '{axis}llcorner' or '{axis}llcenter'")
+
+    x0, y0 = corner("x"), corner("y")
     rows = []
     for j, line in enumerate(lines[k:], start=k + 1):
         if not line.strip():
