@@ -22,9 +22,21 @@ idx   name       definition (computed minus true)
 26    dtropo     the same for the troposphere model
 ====  =========  =================================================================
 
-Optionally (``Nominal.sat_bias_m`` not None) one more state per satellite column ``j`` of
-the receiver, index ``N_X + j``: the slowly varying pseudorange error of that satellite
-(signal-in-space error, the per-satellite parts of the iono / tropo model errors), m.
+State blocks after the 27 core states, in this order (each optional; a block owns its
+slice, :meth:`Nominal.block`):
+
+``sat``
+    (``Nominal.sat_bias_m`` not None) one state per satellite column ``j`` of the
+    receiver: the slowly varying pseudorange error of that satellite (signal-in-space
+    error, the per-satellite parts of the iono / tropo model errors), m.
+``calib``
+    (``Nominal.cam_intr_px`` not None) 6 camera calibration errors: focal length,
+    principal point u, v (estimated minus true, px), then the boresight error (rad):
+    ``C_bc_hat = C_bc_true Rot(dtheta)`` (camera axes; ``Nominal.cam_R`` is the estimated
+    correction ``Rot(theta_hat)`` applied on the right of the nominal mount).
+``landmark``
+    (``Nominal.landmark_e_m`` not None) 3 states per landmark slot: ECEF position error
+    of the reference point, m (see :mod:`oins.fusion.camera_model`).
 
 The common model errors are states because they are common to every satellite and
 correlated over tens of minutes: as white noise the filter would average them away and
@@ -65,6 +77,10 @@ class Nominal:
     baro_bias_m : indicated-minus-true baro height, m
     iono_scale, tropo_scale : estimated common relative errors of the receiver's iono / tropo models
     sat_bias_m : (S,) estimated per-satellite pseudorange errors, m, or None (no such states)
+    cam_intr_px : (3,) estimated focal-length and principal-point corrections (px) of the
+        nominal camera, or None (no calibration states); cam_R : (3, 3) estimated boresight
+        correction (camera axes, right of the nominal ``C_bc``)
+    landmark_e_m : (L, 3) ECEF positions of the landmark slots (unused slots hold anything), or None
     """
 
     nav: NavState
@@ -76,12 +92,41 @@ class Nominal:
     iono_scale: float = 0.0
     tropo_scale: float = 0.0
     sat_bias_m: np.ndarray | None = None
+    cam_intr_px: np.ndarray | None = None
+    cam_R: np.ndarray | None = None
+    landmark_e_m: np.ndarray | None = None
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
+    def n_sat(self) -> int:
+        return 0 if self.sat_bias_m is None else len(self.sat_bias_m)
+
+    @property
+    def n_calib(self) -> int:
+        return 0 if self.cam_intr_px is None else 6
+
+    @property
+    def n_landmarks(self) -> int:
+        """Landmark slots (used or not)."""
+        return 0 if self.landmark_e_m is None else len(self.landmark_e_m)
+
+    def block(self, name: str) -> slice:
+        """Slice of the error state owned by block ``name``: "core", "sat", "calib" or "landmark"."""
+        i_sat = N_X
+        i_cal = i_sat + self.n_sat
+        i_lm = i_cal + self.n_calib
+        return {"core": slice(0, N_X), "sat": slice(i_sat, i_cal), "calib": slice(i_cal, i_lm),
+                "landmark": slice(i_lm, i_lm + 3 * self.n_landmarks)}[name]
+
+    def landmark_cols(self, slots) -> np.ndarray:
+        """(len(slots), 3) state indices of landmark slots ``slots``."""
+        i0 = self.block("landmark").start
+        return i0 + 3 * np.asarray(slots, int)[:, None] + np.arange(3)
+
+    @property
     def n_states(self) -> int:
-        """Length of the error state: N_X plus one per satellite column when those states exist."""
-        return N_X + (0 if self.sat_bias_m is None else len(self.sat_bias_m))
+        """Length of the error state: N_X plus the optional blocks (satellites, calibration, landmarks)."""
+        return N_X + self.n_sat + self.n_calib + 3 * self.n_landmarks
 
     def ecef(self):
         """(position (3,) m, velocity (3,) m/s, C_en (3, 3)) in ECEF of the ellipsoid's datum."""
@@ -117,10 +162,15 @@ def apply_error(nom: Nominal, dx) -> Nominal:
     v = np.asarray(n.v_n_mps, float) + dx[em.IV3]
     C = _rotation(-dx[em.IPHI]) @ dcm_from_quat(n.q_nb_wxyz)
     nav = NavState(float(lat), float(lon), float(n.h_m + dx[em.IH]), v, quat_from_dcm(C))
+    cal = dx[nom.block("calib")]
+    lm = dx[nom.block("landmark")]
     return replace(nom, nav=nav, clock_bias_m=nom.clock_bias_m + dx[ICB], clock_drift_mps=nom.clock_drift_mps + dx[ICD],
                    isb_m=nom.isb_m + dx[IISB], baro_bias_m=nom.baro_bias_m + dx[IBARO],
                    iono_scale=nom.iono_scale + dx[IIONO], tropo_scale=nom.tropo_scale + dx[ITROPO],
-                   sat_bias_m=None if nom.sat_bias_m is None else nom.sat_bias_m + dx[N_X:], _cache={})
+                   sat_bias_m=None if nom.sat_bias_m is None else nom.sat_bias_m + dx[nom.block("sat")],
+                   cam_intr_px=None if nom.cam_intr_px is None else nom.cam_intr_px + cal[:3],
+                   cam_R=None if nom.cam_R is None else nom.cam_R @ _rotation(cal[3:]),
+                   landmark_e_m=None if nom.landmark_e_m is None else nom.landmark_e_m + lm.reshape(-1, 3), _cache={})
 
 
 def _check_rows(name, sat_pos_m, meas, R):
@@ -267,13 +317,18 @@ def numerical_jacobian(model, nom: Nominal, step=None) -> np.ndarray:
     """Central finite differences of ``model.predict(apply_error(nom, dx))`` at ``dx = 0``, (m, n_states).
 
     ``step`` (n_states,): default 1 m, 0.01 m/s, 1e-5 rad, 1 m for the clock/baro states (the
-    predictions are smooth and nearly linear at those scales).
+    predictions are smooth and nearly linear at those scales), 0.01 px and 1e-5 rad for the
+    camera calibration, 1 m for landmarks.
     """
     n = nom.n_states
     if step is None:
         step = np.full(n, 1.0)
         step[em.IV3] = 0.01
         step[em.IPHI] = 1e-5
+        cal = np.arange(n)[nom.block("calib")]
+        if cal.size:
+            step[cal[:3]] = 0.01
+            step[cal[3:]] = 1e-5
     cols = []
     for j in range(n):
         e = np.zeros(n)
