@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import linalg, stats
@@ -49,6 +49,7 @@ from oins.fusion.discretize import discretize
 from oins.fusion.measurements import (ICB, ICD, IBARO, IIONO, IISB, ITROPO, N_X, BaroHeightModel, Nominal, PseudorangeModel,
                                       RangeRateModel, apply_error)
 from oins.fusion.strapdown import NavSolution, NavState, Strapdown, segment_carry
+from oins.rotations import rotvec_from_dcm
 
 log = logging.getLogger(__name__)
 
@@ -111,10 +112,14 @@ class ErrorStateFilter:
         if self.P.shape != (self.n, self.n):
             raise ValidationError("P0", f"shape ({self.n}, {self.n})", self.P.shape)
         self.sat_bias_tau_s = sat_bias_tau_s
-        self.sat_sigma_m = np.zeros(self.n - N_X)
-        #: satellites whose states are in use; the others are decoupled (zero rows of P) and
-        #: left out of the products
-        self.active = np.zeros(self.n - N_X, bool)
+        self.sat_sigma_m = np.zeros(nominal.n_sat)
+        #: states in use: the core and calibration always; satellites and landmark slots when
+        #: started. The others are decoupled (zero rows of P) and left out of the products.
+        self.active = np.zeros(self.n, bool)
+        self.active[:N_X] = True
+        self.active[nominal.block("calib")] = True
+        #: random-walk PSD of the calibration states (6,), per second
+        self.calib_psd = np.zeros(nominal.n_calib)
         self.Q = np.asarray(imu_psd, float)
         self.clock_psd = clock_psd
         self.isb_psd = isb_psd
@@ -136,15 +141,25 @@ class ErrorStateFilter:
         return (dtheta_rad - self.bg * dt) / (1.0 + self.kg), (dv_mps - self.ba * dt) / (1.0 + self.ka)
 
     def _act(self) -> np.ndarray:
-        """State indices in use: the N_X core states and the active satellites' states."""
-        return np.concatenate([np.arange(N_X), N_X + np.flatnonzero(self.active)])
+        """State indices in use (core, calibration, started satellites and landmark slots)."""
+        return np.flatnonzero(self.active)
+
+    def _dynamic(self) -> np.ndarray:
+        """Indices in use that evolve in time (core and satellites); calibration and landmarks are constants."""
+        act = self._act()
+        return act[act < self.nominal.block("sat").stop]
 
     def propagate(self, nav: NavState, f_ib_b_mps2, omega_ib_b_radps, T: float) -> None:
-        """Propagate ``P`` over ``T`` with the model at ``nav`` (the step's start) and the step's mean rates."""
+        """Propagate ``P`` over ``T`` with the model at ``nav`` (the step's start) and the step's mean rates.
+
+        Only the dynamic block (core and satellite states) has a transition matrix; the
+        constant blocks (calibration, landmarks) keep their covariance and their
+        cross-covariance is carried by ``Phi``: ``P_ds <- Phi P_ds``.
+        """
         ell = self.nominal.ellipsoid
         C = nav.C_nb
-        act = self._act()
-        n = len(act)
+        dyn = self._dynamic()
+        n = len(dyn)
         F = np.zeros((n, n))
         F[:21, :21] = em.system_matrix(nav.lat_rad, nav.h_m, nav.v_n_mps, C, f_ib_b_mps2, omega_ib_b_radps, ell,
                                        vertical="free")
@@ -161,10 +176,21 @@ class ErrorStateFilter:
         if n > N_X:
             j = np.arange(N_X, n)
             F[j, j] = -1.0 / self.sat_bias_tau_s
-            GQG[j, j] = 2.0 * self.sat_sigma_m[self.active] ** 2 / self.sat_bias_tau_s
+            GQG[j, j] = 2.0 * self.sat_sigma_m[dyn[N_X:] - N_X] ** 2 / self.sat_bias_tau_s
         Phi, Qd = discretize(F, GQG, T, "series")
+        act = self._act()
+        static = act[~np.isin(act, dyn)]
+        dd = np.ix_(dyn, dyn)
+        self.P[dd] = Phi @ self.P[dd] @ Phi.T + Qd
+        if static.size:
+            ds = np.ix_(dyn, static)
+            self.P[ds] = Phi @ self.P[ds]
+            self.P[np.ix_(static, dyn)] = self.P[ds].T
+            cal = np.arange(self.n)[self.nominal.block("calib")]
+            if cal.size:
+                self.P[cal, cal] += self.calib_psd * T
         ix = np.ix_(act, act)
-        self.P[ix] = check_covariance(Phi @ self.P[ix] @ Phi.T + Qd, f"propagation to t = {self.t_s + T:.3f} s")
+        self.P[ix] = check_covariance(self.P[ix], f"propagation to t = {self.t_s + T:.3f} s")
         self.t_s += T
 
     # -- update --------------------------------------------------------------------------
@@ -175,7 +201,7 @@ class ErrorStateFilter:
         self.P[:, i] = 0.0
         self.P[i, i] = sigma_m**2
         self.sat_sigma_m[col] = sigma_m
-        self.active[col] = True
+        self.active[i] = True
         self.nominal.sat_bias_m[col] = 0.0
         self.nominal._cache.clear()
 
@@ -184,7 +210,31 @@ class ErrorStateFilter:
         i = N_X + int(col)
         self.P[i, :] = 0.0
         self.P[:, i] = 0.0
-        self.active[col] = False
+        self.active[i] = False
+
+    # -- landmarks -----------------------------------------------------------------------
+    def free_landmark_slots(self) -> np.ndarray:
+        """Landmark slots not in use."""
+        cols = self.nominal.landmark_cols(np.arange(self.nominal.n_landmarks))
+        return np.flatnonzero(~self.active[cols[:, 0]]) if len(cols) else np.zeros(0, int)
+
+    def start_landmark(self, slot: int, X_e_m, init) -> None:
+        """Start landmark ``slot`` at ECEF ``X_e_m`` (3,); ``init(P, nominal, act)`` fills its
+        covariance and cross-covariance in place (e.g. :func:`oins.fusion.camera_model.initialize_landmark`)."""
+        cols = self.nominal.landmark_cols([slot])[0]
+        self.nominal.landmark_e_m[slot] = X_e_m
+        self.nominal._cache.clear()
+        self.active[cols] = True
+        init(self.P, self.nominal, self._act())
+        ix = np.ix_(self._act(), self._act())
+        self.P[ix] = check_covariance(self.P[ix], f"landmark start at t = {self.t_s:.3f} s")
+
+    def drop_landmark(self, slot: int) -> None:
+        """Marginalize landmark ``slot`` out (its rows and columns of P are removed from use)."""
+        cols = self.nominal.landmark_cols([slot])[0]
+        self.P[cols, :] = 0.0
+        self.P[:, cols] = 0.0
+        self.active[cols] = False
 
     def update(self, models) -> tuple[np.ndarray, UpdateInfo]:
         """Gate, then Joseph-update with the rows of ``models``; returns ``(dx (n,), info)``.
@@ -256,9 +306,12 @@ class FilterResult:
     """Filter output at the GNSS epochs (after the update).
 
     solution : NavSolution; sigma : (N, N_X) 1-sigma (the per-satellite states left out); clock : (N, 4) bias m, drift m/s, isb m,
-    baro bias m; n_used : (N, 3) pseudorange, rate and baro rows used; n_rejected : (N,);
+    baro bias m; n_used : (N, 5) rows used per kind of :data:`ROW_KINDS` (pseudorange, rate, baro,
+    camera, radar altimeter; aiding rows since the previous epoch); n_rejected : (N,);
     rejections : list of :class:`Rejection`; P_nees : (N, 9, 9) covariance of :data:`NEES_IDX`;
-    sensor : (N, 12) gyro bias rad/s, gyro scale, accel bias m/s^2, accel scale estimates.
+    sensor : (N, 12) gyro bias rad/s, gyro scale, accel bias m/s^2, accel scale estimates;
+    calib : (N, 12) camera calibration estimates (df, dcx, dcy px, boresight rotation vector rad)
+    and their 1-sigma, NaN without calibration states.
     """
 
     solution: NavSolution
@@ -269,6 +322,7 @@ class FilterResult:
     rejections: list
     P_nees: np.ndarray
     sensor: np.ndarray
+    calib: np.ndarray | None = None
 
 
 def pseudorange_split(meas, k: int, cols, gnss_cfg):
@@ -341,21 +395,33 @@ def _init_clock(filt: ErrorStateFilter, models) -> None:
     nom._cache.clear()
 
 
+#: Measurement kinds counted per recorded epoch (``FilterResult.n_used`` columns).
+ROW_KINDS = ("pr", "rate", "baro", "cam", "radalt")
+
+
 def run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, imu_psd, clock_psd, baro=None,
-               progress=None, gnss_cfg=None) -> FilterResult:
-    """Fly the filter over the IMU record and the GNSS epochs.
+               progress=None, gnss_cfg=None, aiding=()) -> FilterResult:
+    """Fly the filter over the IMU record, the GNSS epochs and the aiding sources, in time order.
 
     Parameters
     ----------
     imu : ImuData (edges from ``meas.t_s[0]``); meas : GnssMeasurements; nav0 : NavState at ``imu.t_s[0]``
     cfg : FilterConfig; P0 : (N_X, N_X); imu_psd : (12, 12); clock_psd : (S_b, S_d)
     baro : BaroData or None (baro rows when ``cfg.baro``)
+    aiding : sources of other rows (camera, radar altimeter), each with ``times_s`` (its
+        update instants, on IMU interval edges), optionally ``blocks()`` (extra state blocks:
+        a dict of :class:`Nominal` fields plus ``"P_calib"`` (6, 6) and ``"calib_psd"`` (6,)),
+        and ``update(t_s, filt, apply)``, which builds its models from ``filt.nominal`` and
+        calls ``apply(models, ids)`` (gate, Joseph update, feedback; ``ids`` per model map its
+        rows to what they measure, for the rejection log) and may start or drop landmarks.
+        Aiding updates do not wait for the GNSS clock to be initialized.
 
     The common iono / tropo states use the receiver's reported common model errors
     (``meas.iono_common``, ``meas.tropo_common``) and the correlation times of ``cfg``.
     With ``gnss_cfg`` (the receiver's settings) and ``cfg.satellite_bias_states``, one
     pseudorange-error state per satellite column is added (``P0`` stays (N_X, N_X): those
-    states start when their satellite is acquired).
+    states start when their satellite is acquired). The solution is recorded at the GNSS
+    epochs, after every update at that instant.
     """
     t_imu = np.asarray(imu.t_s, float)
     t_g = np.asarray(meas.t_s, float)
@@ -364,81 +430,60 @@ def run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, i
     t_g = t_g[t_g <= t_imu[-1] + 1e-9]
     sat_states = bool(cfg.satellite_bias_states and gnss_cfg is not None)
     S = len(meas.prn) if sat_states else 0
-    P0 = linalg.block_diag(np.asarray(P0, float), np.zeros((S, S)))
-    nom0 = Nominal(nav0, ellipsoid, sat_bias_m=np.zeros(S) if sat_states else None)
+    blocks = {}
+    for a in aiding:
+        blocks.update(getattr(a, "blocks", dict)())
+    P_cal = blocks.pop("P_calib", None)
+    calib_psd = blocks.pop("calib_psd", None)
+    nom0 = Nominal(nav0, ellipsoid, sat_bias_m=np.zeros(S) if sat_states else None, **blocks)
+    P0 = linalg.block_diag(np.asarray(P0, float), np.zeros((S, S)),
+                           np.asarray(P_cal, float) if nom0.n_calib else np.zeros((0, 0)),
+                           np.zeros((3 * nom0.n_landmarks, 3 * nom0.n_landmarks)))
     filt = ErrorStateFilter(nom0, P0, imu_psd, clock_psd,
                             cfg.isb_random_walk_m_sqrts**2, cfg.baro_bias_random_walk_m_sqrts**2, cfg.gate_probability,
                             ((meas.iono_common, cfg.iono_tau_s), (meas.tropo_common, cfg.tropo_tau_s)),
                             cfg.satellite_bias_tau_s)
+    if nom0.n_calib and calib_psd is not None:
+        filt.calib_psd = np.asarray(calib_psd, float)
     was_tracked = np.zeros(S, bool)
     sd = Strapdown(ellipsoid, "free")
     n = len(t_g)
     rec = {"t": [], "lat": [], "lon": [], "h": [], "v": [], "q": []}
     sigma = np.empty((n, N_X))
     clock = np.empty((n, 4))
-    n_used = np.zeros((n, 3), int)
+    n_used = np.zeros((n, len(ROW_KINDS)), int)
     n_rej = np.zeros(n, int)
     P_nees = np.empty((n, 9, 9))
     sensor = np.empty((n, 12))
+    calib = np.full((n, 12), np.nan)
     rejections: list[Rejection] = []
-    carry = (None, None)
+    state = {"carry": (None, None), "k": 0}
     clock_ready = False
     edge = lambda t: int(np.searchsorted(t_imu, t + 1e-9, side="right") - 1)  # noqa: E731
-    for k in range(n):
-        if k > 0:
-            i_start, i_end = edge(t_g[k - 1]), edge(t_g[k])
-            n_sub = max(1, int(round((t_g[k] - t_g[k - 1]) / cfg.propagation_step_s)))
-            bounds = np.unique(np.linspace(i_start, i_end, n_sub + 1).round().astype(int))
-            for i0, i1 in zip(bounds[:-1], bounds[1:]):
-                dt = np.diff(t_imu[i0:i1 + 1])
-                dth, dv = filt.correct_increments(dt, imu.dtheta_rad[i0:i1], imu.dv_mps[i0:i1])
-                nav = filt.nominal.nav
-                sol = sd.run(nav, t_imu[i0:i1 + 1], dth, dv, prev_increments=carry[0], prev_state=carry[1])
-                carry = segment_carry(sol, dth, dv)
-                T = float(t_imu[i1] - t_imu[i0])
-                filt.propagate(nav, dv.sum(axis=0) / T, dth.sum(axis=0) / T, T)
-                nm = filt.nominal
-                # the clock bias follows its drift; the Gauss-Markov states decay
-                filt.nominal = Nominal(sol.state(len(sol) - 1), ellipsoid, nm.clock_bias_m + nm.clock_drift_mps * T,
-                                       nm.clock_drift_mps, nm.isb_m, nm.baro_bias_m,
-                                       nm.iono_scale * math.exp(-T / cfg.iono_tau_s),
-                                       nm.tropo_scale * math.exp(-T / cfg.tropo_tau_s),
-                                       None if nm.sat_bias_m is None
-                                       else nm.sat_bias_m * math.exp(-T / cfg.satellite_bias_tau_s))
-        models, sats = epoch_models(meas, k, cfg, baro, gnss_cfg if sat_states else None)
-        if sat_states:
-            cols = np.flatnonzero(meas.tracked[k] & np.isfinite(meas.pr_m[k]))
-            if cols.size:
-                slow = pseudorange_split(meas, k, cols, gnss_cfg)[1]
-                for c, sg in zip(cols, slow):
-                    if not was_tracked[c]:
-                        filt.reset_satellite(c, max(sg, 1e-3))
-                    else:
-                        filt.sat_sigma_m[c] = max(sg, 1e-3)
-            for c in np.flatnonzero(was_tracked):
-                if c not in cols:
-                    filt.drop_satellite(c)
-            was_tracked[:] = False
-            was_tracked[cols] = True
-        if models and not clock_ready and any(isinstance(m, PseudorangeModel) for m in models):
-            _init_clock(filt, models)
-            clock_ready = True
-        if clock_ready and models:
-            before = filt.nominal.nav
-            dx, info = filt.update(models)
-            filt.feedback(dx)
-            after = filt.nominal.nav
-            if carry[1] is not None:  # keep the extrapolation memory consistent with the corrected state
-                d = np.array([after.lat_rad - before.lat_rad, after.h_m - before.h_m,
-                              *(np.asarray(after.v_n_mps) - np.asarray(before.v_n_mps))])
-                carry = (carry[0], tuple(float(a) for a in np.asarray(carry[1]) + d))
-            kinds = {m.kind: (m, s) for m, s in zip(models, sats)}
-            for kind, i, w in info.rejected:
-                sat = int(kinds[kind][1][i])
-                rejections.append(Rejection(float(t_g[k]), kind, sat, w))
-                log.info("filter: t = %.1f s, %s row of satellite column %d rejected (w = %.1f)", t_g[k], kind, sat, w)
-            n_used[k] = (info.used.get("pr", 0), info.used.get("rate", 0), info.used.get("baro", 0))
-            n_rej[k] = len(info.rejected)
+
+    def apply(models, ids=None) -> UpdateInfo:
+        """Gate + update + feedback with ``models``; counts go to the next recorded epoch."""
+        before = filt.nominal.nav
+        dx, info = filt.update(models)
+        filt.feedback(dx)
+        after = filt.nominal.nav
+        carry = state["carry"]
+        if carry[1] is not None:  # keep the extrapolation memory consistent with the corrected state
+            d = np.array([after.lat_rad - before.lat_rad, after.h_m - before.h_m,
+                          *(np.asarray(after.v_n_mps) - np.asarray(before.v_n_mps))])
+            state["carry"] = (carry[0], tuple(float(a) for a in np.asarray(carry[1]) + d))
+        k = min(state["k"], n - 1)
+        by_kind = {m.kind: (m, None if ids is None else i) for m, i in zip(models, ids or [None] * len(models))}
+        for kind, i, w in info.rejected:
+            who = by_kind[kind][1]
+            rejections.append(Rejection(float(filt.t_s), kind, int(who[i]) if who is not None else -1, w))
+            log.debug("filter: t = %.1f s, %s row %d rejected (w = %.1f)", filt.t_s, kind, i, w)
+        for kind, c in info.used.items():
+            n_used[k, ROW_KINDS.index(kind)] += c
+        n_rej[k] += len(info.rejected)
+        return info
+
+    def record(k: int) -> None:
         nav = filt.nominal.nav
         rec["t"].append(float(t_g[k]))
         rec["lat"].append(nav.lat_rad)
@@ -451,15 +496,87 @@ def run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, i
         nm = filt.nominal
         clock[k] = (nm.clock_bias_m, nm.clock_drift_mps, nm.isb_m, nm.baro_bias_m)
         sensor[k] = np.concatenate([filt.bg, filt.kg, filt.ba, filt.ka])
+        if nm.n_calib:
+            cal = np.arange(filt.n)[nm.block("calib")]
+            calib[k] = np.concatenate([nm.cam_intr_px, rotvec_from_dcm(nm.cam_R), np.sqrt(np.diag(filt.P)[cal])])
         if progress is not None and k % max(1, n // 50) == 0:
             progress(k / n)
+
+    # every instant something happens: GNSS epochs (source 0) and the aiding sources' times,
+    # grouped by instant: GNSS rows first, then the aiding sources in their order
+    events: dict[int, list] = {}
+    key = lambda t: int(round(t * 1e6))  # noqa: E731  (microsecond instants)
+    for k, t in enumerate(t_g):
+        events.setdefault(key(t), []).append((0, k))
+    for j, a in enumerate(aiding):
+        ta = np.asarray(a.times_s, float)
+        for t in ta[(ta >= t_g[0] - 1e-9) & (ta <= t_imu[-1] + 1e-9)]:
+            events.setdefault(key(t), []).append((1 + j, -1))
+    t_prev = float(t_g[0])
+    for us in sorted(events):
+        t_ev = us * 1e-6
+        if t_ev > t_prev + 1e-9:
+            i_start, i_end = edge(t_prev), edge(t_ev)
+            n_sub = max(1, int(round((t_ev - t_prev) / cfg.propagation_step_s)))
+            bounds = np.unique(np.linspace(i_start, i_end, n_sub + 1).round().astype(int))
+            for i0, i1 in zip(bounds[:-1], bounds[1:]):
+                dt = np.diff(t_imu[i0:i1 + 1])
+                dth, dv = filt.correct_increments(dt, imu.dtheta_rad[i0:i1], imu.dv_mps[i0:i1])
+                nav = filt.nominal.nav
+                carry = state["carry"]
+                sol = sd.run(nav, t_imu[i0:i1 + 1], dth, dv, prev_increments=carry[0], prev_state=carry[1])
+                state["carry"] = segment_carry(sol, dth, dv)
+                T = float(t_imu[i1] - t_imu[i0])
+                filt.propagate(nav, dv.sum(axis=0) / T, dth.sum(axis=0) / T, T)
+                nm = filt.nominal
+                # the clock bias follows its drift; the Gauss-Markov states decay
+                filt.nominal = replace(nm, nav=sol.state(len(sol) - 1),
+                                       clock_bias_m=nm.clock_bias_m + nm.clock_drift_mps * T,
+                                       iono_scale=nm.iono_scale * math.exp(-T / cfg.iono_tau_s),
+                                       tropo_scale=nm.tropo_scale * math.exp(-T / cfg.tropo_tau_s),
+                                       sat_bias_m=None if nm.sat_bias_m is None
+                                       else nm.sat_bias_m * math.exp(-T / cfg.satellite_bias_tau_s), _cache={})
+            t_prev = t_ev
+        group = sorted(events[us])
+        epoch = next((k for src, k in group if src == 0), None)
+        if epoch is not None:
+            k = epoch
+            state["k"] = k
+            models, sats = epoch_models(meas, k, cfg, baro, gnss_cfg if sat_states else None)
+            if sat_states:
+                cols = np.flatnonzero(meas.tracked[k] & np.isfinite(meas.pr_m[k]))
+                if cols.size:
+                    slow = pseudorange_split(meas, k, cols, gnss_cfg)[1]
+                    for c, sg in zip(cols, slow):
+                        if not was_tracked[c]:
+                            filt.reset_satellite(c, max(sg, 1e-3))
+                        else:
+                            filt.sat_sigma_m[c] = max(sg, 1e-3)
+                for c in np.flatnonzero(was_tracked):
+                    if c not in cols:
+                        filt.drop_satellite(c)
+                was_tracked[:] = False
+                was_tracked[cols] = True
+            if models and not clock_ready and any(isinstance(m, PseudorangeModel) for m in models):
+                _init_clock(filt, models)
+                clock_ready = True
+            if clock_ready and models:
+                apply(models, sats)
+        else:
+            # aiding rows between epochs count towards the next epoch's record
+            state["k"] = int(np.searchsorted(t_g, t_ev - 1e-9))
+        for src, _ in group:
+            if src > 0:
+                aiding[src - 1].update(t_ev, filt, apply)
+        if epoch is not None:
+            record(epoch)
     if progress is not None:
         progress(1.0)
     q = np.asarray(rec["q"])
     q = q * np.where(q[:, :1] < 0, -1.0, 1.0)
     sol = NavSolution(np.asarray(rec["t"]), np.asarray(rec["lat"]), np.asarray(rec["lon"]), np.asarray(rec["h"]),
                       np.asarray(rec["v"]), q)
-    return FilterResult(sol, sigma, clock, n_used, n_rej, rejections, P_nees, sensor)
+    return FilterResult(sol, sigma, clock, n_used, n_rej, rejections, P_nees, sensor, calib)
 
 
 def nees(err_pos_enu_m, err_v_mps, err_att_rad, P_nees) -> np.ndarray:

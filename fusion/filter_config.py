@@ -8,6 +8,14 @@ Example (all keys optional; the section's presence turns the ``filter`` stage on
     baro = true                   # baro height rows (when the run has baro data)
     gate_probability = 1e-3       # false-alarm probability of the innovation tests
     propagation_step_s = 0.5      # covariance propagation step (divides the GNSS interval)
+    camera = true                 # pixel rows of tracked reference points (with [camera])
+    camera_landmarks = "states"   # "states" (EKF-SLAM, consistent) | "known" (baseline: points taken as known)
+    camera_measurements = "tracker"  # "tracker" (rendered frames, Harris front end) | "exact" (test mode)
+    max_landmarks = 24            # active reference points (3 states each)
+    pixel_sigma_px = 0.5          # the front end's pixel noise, 1 sigma (its datasheet)
+    map_sigma_m = 10.0            # onboard height map error, 1 sigma (its datasheet)
+    camera_calibration = true     # focal length, principal point, boresight as states
+    radar_altimeter = true        # radar altimeter rows against the onboard map (with [radar_altimeter])
 
 Process noise comes from the ``[imu]`` grade (its one-sigma presets, not the drawn
 realization), scaled by ``process_noise_scale``; the receiver clock from the ``[gnss]``
@@ -15,6 +23,8 @@ oscillator.
 """
 
 from __future__ import annotations
+
+from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -52,3 +62,23 @@ class FilterConfig(BaseModel):
     satellite_bias_states: bool = True
     satellite_bias_tau_s: float = Field(default=600.0, gt=0.0)
     seed_initial_errors: bool = True  #: draw the initial position/velocity errors from the initial sigmas
+    # -- camera rows (oins.fusion.camera_model) --
+    camera: bool = True
+    camera_landmarks: Literal["states", "known"] = "states"
+    camera_measurements: Literal["tracker", "exact"] = "tracker"
+    max_landmarks: int = Field(default=24, ge=1, le=200)
+    landmark_min_obs: int = Field(default=3, ge=1, le=1000)  #: a track seen this often may become a landmark
+    landmark_births_per_frame: int = Field(default=4, ge=1, le=200)
+    landmark_margin_px: float = Field(default=24.0, ge=0.0)  #: new landmarks this far inside the image
+    pixel_sigma_px: float = Field(default=0.5, gt=0.0, le=50.0)
+    map_sigma_m: float = Field(default=10.0, gt=0.0)
+    camera_calibration: bool = True
+    focal_sigma_px: float = Field(default=5.0, gt=0.0)  #: prior of the focal-length error
+    principal_point_sigma_px: float = Field(default=5.0, gt=0.0)
+    boresight_sigma_deg: float = Field(default=0.2, gt=0.0, le=30.0)
+    # -- radar altimeter rows (oins.fusion.radalt_model) --
+    radar_altimeter: bool = True
+    radalt_rate_hz: float = Field(default=1.0, gt=0.0, le=100.0)
+    radalt_sigma_floor_m: float = Field(default=0.5, gt=0.0)  #: datasheet noise: floor + fraction * range
+    radalt_sigma_fraction: float = Field(default=0.002, ge=0.0, le=1.0)
+    radalt_beam_half_angle_deg: float = Field(default=20.0, gt=0.0, lt=80.0)

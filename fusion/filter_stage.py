@@ -30,10 +30,10 @@ NAV_FILTER_COLUMNS = (
     "err_e_m", "err_n_m", "err_u_m", "err_ve_mps", "err_vn_mps", "err_vu_mps",
     "err_phi_e_deg", "err_phi_n_deg", "err_phi_u_deg",
     "clock_bias_m", "clock_drift_mps", "glonass_isb_m", "baro_bias_m",
-    "n_pr", "n_rate", "n_baro", "n_rejected", "nees",
+    "n_pr", "n_rate", "n_baro", "n_cam", "n_radalt", "n_rejected", "nees",
 )
 REJECTION_COLUMNS = ("t_s", "kind", "system", "prn", "w")
-KIND_CODE = {"pr": 1, "rate": 2, "baro": 3}
+KIND_CODE = {"pr": 1, "rate": 2, "baro": 3, "cam": 4, "radalt": 5}
 log = logging.getLogger(__name__)
 
 
@@ -66,7 +66,7 @@ def imu_process_psd(grade: imu_model.ImuGrade, scale: float = 1.0) -> np.ndarray
     return em.noise_psd(grade) * scale
 
 
-def run_scenario_filter(scenario, truth, products, rng, progress=None):
+def run_scenario_filter(scenario, truth, products, rng, progress=None, aiding=()):
     """Set up and run the filter of ``scenario`` on the products of the earlier stages.
 
     Returns ``(result, errors dict of errors_against_truth, nees (N,), stride)``.
@@ -94,7 +94,7 @@ def run_scenario_filter(scenario, truth, products, rng, progress=None):
     osc = gnss_clock.OSCILLATORS[(scenario.gnss.oscillator if scenario.gnss else "TCXO")]
     baro = products.get("baro") if cfg.baro else None
     res = run_filter(data, meas, nav0, truth.ellipsoid, cfg, P0, imu_process_psd(grade, cfg.process_noise_scale),
-                     gnss_clock.clock_psd(osc), baro=baro, progress=progress, gnss_cfg=scenario.gnss)
+                     gnss_clock.clock_psd(osc), baro=baro, progress=progress, gnss_cfg=scenario.gnss, aiding=aiding)
     dt_truth = float(truth.t_s[1] - truth.t_s[0])
     steps = res.solution.t_s / dt_truth
     stride = int(round(steps[1])) if len(steps) > 1 else 1
@@ -125,15 +125,8 @@ def summarize(res, err, nz) -> dict:
     }
 
 
-def stage_filter(ctx) -> None:
-    cfg = ctx.scenario.filter
-    if cfg is None:
-        return
-    if ctx.scenario.imu is None or "imu" not in ctx.products or "gnss" not in ctx.products:
-        log.warning("[filter] skipped: it needs the [imu] and [gnss] sections")
-        return
-    res, err, nz, _ = run_scenario_filter(ctx.scenario, ctx.truth, ctx.products, ctx.rng, ctx.progress("filter"))
-    ctx.products["filter"] = res
+def write_outputs(ctx, res, err, nz) -> None:
+    """``nav.csv``, ``filter_rejections.csv`` and ``metrics["filter"]`` of a filter run."""
     meas = ctx.products["gnss"]
     sol = res.solution
     sg = res.sigma
@@ -143,8 +136,26 @@ def stage_filter(ctx) -> None:
         res.clock, res.n_used, res.n_rejected, nz,
     ])
     io.write_csv(ctx.out_dir / "nav.csv", NAV_FILTER_COLUMNS, table, fmt="%.12g")
-    rows = [(r.t_s, KIND_CODE[r.kind], meas.system[r.sat] if r.sat >= 0 else 0, meas.prn[r.sat] if r.sat >= 0 else 0,
-             r.w) for r in res.rejections]
+    rows = []
+    for r in res.rejections:
+        gnss_row = r.kind in ("pr", "rate") and r.sat >= 0
+        rows.append((r.t_s, KIND_CODE[r.kind], meas.system[r.sat] if gnss_row else 0,
+                     meas.prn[r.sat] if gnss_row else (r.sat if r.kind == "cam" else 0), r.w))
     io.write_csv(ctx.out_dir / "filter_rejections.csv", REJECTION_COLUMNS,
                  np.array(rows, float).reshape(-1, len(REJECTION_COLUMNS)), fmt=["%.2f", "%d", "%d", "%d", "%.3f"])
     ctx.metrics["filter"] = summarize(res, err, nz)
+
+
+def stage_filter(ctx, aiding=()) -> None:
+    """The filter alone (GNSS, baro and the given aiding sources); see :mod:`oins.scenarios.navigation`
+    for the stage that adds the camera and the radar altimeter."""
+    cfg = ctx.scenario.filter
+    if cfg is None:
+        return
+    if ctx.scenario.imu is None or "imu" not in ctx.products or "gnss" not in ctx.products:
+        log.warning("[filter] skipped: it needs the [imu] and [gnss] sections")
+        return
+    res, err, nz, _ = run_scenario_filter(ctx.scenario, ctx.truth, ctx.products, ctx.rng, ctx.progress("filter"),
+                                          aiding=aiding)
+    ctx.products["filter"] = res
+    write_outputs(ctx, res, err, nz)

@@ -24,7 +24,7 @@ from oins.scenarios.inertial import stage_inertial
 from oins.scenarios.trajectory import TRUTH_COLUMNS, Trajectory, generate, output_stride
 from oins.sensors.baro import stage_baro
 from oins.sensors.gnss.stage import stage_gnss
-from oins.fusion.filter_stage import stage_filter
+from oins.scenarios.navigation import stage_navigation
 from oins.sensors.radar_altimeter import stage_radar_altimeter
 from oins.vision.stage import stage_vision
 
@@ -81,10 +81,11 @@ STAGES: list[tuple[str, Callable[[RunContext], None]]] = [
     ("baro", stage_baro),  # before inertial: the baro-damped vertical channel uses it
     ("inertial", stage_inertial),
     ("gnss", stage_gnss),  # after inertial: writes the INS-minus-GNSS differences
-    ("filter", stage_filter),  # after inertial, baro and gnss: the tightly coupled filter
     ("render", stage_render),
     ("radar_altimeter", stage_radar_altimeter),  # after render: shares its terrain tiles
-    ("vision", stage_vision),  # after render (uses its renderer) and inertial (prediction)
+    # the navigation loop: filter + camera front end + radar altimeter, in time order
+    ("filter", stage_navigation),
+    ("vision", stage_vision),  # open-loop front end, only when no filter ran the camera
 ]
 
 

@@ -137,6 +137,7 @@ from oins.vision.config import VisionConfig  # noqa: E402  [vision] (issue 6)
 from oins.sensors.baro import BaroConfig  # noqa: E402  [baro]
 from oins.sensors.radar_altimeter import RadarAltimeterConfig  # noqa: E402  [radar_altimeter]
 from oins.fusion.filter_config import FilterConfig  # noqa: E402  [filter]
+from oins.terrain.onboard_map import HeightMapConfig  # noqa: E402  [height_map]
 
 
 class Scenario(_Strict):
@@ -155,6 +156,7 @@ class Scenario(_Strict):
     baro: BaroConfig | None = None
     radar_altimeter: RadarAltimeterConfig | None = None
     filter: FilterConfig | None = None
+    height_map: HeightMapConfig | None = None  #: the onboard map (default settings when absent)
 
 
 def _format_loc(loc: tuple) -> str:

@@ -141,6 +141,26 @@ class NavPoses:
         return r + C_eb @ self.camera.lever_arm_b_m, C_eb @ self.camera.C_bc
 
 
+class MapGroundRange:
+    """Range along the optical axis to the onboard height map's level below the camera (m):
+    what a navigation pose plus the aircraft's map give, for the prediction windows."""
+
+    def __init__(self, terrain, scenario, ellipsoid):
+        from oins.terrain.onboard_map import OnboardHeightMap
+
+        self.map = OnboardHeightMap.for_terrain(terrain, getattr(scenario, "height_map", None))
+        self.ellipsoid = ellipsoid
+
+    def __call__(self, pose: "FramePose") -> float:
+        from oins import earth
+
+        lat, lon, h = earth.ecef_to_geodetic(*pose.cam_pos_e_m, self.ellipsoid)
+        h_ground = float(self.map.height_m(np.array([lat]), np.array([lon]))[0])
+        up = earth.C_en(lat, lon)[:, 2]
+        cos_axis = -float(pose.C_ec[:, 2] @ up)
+        return (h - h_ground) / cos_axis if cos_axis > 0.05 else float("nan")
+
+
 def centre_range(depth_m: np.ndarray) -> float:
     """Range along the optical axis at the image centre (median of the central 5x5 depths), m."""
     h, w = depth_m.shape
@@ -204,10 +224,94 @@ def _to_gray(rgb):
     return cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
 
 
+class FrontEndScorer:
+    """Scores a front end frame by frame against the truth (evaluation only: the estimator
+    never reads it) and collects the rows of :data:`FEATURE_COLUMNS`.
+
+    ``add(frame, ids, uv, ms)`` after each frame (the rendered :class:`oins.render.renderer.Frame`
+    with its TRUE pose, the front end's track ids (N,) and pixels (N, 2), its time in ms);
+    ``result(**extra_metrics)`` at the end.
+    """
+
+    def __init__(self, camera, truth_caster: TruthCaster, sigma_px: float = 0.3):
+        self.K = camera.K
+        self.caster = truth_caster
+        self.sigma_px = float(sigma_px)
+        self.births: dict[int, np.ndarray] = {}  # track id -> ECEF point at birth
+        self.last_pt: dict[int, np.ndarray] = {}  # track id -> ECEF point of its latest observation
+        self.count: dict[int, int] = {}  # track id -> observations so far
+        self.rows: list[np.ndarray] = []
+        self.n_tracked: list[int] = []
+        self.n_points: list[int] = []
+        self.match_err: list[np.ndarray] = []
+        self.track_err: list[np.ndarray] = []
+        self.ms: list[float] = []
+
+    def add(self, fr, ids, uv, ms: float = 0.0) -> None:
+        k = len(self.n_points)
+        self.ms.append(float(ms))
+        ids = np.asarray(ids, np.int64).reshape(-1)
+        uv = np.asarray(uv, float).reshape(-1, 2)
+        pts, hit = self.caster.cast(fr, uv)
+        seen = np.array([i in self.births for i in ids.tolist()], bool)
+        match_err = np.full(len(ids), np.nan)
+        track_err = np.full(len(ids), np.nan)
+        n_obs = np.ones(len(ids))
+        if seen.any():
+            prev = np.stack([self.last_pt[i] for i in ids[seen].tolist()])
+            born = np.stack([self.births[i] for i in ids[seen].tolist()])
+            # scored against the TRUE camera pose (the navigation pose only steers the prediction)
+            q_prev, _ = project(prev, fr.cam_pos_e_m, fr.C_ec, self.K)
+            q_born, _ = project(born, fr.cam_pos_e_m, fr.C_ec, self.K)
+            match_err[seen] = np.linalg.norm(uv[seen] - q_prev, axis=1)
+            track_err[seen] = np.linalg.norm(uv[seen] - q_born, axis=1)
+        for j, (i, p, h) in enumerate(zip(ids.tolist(), pts, hit)):
+            self.count[i] = self.count.get(i, 0) + 1
+            n_obs[j] = self.count[i]
+            if i not in self.births:
+                self.births[i] = p if h else np.full(3, np.nan)
+            self.last_pt[i] = p if h else np.full(3, np.nan)
+        self.n_tracked.append(int(seen.sum()))
+        self.n_points.append(len(ids))
+        self.match_err.append(match_err[seen])
+        self.track_err.append(track_err[seen])
+        self.rows.append(np.column_stack([
+            np.full(len(ids), float(fr.t_s)), np.full(len(ids), k), ids, uv, np.full(len(ids), self.sigma_px), n_obs,
+            pts, hit.astype(float), match_err, track_err]))
+
+    def result(self, **extra) -> FrontEndResult:
+        table = np.concatenate(self.rows) if self.rows else np.zeros((0, len(FEATURE_COLUMNS)))
+        me = np.concatenate(self.match_err) if self.match_err else np.zeros(0)
+        te = np.concatenate(self.track_err) if self.track_err else np.zeros(0)
+        me_f = me[np.isfinite(me)]
+        te_f = te[np.isfinite(te)]
+        nt = self.n_tracked
+        metrics = {
+            "frames": len(self.n_points),
+            "mean_tracks": float(np.mean(nt[1:])) if len(nt) > 1 else 0.0,
+            "min_tracks": int(np.min(nt[1:])) if len(nt) > 1 else 0,
+            "mean_points": float(np.mean(self.n_points)) if self.n_points else 0.0,
+            "matches": int(len(me)),
+            "match_precision": float(np.mean(me_f <= MATCH_OK_PX)) if len(me_f) else float("nan"),
+            "wrong_matches": int(np.sum(me_f > MATCH_OK_PX)),
+            "median_match_err_px": float(np.median(me_f)) if len(me_f) else float("nan"),
+            "median_track_err_px": float(np.median(te_f)) if len(te_f) else float("nan"),
+            "p95_track_err_px": float(np.percentile(te_f, 95)) if len(te_f) else float("nan"),
+            "tracks": int(len(self.births)),
+            "mean_track_length": float(np.mean(list(self.count.values()))) if self.count else 0.0,
+            "ms_per_frame": float(np.mean(self.ms)) if self.ms else 0.0,
+            "truth": self.caster.source,
+        }
+        metrics.update(extra)
+        metrics = {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in metrics.items()}
+        return FrontEndResult(table=table, metrics=metrics)
+
+
 def run_frontend(frames: Iterable, frontend, camera, truth_caster: TruthCaster, sigma_px: float = 0.3,
                  predict: bool = True, progress: Callable[[float], None] | None = None,
-                 n_frames: int | None = None, nav_pose: Callable[[float], tuple] | None = None) -> FrontEndResult:
-    """Run ``frontend`` over rendered frames and score it against the truth.
+                 n_frames: int | None = None, nav_pose: Callable[[float], tuple] | None = None,
+                 ground_range: Callable[[FramePose], float] | None = None) -> FrontEndResult:
+    """Run ``frontend`` over rendered frames and score it against the truth (open loop).
 
     Parameters
     ----------
@@ -218,89 +322,35 @@ def run_frontend(frames: Iterable, frontend, camera, truth_caster: TruthCaster, 
     sigma_px : pixel noise reported with every measurement
     predict : give the front end the pose-based :class:`PlanePredictor`
     nav_pose : ``t_s -> (cam_pos_e_m, C_ec)`` from the navigation solution (e.g. :class:`NavPoses`)
-        for the prediction; None = the frames' true poses
+        for the prediction; None = the frames' true poses (an evaluation of the matcher alone)
+    ground_range : ``FramePose -> range along the optical axis`` (m) for the prediction, from a
+        sensor or a map; None = the rendered depth at the centre (evaluation only: with a
+        ``nav_pose`` give a sensor-based range). The closed navigation loop does not use this
+        function (see :mod:`oins.scenarios.navigation`).
     """
     K = camera.K
     predictor = PlanePredictor(K)
-    births: dict[int, np.ndarray] = {}  # track id -> ECEF point at birth
-    last_pt: dict[int, np.ndarray] = {}  # track id -> ECEF point of its latest observation
-    count: dict[int, int] = {}  # track id -> observations so far
-    rows = []
-    n_tracked = []
-    n_points = []
-    match_err_all = []
-    track_err_all = []
-    ms = []
-    k = -1
+    scorer = FrontEndScorer(camera, truth_caster, sigma_px)
     for k, fr in enumerate(frames):
         if nav_pose is None:
             p_nav, C_nav = fr.cam_pos_e_m, fr.C_ec
         else:
             p_nav, C_nav = nav_pose(float(fr.t_s))
-        # the prediction uses the navigation pose; the range at the centre is measured (radar altimeter)
-        pose = FramePose(float(fr.t_s), np.asarray(p_nav, float), np.asarray(C_nav, float), centre_range(fr.depth_m))
+        pose = FramePose(float(fr.t_s), np.asarray(p_nav, float), np.asarray(C_nav, float), float("nan"))
+        pose.centre_range_m = centre_range(fr.depth_m) if ground_range is None else float(ground_range(pose))
         t0 = time.perf_counter()
         pred = predictor(pose) if (predict and predictor.poses) else None
         ids, uv = frontend.step(fr.rgb, pose.t_s, predict=pred)
-        ms.append(1e3 * (time.perf_counter() - t0))
+        ms = 1e3 * (time.perf_counter() - t0)
         predictor.add(pose)
         predictor.forget_before(pose.t_s - 60.0)
-        ids = np.asarray(ids, np.int64).reshape(-1)
-        uv = np.asarray(uv, float).reshape(-1, 2)
-        pts, hit = truth_caster.cast(fr, uv)
-        seen = np.array([i in births for i in ids.tolist()], bool)
-        match_err = np.full(len(ids), np.nan)
-        track_err = np.full(len(ids), np.nan)
-        n_obs = np.ones(len(ids))
-        if seen.any():
-            prev = np.stack([last_pt[i] for i in ids[seen].tolist()])
-            born = np.stack([births[i] for i in ids[seen].tolist()])
-            # scored against the TRUE camera pose (the navigation pose only steers the prediction)
-            q_prev, _ = project(prev, fr.cam_pos_e_m, fr.C_ec, K)
-            q_born, _ = project(born, fr.cam_pos_e_m, fr.C_ec, K)
-            match_err[seen] = np.linalg.norm(uv[seen] - q_prev, axis=1)
-            track_err[seen] = np.linalg.norm(uv[seen] - q_born, axis=1)
-        for j, (i, p, h) in enumerate(zip(ids.tolist(), pts, hit)):
-            count[i] = count.get(i, 0) + 1
-            n_obs[j] = count[i]
-            if i not in births:
-                births[i] = p if h else np.full(3, np.nan)
-            last_pt[i] = p if h else np.full(3, np.nan)
-        n_tracked.append(int(seen.sum()))
-        n_points.append(len(ids))
-        match_err_all.append(match_err[seen])
-        track_err_all.append(track_err[seen])
-        rows.append(np.column_stack([
-            np.full(len(ids), pose.t_s), np.full(len(ids), k), ids, uv, np.full(len(ids), sigma_px), n_obs,
-            pts, hit.astype(float), match_err, track_err]))
+        scorer.add(fr, ids, uv, ms)
         if progress is not None and n_frames:
             progress((k + 1) / n_frames)
     if progress is not None:
         progress(1.0)
-    table = np.concatenate(rows) if rows else np.zeros((0, len(FEATURE_COLUMNS)))
-    me = np.concatenate(match_err_all) if match_err_all else np.zeros(0)
-    te = np.concatenate(track_err_all) if track_err_all else np.zeros(0)
-    me_f = me[np.isfinite(me)]
-    te_f = te[np.isfinite(te)]
-    metrics = {
-        "frames": k + 1,
-        "mean_tracks": float(np.mean(n_tracked[1:])) if len(n_tracked) > 1 else 0.0,
-        "min_tracks": int(np.min(n_tracked[1:])) if len(n_tracked) > 1 else 0,
-        "mean_points": float(np.mean(n_points)) if n_points else 0.0,
-        "matches": int(len(me)),
-        "match_precision": float(np.mean(me_f <= MATCH_OK_PX)) if len(me_f) else float("nan"),
-        "wrong_matches": int(np.sum(me_f > MATCH_OK_PX)),
-        "median_match_err_px": float(np.median(me_f)) if len(me_f) else float("nan"),
-        "median_track_err_px": float(np.median(te_f)) if len(te_f) else float("nan"),
-        "p95_track_err_px": float(np.percentile(te_f, 95)) if len(te_f) else float("nan"),
-        "tracks": int(len(births)),
-        "mean_track_length": float(np.mean(list(count.values()))) if count else 0.0,
-        "ms_per_frame": float(np.mean(ms)) if ms else 0.0,
-        "truth": truth_caster.source,
-        "prediction": ("off" if not predict else "truth pose" if nav_pose is None else "navigation solution"),
-    }
-    metrics = {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in metrics.items()}
-    return FrontEndResult(table=table, metrics=metrics)
+    return scorer.result(prediction=("off" if not predict else "truth pose" if nav_pose is None
+                                     else "navigation solution"))
 
 
 def frame_times(truth, rate_hz: float, max_frames: int = 0) -> np.ndarray:
@@ -335,8 +385,9 @@ def run_scenario_frontend(scenario, truth, config=None, renderer=None, frontend=
         caster = TruthCaster(renderer, renderer.camera)
         frames = (renderer.render_time(truth, float(t)) for t in times)
         nav_pose = None if nav is None else NavPoses(nav, renderer.camera, truth.ellipsoid)
+        ground = None if nav is None else MapGroundRange(renderer.terrain, scenario, truth.ellipsoid)
         res = run_frontend(frames, fe, renderer.camera, caster, sigma_px=cfg.sigma_px, predict=cfg.predict,
-                           progress=progress, n_frames=len(times), nav_pose=nav_pose)
+                           progress=progress, n_frames=len(times), nav_pose=nav_pose, ground_range=ground)
         res.metrics["frame_rate_hz"] = float(rate)
         return res
     finally:

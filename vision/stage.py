@@ -26,7 +26,7 @@ def write_features(path, result) -> None:
 def stage_vision(ctx) -> None:
     """Front end on rendered frames; ``features.csv`` and ``metrics["vision"]``."""
     sc = ctx.scenario
-    if getattr(sc, "camera", None) is None or ctx.truth is None:
+    if getattr(sc, "camera", None) is None or ctx.truth is None or "vision" in ctx.products:
         return
     renderer = ctx.products.get("renderer")
     # prediction windows from the INS (the free-inertial solution of the inertial stage) when there is one

@@ -1,0 +1,377 @@
+"""The navigation half of a run in one time-ordered loop: INS, GNSS, altimeters, camera.
+
+Stage ``filter`` of ``oins fly``. The filter (:func:`oins.fusion.filter.run_filter`) drives
+the clock; at each camera frame time it hands its current state to :class:`CameraAiding`,
+which
+
+1. asks the simulator for the frame (the renderer, from the TRUE pose: the image is the
+   camera's output; its depth buffer and pose are never read by the estimator),
+2. predicts where the live tracks appear from the filter's own camera poses and the
+   onboard height map (:class:`MapPredictor`), and runs the front end with those windows,
+3. forms the pixel rows of the tracked landmarks and updates the filter at the frame time
+   (:mod:`oins.fusion.camera_model`),
+4. drops landmarks whose tracks died or were rejected twice, and starts new ones from the
+   longest-lived tracks in the emptiest parts of the image (a bounded, well-spread set),
+   each initialized from the filter's pose, its pixel and the map, with its cross-covariance.
+
+The front end is scored against the truth by :class:`oins.vision.frontend.FrontEndScorer`
+(evaluation only). Radar-altimeter rows come from :class:`oins.fusion.radalt_model.RadarAltimeterAiding`.
+``[filter] camera_measurements = "exact"`` replaces rendering and tracking by exact
+projections of map points from the true pose (a test mode: with ideal sensors the filter
+must then keep every error below 1 cm).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+
+import numpy as np
+
+from oins import earth
+from oins.fusion.camera_model import CameraRows, NominalCamera, initialize_landmark, intersect_map
+
+log = logging.getLogger(__name__)
+
+
+class MapPredictor:
+    """Predicted pixels of earlier observations, from the filter's poses and the onboard map.
+
+    For each past frame the filter's estimated camera pose and the map height below its
+    optical axis are kept; a pixel seen then is intersected with the horizontal plane at
+    that height and projected with the current estimated pose. Relief parallax is not
+    modelled (a fraction of a pixel between frames at 4000 m).
+    """
+
+    def __init__(self, camera: NominalCamera, height_map, keep_s: float = 60.0):
+        self.camera = camera
+        self.height_map = height_map
+        self.keep_s = keep_s
+        self.frames: dict[float, tuple] = {}
+
+    def add(self, t_s: float, nom) -> None:
+        X, ok = intersect_map(self.camera, nom, np.array([[self.camera.K[0, 2], self.camera.K[1, 2]]]),
+                              self.height_map)
+        if ok[0]:
+            lat, lon, h = earth.ecef_to_geodetic(*X[0], nom.ellipsoid)
+            self.frames[t_s] = (nom, float(h))
+        for t in [t for t in self.frames if t < t_s - self.keep_s]:
+            del self.frames[t]
+
+    def predictor(self, nom_now):
+        cam = self.camera
+
+        def predict(uv: np.ndarray, t_last: np.ndarray) -> np.ndarray:
+            out = np.array(uv, float, copy=True)
+            for t in np.unique(t_last):
+                entry = self.frames.get(float(t))
+                if entry is None:
+                    continue
+                nom_then, h_ground = entry
+                sel = np.flatnonzero(t_last == t)
+                r_c, _ = cam.pose(nom_then)
+                d = cam.pixel_rays_e(nom_then, uv[sel])
+                lat, lon, h = earth.ecef_to_geodetic(*r_c, nom_then.ellipsoid)
+                up = earth.C_en(lat, lon)[:, 2]
+                cos_inc = -(d @ up)
+                s = np.where(cos_inc > 0.05, (h - h_ground) / np.maximum(cos_inc, 0.05), np.nan)
+                q, z = cam.project_points(nom_now, r_c + s[:, None] * d)
+                good = np.isfinite(q).all(axis=1) & (z > 0)
+                out[sel[good]] = q[good]
+            return out
+
+        return predict
+
+
+class ExactFrontEnd:
+    """Test mode: exact pixels of map grid nodes seen from the TRUE pose by the TRUE camera.
+
+    ``observe(t_s) -> (ids (N,), uv (N, 2), n_obs (N,))``; ids are the nodes' grid indices.
+    """
+
+    def __init__(self, truth_pose, true_camera: NominalCamera, height_map, spacing_nodes: int = 3):
+        self.truth_pose = truth_pose  # t_s -> Nominal with the true pose
+        self.camera = true_camera
+        self.map = height_map
+        self.step = int(spacing_nodes)
+        self.count: dict[int, int] = {}
+
+    def observe(self, t_s: float):
+        nom = self.truth_pose(t_s)
+        nav = nom.nav
+        s = self.map.spacing_m * self.step
+        x0, y0 = self.map.terrain.geodetic_to_plane(np.array([nav.lat_rad]), np.array([nav.lon_rad]))
+        r = int(np.ceil(nav.h_m * 1.0 / s))
+        ci, cj = int(np.floor(x0[0] / s)), int(np.floor(y0[0] / s))
+        ii, jj = np.meshgrid(np.arange(ci - r, ci + r + 1), np.arange(cj - r, cj + r + 1), indexing="ij")
+        ii, jj = ii.ravel() * self.step, jj.ravel() * self.step
+        x, y = ii * self.map.spacing_m, jj * self.map.spacing_m
+        h = self.map.node_heights(ii, jj)
+        lat, lon = self.map.terrain.plane_to_geodetic(x, y)
+        X = np.column_stack(earth.geodetic_to_ecef(lat, lon, h, nom.ellipsoid))
+        uv, z = self.camera.project_points(nom, X)
+        cam = self.camera
+        inside = (np.isfinite(uv).all(axis=1) & (z > 0) & (uv[:, 0] > 2) & (uv[:, 1] > 2)
+                  & (uv[:, 0] < cam.width_px - 3) & (uv[:, 1] < cam.height_px - 3))
+        ids = ((ii[inside] + 2**24) * 2**25 + (jj[inside] + 2**24)).astype(np.int64)  # non-negative
+        n_obs = np.array([self.count.get(int(i), 0) + 1 for i in ids], np.int64)
+        for i in ids.tolist():
+            self.count[i] = self.count.get(i, 0) + 1
+        order = np.argsort(ids)
+        return ids[order], uv[inside][order], n_obs[order]
+
+
+class CameraAiding:
+    """Aiding source of :func:`oins.fusion.filter.run_filter`: camera frames at ``times_s``.
+
+    Parameters
+    ----------
+    times_s : (M,) frame times
+    camera : NominalCamera, the estimator's (nominal) camera
+    height_map : the onboard map (``height_m``, ``slope``)
+    cfg : FilterConfig
+    observe : ``(t_s, predict) -> (ids, uv, n_obs)``: the front end on the frame of ``t_s``
+        (rendered by the simulator), steered by ``predict`` (``None`` for the exact test mode)
+    max_missed : frames a landmark's track may go unseen before the landmark is dropped
+    """
+
+    kind = "cam"
+
+    def __init__(self, times_s, camera: NominalCamera, height_map, cfg, observe, max_missed: int = 3):
+        self.times_s = np.asarray(times_s, float)
+        self.camera = camera
+        self.map = height_map
+        self.cfg = cfg
+        self.observe = observe
+        self.max_missed = int(max_missed)
+        self.predictor = MapPredictor(camera, height_map)
+        L = cfg.max_landmarks
+        self.slot_track = np.full(L, -1, np.int64)  # track id per slot (-1: free)
+        self.slot_last = np.zeros(L, np.int64)  # frame index of the last observation
+        self.slot_bad = np.zeros(L, np.int64)  # consecutive rejections
+        self.known: dict[int, np.ndarray] = {}  # "known points" baseline: slot -> point
+        self.frame = -1
+        self.stats = {"landmarks_started": 0, "landmarks_dropped_lost": 0, "landmarks_dropped_rejected": 0,
+                      "frames_without_landmarks": 0}
+        self.active_count: list[int] = []
+        self.ms_rows: list[float] = []
+
+    def blocks(self) -> dict:
+        cfg = self.cfg
+        out = {"landmark_e_m": np.zeros((cfg.max_landmarks, 3))} if cfg.camera_landmarks == "states" else {}
+        if cfg.camera_calibration:
+            b = math.radians(cfg.boresight_sigma_deg)
+            out.update(cam_intr_px=np.zeros(3), cam_R=np.eye(3),
+                       P_calib=np.diag([cfg.focal_sigma_px, cfg.principal_point_sigma_px,
+                                        cfg.principal_point_sigma_px, b, b, b]) ** 2,
+                       calib_psd=np.zeros(6))
+        return out
+
+    # -- one frame -------------------------------------------------------------------------
+    def update(self, t_s: float, filt, apply) -> None:
+        self.frame += 1
+        nom = filt.nominal
+        ids, uv, n_obs = self.observe(t_s, self.predictor.predictor(nom) if self.predictor.frames else None)
+        t0 = time.perf_counter()
+        states = self.cfg.camera_landmarks == "states"
+        pos = {int(i): j for j, i in enumerate(ids.tolist())}
+        used = [(s, pos[int(tr)]) for s, tr in enumerate(self.slot_track.tolist()) if tr >= 0 and int(tr) in pos]
+        if used:
+            slots = np.array([u[0] for u in used])
+            obs = np.array([u[1] for u in used])
+            self.slot_last[slots] = self.frame
+            known = None if states else np.stack([self.known[int(s)] for s in slots])
+            rows = CameraRows(self.camera, slots, uv[obs], self.cfg.pixel_sigma_px, known_e_m=known)
+            info = apply([rows], [np.repeat(ids[obs], 2)])
+            rejected = {int(slots[i // 2]) for kind, i, _ in info.rejected if kind == "cam"}
+            for s in slots.tolist():
+                self.slot_bad[s] = self.slot_bad[s] + 1 if s in rejected else 0
+        else:
+            self.stats["frames_without_landmarks"] += 1
+        # drop: tracks lost, or rejected in two frames running
+        for s in np.flatnonzero(self.slot_track >= 0).tolist():
+            lost = self.frame - self.slot_last[s] > self.max_missed
+            bad = self.slot_bad[s] >= 2
+            if lost or bad:
+                self._drop(filt, s)
+                self.stats["landmarks_dropped_lost" if lost else "landmarks_dropped_rejected"] += 1
+        self._births(filt, ids, uv, n_obs)
+        self.predictor.add(float(t_s), filt.nominal)
+        self.active_count.append(int(np.sum(self.slot_track >= 0)))
+        self.ms_rows.append(1e3 * (time.perf_counter() - t0))
+
+    def _drop(self, filt, s: int) -> None:
+        if self.cfg.camera_landmarks == "states":
+            filt.drop_landmark(s)
+        self.known.pop(s, None)
+        self.slot_track[s] = -1
+        self.slot_bad[s] = 0
+
+    def _births(self, filt, ids, uv, n_obs) -> None:
+        cfg = self.cfg
+        free = np.flatnonzero(self.slot_track < 0)
+        if not free.size or not len(ids):
+            return
+        cam = self.camera
+        m = cfg.landmark_margin_px
+        taken = set(self.slot_track[self.slot_track >= 0].tolist())
+        cand = np.flatnonzero((n_obs >= cfg.landmark_min_obs) & (uv[:, 0] > m) & (uv[:, 1] > m)
+                              & (uv[:, 0] < cam.width_px - 1 - m) & (uv[:, 1] < cam.height_px - 1 - m)
+                              & np.array([int(i) not in taken for i in ids.tolist()], bool))
+        if not cand.size:
+            return
+        # spread: a 4 x 3 grid of cells; fill the emptiest cells first, longest tracks first
+        gx, gy = 4, 3
+        cell = lambda p: (np.minimum((p[:, 0] / cam.width_px * gx).astype(int), gx - 1)  # noqa: E731
+                          + gx * np.minimum((p[:, 1] / cam.height_px * gy).astype(int), gy - 1))
+        occupancy = np.zeros(gx * gy, int)
+        live = np.flatnonzero(self.slot_track >= 0)
+        pos = {int(i): j for j, i in enumerate(ids.tolist())}
+        seen_now = [pos[int(t)] for t in self.slot_track[live].tolist() if int(t) in pos]
+        if seen_now:
+            np.add.at(occupancy, cell(uv[seen_now]), 1)
+        c_cell = cell(uv[cand])
+        births = 0
+        order = cand[np.lexsort((-n_obs[cand], occupancy[c_cell]))]
+        for j in order.tolist():
+            if births >= min(cfg.landmark_births_per_frame, len(free)):
+                break
+            cj = cell(uv[j:j + 1])[0]
+            if occupancy[cj] > occupancy.min() + 1:
+                continue
+            nom = filt.nominal
+            X, ok = intersect_map(cam, nom, uv[j:j + 1], self.map, tol_m=1e-4)
+            if not ok[0]:
+                continue
+            s = int(free[births])
+            lat, lon, _ = earth.ecef_to_geodetic(*X[0], nom.ellipsoid)
+            slope = tuple(float(v[0]) for v in self.map.slope(np.array([lat]), np.array([lon])))
+            if cfg.camera_landmarks == "states":
+                filt.start_landmark(s, X[0], lambda P, n, act, s=s, u=uv[j]: initialize_landmark(
+                    P, n, cam, s, u, act, slope, cfg.pixel_sigma_px, cfg.map_sigma_m))
+            else:
+                self.known[s] = X[0]
+            self.slot_track[s] = int(ids[j])
+            self.slot_last[s] = self.frame
+            self.slot_bad[s] = 0
+            occupancy[cj] += 1
+            births += 1
+            self.stats["landmarks_started"] += 1
+
+    def summary(self) -> dict:
+        out = dict(self.stats)
+        out["mean_active_landmarks"] = float(np.mean(self.active_count)) if self.active_count else 0.0
+        return out
+
+
+__all__ = ["CameraAiding", "MapPredictor", "ExactFrontEnd"]
+
+
+def onboard_map(ctx):
+    """The run's onboard height map (``[height_map]``), over the renderer's terrain when there is one.
+
+    The map's error field is fixed by the terrain seed: the same database for every flight over it.
+    """
+    from oins.terrain.onboard_map import OnboardHeightMap
+    from oins.terrain.tiles import TerrainModel
+
+    if "height_map" in ctx.products:
+        return ctx.products["height_map"]
+    renderer = ctx.products.get("renderer")
+    terrain = renderer.terrain if renderer is not None else TerrainModel.from_scenario(ctx.scenario, seed=ctx.seed)
+    hm = OnboardHeightMap.for_terrain(terrain, ctx.scenario.height_map)
+    ctx.products["height_map"] = hm
+    return hm
+
+
+def _truth_pose(truth):
+    from oins.fusion.measurements import Nominal
+    from oins.fusion.strapdown import state_from_truth
+
+    def pose(t_s: float):
+        i = int(np.argmin(np.abs(truth.t_s - t_s)))
+        return Nominal(state_from_truth(truth, i), truth.ellipsoid)
+
+    return pose
+
+
+def camera_aiding(ctx, height_map):
+    """The :class:`CameraAiding` of the run and its scorer (None, None without a camera)."""
+    from oins.render.camera import PinholeCamera
+    from oins.vision.config import VisionConfig
+
+    sc = ctx.scenario
+    cfg = sc.filter
+    if sc.camera is None or not cfg.camera:
+        return None, None
+    nominal = NominalCamera.from_camera(PinholeCamera.from_config(sc.camera))
+    vcfg = sc.vision or VisionConfig()
+    rate = vcfg.frame_rate_hz or sc.camera.frame_rate_hz
+    from oins.vision.frontend import frame_times
+
+    times = frame_times(ctx.truth, rate, vcfg.max_frames)
+    if cfg.camera_measurements == "exact":
+        renderer = ctx.products.get("renderer")
+        true_cam = NominalCamera.from_camera(renderer.camera if renderer is not None
+                                             else PinholeCamera.from_config(sc.camera))
+        efe = ExactFrontEnd(_truth_pose(ctx.truth), true_cam, height_map)
+        return CameraAiding(times, nominal, height_map, cfg, lambda t, predict: efe.observe(t)), None
+    from oins.vision.frontend import FrontEndScorer, TruthCaster
+
+    renderer = ctx.products["renderer"]
+    tracker = vcfg.tracker()
+    scorer = FrontEndScorer(renderer.camera, TruthCaster(renderer, renderer.camera), vcfg.sigma_px)
+    truth = ctx.truth
+
+    def observe(t_s, predict):
+        fr = renderer.render_time(truth, float(t_s))  # the simulator's frame: only its image is used
+        t0 = time.perf_counter()
+        ft = tracker.step(fr.rgb, float(t_s), predict=predict if vcfg.predict else None)
+        scorer.add(fr, ft.ids, ft.uv, 1e3 * (time.perf_counter() - t0))
+        return ft.ids, ft.uv, ft.n_obs
+
+    return CameraAiding(times, nominal, height_map, cfg, observe, max_missed=vcfg.max_missed), scorer
+
+
+def stage_navigation(ctx) -> None:
+    """Stage ``filter``: the tightly coupled filter with the camera and radar-altimeter rows,
+    in one loop with the front end; ``nav.csv``, ``features.csv``, ``metrics["filter"]``,
+    ``metrics["vision"]``."""
+    from oins.fusion.filter_stage import run_scenario_filter, write_outputs
+    from oins.fusion.radalt_model import RadarAltimeterAiding
+
+    sc = ctx.scenario
+    cfg = sc.filter
+    if cfg is None:
+        return
+    if sc.imu is None or "imu" not in ctx.products or "gnss" not in ctx.products:
+        log.warning("[filter] skipped: it needs the [imu] and [gnss] sections")
+        return
+    aiding = []
+    want_cam = sc.camera is not None and cfg.camera
+    want_radalt = cfg.radar_altimeter and "radar_altimeter" in ctx.products
+    hm = onboard_map(ctx) if (want_cam or want_radalt) else None
+    cam, scorer = camera_aiding(ctx, hm) if want_cam else (None, None)
+    if cam is not None:
+        aiding.append(cam)
+    if want_radalt:
+        aiding.append(RadarAltimeterAiding(ctx.products["radar_altimeter"], hm, cfg))
+    res, err, nz, _ = run_scenario_filter(sc, ctx.truth, ctx.products, ctx.rng, ctx.progress("filter"),
+                                          aiding=aiding)
+    ctx.products["filter"] = res
+    write_outputs(ctx, res, err, nz)
+    if cam is not None:
+        ctx.metrics["filter"]["camera"] = cam.summary()
+        ctx.metrics.setdefault("timing", {})["camera_rows_ms_per_frame"] = (
+            float(np.mean(cam.ms_rows)) if cam.ms_rows else 0.0)
+    if scorer is not None:
+        from oins.vision.stage import write_features
+
+        vres = scorer.result(prediction="filter (closed loop)", frame_rate_hz=float(1.0 / np.median(np.diff(cam.times_s)))
+                             if len(cam.times_s) > 1 else 0.0)
+        write_features(ctx.out_dir / "features.csv", vres)
+        figures = dict(vres.metrics)
+        ctx.metrics.setdefault("timing", {})["vision_ms_per_frame"] = figures.pop("ms_per_frame")
+        ctx.metrics["vision"] = figures
+        ctx.products["vision"] = vres
