@@ -248,6 +248,8 @@ def intersect_map(camera: NominalCamera, nom: Nominal, uv, height_map, iteration
         dh = np.asarray(h) - height_map.height_m(lat, lon)
         s = s + dh / np.where(ok, cos_inc, 1.0)
         done = ok & (np.abs(dh) < tol_m)
+        if np.all(done | ~ok):
+            break
     P = r_c + s[:, None] * d
     return P, done & np.isfinite(s) & (s > 0)
 

@@ -76,12 +76,23 @@ class UpdateInfo:
 
 
 def check_covariance(P, where: str = "") -> np.ndarray:
-    """Symmetrize ``P`` and raise :class:`ValidationError` unless it is finite and positive semi-definite."""
+    """Symmetrize ``P`` and raise :class:`ValidationError` unless it is finite and positive semi-definite.
+
+    A Cholesky factorization of the diagonally scaled matrix plus 1e-9 I proves that its
+    smallest eigenvalue is above -1e-9 (relative); only when it fails are the eigenvalues
+    computed (to report or to accept a matrix that is PSD within that tolerance).
+    """
     P = 0.5 * (P + P.T)
     if not np.all(np.isfinite(P)):
         raise ValidationError("P", "finite", "non-finite entries", where)
     scale = max(float(np.max(np.diag(P))), 1e-300)
-    lo = float(np.linalg.eigvalsh(P / scale)[0])
+    A = P / scale
+    try:
+        np.linalg.cholesky(A + 1e-9 * np.eye(len(A)))
+        return P
+    except np.linalg.LinAlgError:
+        pass
+    lo = float(np.linalg.eigvalsh(A)[0])
     if lo < -1e-9:
         raise ValidationError("P", "positive semi-definite", f"min eigenvalue {lo * scale:.3e}", where)
     return P
@@ -118,8 +129,11 @@ class ErrorStateFilter:
         self.active = np.zeros(self.n, bool)
         self.active[:N_X] = True
         self.active[nominal.block("calib")] = True
+        self.active[nominal.block("radalt")] = True
         #: random-walk PSD of the calibration states (6,), per second
         self.calib_psd = np.zeros(nominal.n_calib)
+        #: (sigma m, tau s) of the radar-altimeter range-error state
+        self.radalt_gm = (10.0, 120.0)
         self.Q = np.asarray(imu_psd, float)
         self.clock_psd = clock_psd
         self.isb_psd = isb_psd
@@ -147,7 +161,7 @@ class ErrorStateFilter:
     def _dynamic(self) -> np.ndarray:
         """Indices in use that evolve in time (core and satellites); calibration and landmarks are constants."""
         act = self._act()
-        return act[act < self.nominal.block("sat").stop]
+        return act[act < self.nominal.block("radalt").stop]
 
     def propagate(self, nav: NavState, f_ib_b_mps2, omega_ib_b_radps, T: float) -> None:
         """Propagate ``P`` over ``T`` with the model at ``nav`` (the step's start) and the step's mean rates.
@@ -173,10 +187,15 @@ class ErrorStateFilter:
         for i, (sig, tau) in zip((IIONO, ITROPO), self.atmo_gm):
             F[i, i] = -1.0 / tau
             GQG[i, i] = 2.0 * sig**2 / tau
-        if n > N_X:
-            j = np.arange(N_X, n)
-            F[j, j] = -1.0 / self.sat_bias_tau_s
-            GQG[j, j] = 2.0 * self.sat_sigma_m[dyn[N_X:] - N_X] ** 2 / self.sat_bias_tau_s
+        sat = np.flatnonzero((dyn >= N_X) & (dyn < self.nominal.block("sat").stop))
+        if sat.size:
+            F[sat, sat] = -1.0 / self.sat_bias_tau_s
+            GQG[sat, sat] = 2.0 * self.sat_sigma_m[dyn[sat] - N_X] ** 2 / self.sat_bias_tau_s
+        ra = np.flatnonzero(dyn == self.nominal.block("radalt").start) if self.nominal.n_radalt else []
+        if len(ra):
+            sig, tau = self.radalt_gm
+            F[ra, ra] = -1.0 / tau
+            GQG[ra, ra] = 2.0 * sig**2 / tau
         Phi, Qd = discretize(F, GQG, T, "series")
         act = self._act()
         static = act[~np.isin(act, dyn)]
@@ -266,7 +285,7 @@ class ErrorStateFilter:
             Sinv = np.linalg.inv(0.5 * (S + S.T))
             a = Sinv @ y[idx]
             T = float(y[idx] @ a)
-            if T <= stats.chi2.ppf(1.0 - self.p_gate, len(idx)):
+            if T <= self._chi2_threshold(len(idx)):
                 break
             w = a / np.sqrt(np.diag(Sinv))
             j = int(np.argmax(np.abs(w)))
@@ -291,6 +310,12 @@ class ErrorStateFilter:
         for kind, _ in (labels[i] for i in idx):
             info.used[kind] = info.used.get(kind, 0) + 1
         return dx, info
+
+    def _chi2_threshold(self, dof: int) -> float:
+        cache = self.__dict__.setdefault("_chi2_cache", {})
+        if dof not in cache:
+            cache[dof] = float(stats.chi2.ppf(1.0 - self.p_gate, dof))
+        return cache[dof]
 
     def feedback(self, dx) -> None:
         """Apply the estimate ``dx`` (N_X,): correct the nominal and sensor estimates; the error state is reset."""
@@ -401,6 +426,17 @@ ROW_KINDS = ("pr", "rate", "baro", "cam", "radalt")
 
 def run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, imu_psd, clock_psd, baro=None,
                progress=None, gnss_cfg=None, aiding=()) -> FilterResult:
+    """The filter's loop with BLAS on one thread: its matrices (a few hundred states) gain
+    nothing from threads, and on a loaded machine threaded BLAS spins (60x slower measured:
+    a 160 x 160 triple product took 93 ms instead of 1.6 ms). See :func:`_run_filter`."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _run_filter(imu, meas, nav0, ellipsoid, cfg, P0, imu_psd, clock_psd, baro, progress, gnss_cfg, aiding)
+
+
+def _run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, imu_psd, clock_psd, baro=None,
+                progress=None, gnss_cfg=None, aiding=()) -> FilterResult:
     """Fly the filter over the IMU record, the GNSS epochs and the aiding sources, in time order.
 
     Parameters
@@ -435,8 +471,10 @@ def run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, i
         blocks.update(getattr(a, "blocks", dict)())
     P_cal = blocks.pop("P_calib", None)
     calib_psd = blocks.pop("calib_psd", None)
+    radalt_gm = blocks.pop("radalt_gm", None)
     nom0 = Nominal(nav0, ellipsoid, sat_bias_m=np.zeros(S) if sat_states else None, **blocks)
     P0 = linalg.block_diag(np.asarray(P0, float), np.zeros((S, S)),
+                           np.eye(nom0.n_radalt) * (radalt_gm[0] ** 2 if nom0.n_radalt else 0.0),
                            np.asarray(P_cal, float) if nom0.n_calib else np.zeros((0, 0)),
                            np.zeros((3 * nom0.n_landmarks, 3 * nom0.n_landmarks)))
     filt = ErrorStateFilter(nom0, P0, imu_psd, clock_psd,
@@ -445,6 +483,8 @@ def run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, i
                             cfg.satellite_bias_tau_s)
     if nom0.n_calib and calib_psd is not None:
         filt.calib_psd = np.asarray(calib_psd, float)
+    if radalt_gm is not None:
+        filt.radalt_gm = tuple(radalt_gm)
     was_tracked = np.zeros(S, bool)
     sd = Strapdown(ellipsoid, "free")
     n = len(t_g)
@@ -535,7 +575,9 @@ def run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, i
                                        iono_scale=nm.iono_scale * math.exp(-T / cfg.iono_tau_s),
                                        tropo_scale=nm.tropo_scale * math.exp(-T / cfg.tropo_tau_s),
                                        sat_bias_m=None if nm.sat_bias_m is None
-                                       else nm.sat_bias_m * math.exp(-T / cfg.satellite_bias_tau_s), _cache={})
+                                       else nm.sat_bias_m * math.exp(-T / cfg.satellite_bias_tau_s),
+                                       radalt_bias_m=None if nm.radalt_bias_m is None
+                                       else nm.radalt_bias_m * math.exp(-T / filt.radalt_gm[1]), _cache={})
             t_prev = t_ev
         group = sorted(events[us])
         epoch = next((k for src, k in group if src == 0), None)

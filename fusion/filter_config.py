@@ -82,3 +82,5 @@ class FilterConfig(BaseModel):
     radalt_sigma_floor_m: float = Field(default=0.5, gt=0.0)  #: datasheet noise: floor + fraction * range
     radalt_sigma_fraction: float = Field(default=0.002, ge=0.0, le=1.0)
     radalt_beam_half_angle_deg: float = Field(default=20.0, gt=0.0, lt=80.0)
+    radalt_bias_sigma_m: float = Field(default=15.0, gt=0.0)  #: map error + unmapped relief, 1 sigma
+    radalt_bias_tau_s: float = Field(default=120.0, gt=0.0)  #: its correlation time

@@ -29,6 +29,10 @@ slice, :meth:`Nominal.block`):
     (``Nominal.sat_bias_m`` not None) one state per satellite column ``j`` of the
     receiver: the slowly varying pseudorange error of that satellite (signal-in-space
     error, the per-satellite parts of the iono / tropo model errors), m.
+``radalt``
+    (``Nominal.radalt_bias_m`` not None) 1 state: the slowly varying error of the radar
+    altimeter's map-predicted range (map height error along the track, terrain roughness
+    between map nodes that the first return sees and the map does not), m; Gauss-Markov.
 ``calib``
     (``Nominal.cam_intr_px`` not None) 6 camera calibration errors: focal length,
     principal point u, v (estimated minus true, px), then the boresight error (rad):
@@ -81,6 +85,7 @@ class Nominal:
         nominal camera, or None (no calibration states); cam_R : (3, 3) estimated boresight
         correction (camera axes, right of the nominal ``C_bc``)
     landmark_e_m : (L, 3) ECEF positions of the landmark slots (unused slots hold anything), or None
+    radalt_bias_m : estimated map-predicted-minus-measured radar-altimeter range error, m, or None
     """
 
     nav: NavState
@@ -95,6 +100,7 @@ class Nominal:
     cam_intr_px: np.ndarray | None = None
     cam_R: np.ndarray | None = None
     landmark_e_m: np.ndarray | None = None
+    radalt_bias_m: float | None = None
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
@@ -106,17 +112,23 @@ class Nominal:
         return 0 if self.cam_intr_px is None else 6
 
     @property
+    def n_radalt(self) -> int:
+        return 0 if self.radalt_bias_m is None else 1
+
+    @property
     def n_landmarks(self) -> int:
         """Landmark slots (used or not)."""
         return 0 if self.landmark_e_m is None else len(self.landmark_e_m)
 
     def block(self, name: str) -> slice:
-        """Slice of the error state owned by block ``name``: "core", "sat", "calib" or "landmark"."""
+        """Slice of the error state owned by block ``name``: "core", "sat", "radalt", "calib" or
+        "landmark" (in this order; the first three evolve in time, the last two are constants)."""
         i_sat = N_X
-        i_cal = i_sat + self.n_sat
+        i_ra = i_sat + self.n_sat
+        i_cal = i_ra + self.n_radalt
         i_lm = i_cal + self.n_calib
-        return {"core": slice(0, N_X), "sat": slice(i_sat, i_cal), "calib": slice(i_cal, i_lm),
-                "landmark": slice(i_lm, i_lm + 3 * self.n_landmarks)}[name]
+        return {"core": slice(0, N_X), "sat": slice(i_sat, i_ra), "radalt": slice(i_ra, i_cal),
+                "calib": slice(i_cal, i_lm), "landmark": slice(i_lm, i_lm + 3 * self.n_landmarks)}[name]
 
     def landmark_cols(self, slots) -> np.ndarray:
         """(len(slots), 3) state indices of landmark slots ``slots``."""
@@ -126,7 +138,7 @@ class Nominal:
     @property
     def n_states(self) -> int:
         """Length of the error state: N_X plus the optional blocks (satellites, calibration, landmarks)."""
-        return N_X + self.n_sat + self.n_calib + 3 * self.n_landmarks
+        return N_X + self.n_sat + self.n_radalt + self.n_calib + 3 * self.n_landmarks
 
     def ecef(self):
         """(position (3,) m, velocity (3,) m/s, C_en (3, 3)) in ECEF of the ellipsoid's datum."""
@@ -170,7 +182,9 @@ def apply_error(nom: Nominal, dx) -> Nominal:
                    sat_bias_m=None if nom.sat_bias_m is None else nom.sat_bias_m + dx[nom.block("sat")],
                    cam_intr_px=None if nom.cam_intr_px is None else nom.cam_intr_px + cal[:3],
                    cam_R=None if nom.cam_R is None else nom.cam_R @ _rotation(cal[3:]),
-                   landmark_e_m=None if nom.landmark_e_m is None else nom.landmark_e_m + lm.reshape(-1, 3), _cache={})
+                   landmark_e_m=None if nom.landmark_e_m is None else nom.landmark_e_m + lm.reshape(-1, 3),
+                   radalt_bias_m=None if nom.radalt_bias_m is None else nom.radalt_bias_m + float(
+                       dx[nom.block("radalt")][0]), _cache={})
 
 
 def _check_rows(name, sat_pos_m, meas, R):

@@ -10,6 +10,13 @@ aircraft). With the nearest node fixed on the map (first order), ``H`` on the po
 error (E, N, U) is the unit vector from that node to the aircraft; attitude enters only
 through which nodes are inside the cone. ``R = (floor + fraction * range)^2 + map_sigma^2``
 from the filter's own (datasheet) values.
+
+The map's height error is correlated over kilometres and the first return sees relief
+between the map's nodes (it reads short over rough ground: about 10 m on the demo's
+600 m relief): as white noise that bias dragged the height 6 m off at 1 Hz (NEES 14
+instead of 8 without these rows, 120 s of the demo). It is a Gauss-Markov state
+(``radalt_bias_sigma_m``, ``radalt_bias_tau_s``: about the time to fly a map error's
+correlation length), the rows keep only the sensor's noise.
 """
 
 from __future__ import annotations
@@ -52,7 +59,7 @@ class RadarAltimeterRow:
 
     def predict(self, nom: Nominal) -> np.ndarray:
         j, r, _ = self._nearest(nom)
-        return np.array([np.nan if j is None else r])
+        return np.array([np.nan if j is None else r + (nom.radalt_bias_m or 0.0)])
 
     def __call__(self, nom: Nominal):
         j, r, u_n = self._nearest(nom)
@@ -60,7 +67,9 @@ class RadarAltimeterRow:
         if j is None:
             return np.array([np.nan]), H, self.R
         H[0, IPOS] = u_n
-        return np.array([r]) - self.z, H, self.R
+        if nom.n_radalt:
+            H[0, nom.block("radalt")] = 1.0
+        return np.array([r + (nom.radalt_bias_m or 0.0)]) - self.z, H, self.R
 
 
 def map_nodes_e_m(height_map, lat_rad: float, lon_rad: float, radius_m: float, ellipsoid) -> np.ndarray:
@@ -90,6 +99,10 @@ class RadarAltimeterAiding:
         self._range = dict(zip(np.round(t[sel] * 1e6).astype(np.int64).tolist(), np.asarray(data.range_m)[sel]))
         self.half = math.radians(cfg.radalt_beam_half_angle_deg)
 
+    def blocks(self) -> dict:
+        """One Gauss-Markov state for the slowly varying error of the map-predicted range."""
+        return {"radalt_bias_m": 0.0, "radalt_gm": (self.cfg.radalt_bias_sigma_m, self.cfg.radalt_bias_tau_s)}
+
     def update(self, t_s, filt, apply) -> None:
         rng = self._range.get(int(round(t_s * 1e6)))
         if rng is None:
@@ -99,8 +112,8 @@ class RadarAltimeterAiding:
         tilt = math.acos(min(1.0, max(-1.0, float(nav.C_nb[2, 2]))))
         radius = min(float(rng), 1e5) * math.tan(min(self.half + tilt, math.radians(75.0))) + self.height_map.spacing_m
         nodes = map_nodes_e_m(self.height_map, nav.lat_rad, nav.lon_rad, radius, nom.ellipsoid)
-        sigma = math.hypot(self.cfg.radalt_sigma_floor_m + self.cfg.radalt_sigma_fraction * float(rng),
-                           self.cfg.map_sigma_m)
+        # white part: the sensor's noise; the map's error and the roughness it misses are the state
+        sigma = self.cfg.radalt_sigma_floor_m + self.cfg.radalt_sigma_fraction * float(rng)
         row = RadarAltimeterRow(float(rng), nodes, self.half, sigma)
         if not np.isfinite(row.predict(nom)[0]):
             return

@@ -51,11 +51,9 @@ class MapPredictor:
         self.frames: dict[float, tuple] = {}
 
     def add(self, t_s: float, nom) -> None:
-        X, ok = intersect_map(self.camera, nom, np.array([[self.camera.K[0, 2], self.camera.K[1, 2]]]),
-                              self.height_map)
-        if ok[0]:
-            lat, lon, h = earth.ecef_to_geodetic(*X[0], nom.ellipsoid)
-            self.frames[t_s] = (nom, float(h))
+        h = float(self.height_map.height_m(np.array([nom.nav.lat_rad]), np.array([nom.nav.lon_rad]))[0])
+        if np.isfinite(h):
+            self.frames[t_s] = (nom, h)
         for t in [t for t in self.frames if t < t_s - self.keep_s]:
             del self.frames[t]
 
@@ -232,30 +230,41 @@ class CameraAiding:
         if seen_now:
             np.add.at(occupancy, cell(uv[seen_now]), 1)
         c_cell = cell(uv[cand])
-        births = 0
         order = cand[np.lexsort((-n_obs[cand], occupancy[c_cell]))]
+        # at most a few per frame, the emptiest cells first; the map intersection for all of them at once
+        picks = []
+        occ = occupancy.copy()
+        cell_of = dict(zip(cand.tolist(), c_cell.tolist()))
         for j in order.tolist():
+            if len(picks) >= 2 * min(cfg.landmark_births_per_frame, len(free)):
+                break
+            cj = cell_of[j]
+            if occ[cj] > occ.min() + 1:
+                continue
+            occ[cj] += 1
+            picks.append(j)
+        if not picks:
+            return
+        nom = filt.nominal
+        X, ok = intersect_map(cam, nom, uv[picks], self.map, tol_m=1e-4)
+        lat, lon, _ = earth.ecef_to_geodetic(X[:, 0], X[:, 1], X[:, 2], nom.ellipsoid)
+        sE, sN = self.map.slope(np.atleast_1d(lat), np.atleast_1d(lon))
+        births = 0
+        for q, j in enumerate(picks):
             if births >= min(cfg.landmark_births_per_frame, len(free)):
                 break
-            cj = cell(uv[j:j + 1])[0]
-            if occupancy[cj] > occupancy.min() + 1:
-                continue
-            nom = filt.nominal
-            X, ok = intersect_map(cam, nom, uv[j:j + 1], self.map, tol_m=1e-4)
-            if not ok[0]:
+            if not ok[q]:
                 continue
             s = int(free[births])
-            lat, lon, _ = earth.ecef_to_geodetic(*X[0], nom.ellipsoid)
-            slope = tuple(float(v[0]) for v in self.map.slope(np.array([lat]), np.array([lon])))
+            slope = (float(sE[q]), float(sN[q]))
             if cfg.camera_landmarks == "states":
-                filt.start_landmark(s, X[0], lambda P, n, act, s=s, u=uv[j]: initialize_landmark(
-                    P, n, cam, s, u, act, slope, cfg.pixel_sigma_px, cfg.map_sigma_m))
+                filt.start_landmark(s, X[q], lambda P, n, act, s=s, u=uv[j], sl=slope: initialize_landmark(
+                    P, n, cam, s, u, act, sl, cfg.pixel_sigma_px, cfg.map_sigma_m))
             else:
-                self.known[s] = X[0]
+                self.known[s] = X[q]
             self.slot_track[s] = int(ids[j])
             self.slot_last[s] = self.frame
             self.slot_bad[s] = 0
-            occupancy[cj] += 1
             births += 1
             self.stats["landmarks_started"] += 1
 
