@@ -16,6 +16,8 @@ import math
 import numpy as np
 
 from oins import io
+from scipy import stats
+
 from oins.errors import ScenarioError
 from oins.fusion import error_model as em
 from oins.fusion.filter import nees, run_filter
@@ -106,26 +108,86 @@ def run_scenario_filter(scenario, truth, products, rng, progress=None, aiding=()
     return res, err, nz, stride
 
 
-def summarize(res, err, nz) -> dict:
-    """The ``metrics["filter"]`` figures."""
-    h = err["horizontal_m"]
+def _stats(x) -> dict:
+    """rmse, p95, max and final of a series of error magnitudes."""
+    x = np.abs(np.asarray(x, float))
+    return {"rmse": float(np.sqrt(np.mean(x**2))), "p95": float(np.percentile(x, 95)), "max": float(np.max(x)),
+            "final": float(x[-1])}
+
+
+def nees_blocks(err, P_nees) -> dict:
+    """Mean NEES of position, velocity, attitude (3 dof each) with the two-sided 95 % chi-square
+    bounds of a mean over N independent epochs (``chi2(3N) / N``; successive epochs are
+    correlated, so the bounds are tighter than the estimator's true spread)."""
+    e = {"position": np.column_stack([err["east_m"], err["north_m"], err["up_m"]]),
+         "velocity": err["v_n_mps"], "attitude": err["attitude_rad"]}
+    out = {}
+    n = len(e["position"])
+    lo, hi = (float(v) / n for v in stats.chi2.ppf([0.025, 0.975], 3 * n))
+    for j, (name, x) in enumerate(e.items()):
+        P = P_nees[:, 3 * j:3 * j + 3, 3 * j:3 * j + 3]
+        v = np.einsum("ki,ki->k", x, np.linalg.solve(P, x[:, :, None])[:, :, 0])
+        out[name] = {"mean": float(np.mean(v)), "dof": 3, "bounds_95": [lo, hi]}
+    return out
+
+
+def outage_segments(res, err, distance_m, min_epochs: int = 2) -> list[dict]:
+    """GNSS outages: stretches of epochs without a pseudorange row used (after the first fix).
+
+    ``distance_m`` (N,): distance flown at each epoch (truth). Per segment: ``t_start_s``,
+    ``t_end_s`` (last epoch without GNSS), ``distance_m``, ``horizontal_error_final_m`` (at its
+    last epoch), ``horizontal_error_max_m``, ``drift_percent_of_distance``.
+    """
+    no_pr = res.n_used[:, 0] == 0
+    first = int(np.argmax(~no_pr)) if (~no_pr).any() else len(no_pr)
+    out = []
+    k = first
+    while k < len(no_pr):
+        if not no_pr[k]:
+            k += 1
+            continue
+        j = k
+        while j + 1 < len(no_pr) and no_pr[j + 1]:
+            j += 1
+        if j - k + 1 >= min_epochs:
+            # from the last epoch with GNSS to the last one without
+            k0 = max(k - 1, 0)
+            d = float(distance_m[j] - distance_m[k0])
+            h = err["horizontal_m"][k0:j + 1]
+            out.append({"t_start_s": float(res.solution.t_s[k0]), "t_end_s": float(res.solution.t_s[j]),
+                        "distance_m": d, "horizontal_error_final_m": float(h[-1]),
+                        "horizontal_error_max_m": float(np.max(h)),
+                        "drift_percent_of_distance": float(100.0 * h[-1] / d) if d > 0 else None})
+        k = j + 1
+    return out
+
+
+def summarize(res, err, nz, distance_m=None) -> dict:
+    """The ``metrics["filter"]`` figures (see the README's Filter section)."""
+    from oins.fusion.filter import ROW_KINDS
+
     att = np.degrees(np.linalg.norm(err["attitude_rad"], axis=1))
-    return {
-        "epochs": int(len(h)),
-        "horizontal_error_rms_m": float(np.sqrt(np.mean(h**2))),
-        "horizontal_error_95_m": float(np.percentile(h, 95)),
-        "horizontal_error_max_m": float(np.max(h)),
-        "vertical_error_95_m": float(np.percentile(np.abs(err["up_m"]), 95)),
-        "velocity_error_rms_mps": float(np.sqrt(np.mean(np.sum(err["v_n_mps"] ** 2, axis=1)))),
-        "attitude_error_rms_deg": float(np.sqrt(np.mean(att**2))),
-        "nees_mean": float(np.mean(nz)),
-        "nees_dof": 9,
-        "rejected_rows": int(len(res.rejections)),
-        "rejected_pr_rows": int(sum(r.kind == "pr" for r in res.rejections)),
+    rejected = {k: 0 for k in ROW_KINDS}
+    for r in res.rejections:
+        rejected[r.kind] += 1
+    used = res.n_used.sum(axis=0)
+    n = len(err["horizontal_m"])
+    lo, hi = (float(v) / n for v in stats.chi2.ppf([0.025, 0.975], 9 * n))
+    out = {
+        "epochs": int(n),
+        "horizontal_error_m": _stats(err["horizontal_m"]),
+        "vertical_error_m": _stats(err["up_m"]),
+        "velocity_error_mps": _stats(np.linalg.norm(err["v_n_mps"], axis=1)),
+        "attitude_error_deg": _stats(att),
+        "nees": {**nees_blocks(err, res.P_nees), "all": {"mean": float(np.mean(nz)), "dof": 9, "bounds_95": [lo, hi]}},
+        "rows": {k: {"used": int(used[i]), "rejected": rejected[k]} for i, k in enumerate(ROW_KINDS)},
     }
+    if distance_m is not None:
+        out["segments"] = outage_segments(res, err, distance_m)
+    return out
 
 
-def write_outputs(ctx, res, err, nz) -> None:
+def write_outputs(ctx, res, err, nz, stride: int = 1) -> None:
     """``nav.csv``, ``filter_rejections.csv`` and ``metrics["filter"]`` of a filter run."""
     meas = ctx.products["gnss"]
     sol = res.solution
@@ -143,7 +205,10 @@ def write_outputs(ctx, res, err, nz) -> None:
                      meas.prn[r.sat] if gnss_row else (r.sat if r.kind == "cam" else 0), r.w))
     io.write_csv(ctx.out_dir / "filter_rejections.csv", REJECTION_COLUMNS,
                  np.array(rows, float).reshape(-1, len(REJECTION_COLUMNS)), fmt=["%.2f", "%d", "%d", "%d", "%.3f"])
-    ctx.metrics["filter"] = summarize(res, err, nz)
+    tr = ctx.truth
+    speed = np.linalg.norm(tr.v_n_mps, axis=1)
+    dist = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(tr.t_s))])  # flown, m
+    ctx.metrics["filter"] = summarize(res, err, nz, dist[::stride][:len(nz)])
 
 
 def stage_filter(ctx, aiding=()) -> None:
@@ -155,7 +220,7 @@ def stage_filter(ctx, aiding=()) -> None:
     if ctx.scenario.imu is None or "imu" not in ctx.products or "gnss" not in ctx.products:
         log.warning("[filter] skipped: it needs the [imu] and [gnss] sections")
         return
-    res, err, nz, _ = run_scenario_filter(ctx.scenario, ctx.truth, ctx.products, ctx.rng, ctx.progress("filter"),
-                                          aiding=aiding)
+    res, err, nz, stride = run_scenario_filter(ctx.scenario, ctx.truth, ctx.products, ctx.rng,
+                                               ctx.progress("filter"), aiding=aiding)
     ctx.products["filter"] = res
-    write_outputs(ctx, res, err, nz)
+    write_outputs(ctx, res, err, nz, stride)

@@ -366,10 +366,10 @@ def stage_navigation(ctx) -> None:
         aiding.append(cam)
     if want_radalt:
         aiding.append(RadarAltimeterAiding(ctx.products["radar_altimeter"], hm, cfg))
-    res, err, nz, _ = run_scenario_filter(sc, ctx.truth, ctx.products, ctx.rng, ctx.progress("filter"),
-                                          aiding=aiding)
+    res, err, nz, stride = run_scenario_filter(sc, ctx.truth, ctx.products, ctx.rng, ctx.progress("filter"),
+                                               aiding=aiding)
     ctx.products["filter"] = res
-    write_outputs(ctx, res, err, nz)
+    write_outputs(ctx, res, err, nz, stride)
     if cam is not None:
         ctx.metrics["filter"]["camera"] = cam.summary()
         ctx.metrics.setdefault("timing", {})["camera_rows_ms_per_frame"] = (
