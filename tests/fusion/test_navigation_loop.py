@@ -1,0 +1,96 @@
+"""The navigation loop (oins.scenarios.navigation): camera rows and radar-altimeter rows in the
+filter, the exact-projection test mode, the radar-altimeter H, the onboard map."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from oins import earth
+from oins.fusion.filter_config import FilterConfig
+from oins.fusion.measurements import N_X, Nominal, numerical_jacobian
+from oins.fusion.radalt_model import RadarAltimeterRow
+from oins.fusion.strapdown import NavState
+from oins.rotations import C_nb_from_euler, quat_from_dcm
+from oins.scenarios.runner import STAGES, RunContext
+from oins.terrain.onboard_map import HeightMapConfig, OnboardHeightMap
+
+
+def _run(scenario, tmp_path, duration_s, seed=None, skip=("vision",)):
+    ctx = RunContext(scenario=scenario, seed=scenario.seed if seed is None else seed, out_dir=tmp_path,
+                     duration_s=duration_s)
+    tmp_path.mkdir(parents=True, exist_ok=True)
+    for name, stage in STAGES:
+        if name not in skip:
+            stage(ctx)
+    return ctx
+
+
+def test_exact_pixels_with_ideal_sensors_keep_errors_below_a_centimetre(demo_scenario, tmp_path):
+    """Test mode: ideal IMU, exact pixels of map points, exact map: camera rows alone (no GNSS,
+    no baro) keep every error of the whole demo below 1 cm and 1e-5 rad; any sign or frame
+    slip in H or in the landmark initialization would pull the state away."""
+    from oins.sensors.imu_config import ImuSection
+
+    sc = demo_scenario.model_copy(update={
+        "imu": ImuSection(grade="ideal", vertical="external"),
+        "filter": FilterConfig(camera_measurements="exact", seed_initial_errors=False, camera_calibration=False,
+                               radar_altimeter=False, pseudorange=False, pseudorange_rate=False, baro=False),
+        "height_map": HeightMapConfig(error_sigma_m=0.0),
+        "camera": demo_scenario.camera.model_copy(update={"preview_frames": 0}),
+    })
+    ctx = _run(sc, tmp_path, None, skip=("vision", "render", "radar_altimeter"))
+    f = ctx.metrics["filter"]
+    assert f["epochs"] >= 290
+    assert f["horizontal_error_m"]["max"] < 0.01 and f["vertical_error_m"]["max"] < 0.01
+    assert math.radians(f["attitude_error_deg"]["max"]) < 1e-5
+    assert f["rows"]["cam"]["used"] > 100 * f["epochs"]  # dozens of landmarks in every frame
+    assert f["camera"]["landmarks_started"] > 24  # landmarks were handed over along the route
+
+
+def _nominal():
+    C = C_nb_from_euler(0.08, -0.05, 1.1)
+    nav = NavState(math.radians(45.02), math.radians(45.01), 4000.0, np.array([20.0, 25.0, 0.0]), quat_from_dcm(C))
+    return Nominal(nav, earth.WGS84, radalt_bias_m=3.0)
+
+
+def test_radar_altimeter_row_matches_finite_differences_and_slope():
+    nom = _nominal()
+    r_e, _, C_en = nom.ecef()
+    # map nodes on a plane sloping 10 % up to the east, 3600 m below, 90 m apart
+    E, N = np.meshgrid(np.arange(-2000, 2001, 90.0), np.arange(-2000, 2001, 90.0))
+    U = -3600.0 + 0.1 * E
+    nodes = r_e + np.column_stack([E.ravel(), N.ravel(), U.ravel()]) @ C_en.T
+    row = RadarAltimeterRow(3590.0, nodes, math.radians(20.0), 8.0)
+    res, H, R = row(nom)
+    np.testing.assert_allclose(res, row.predict(nom) - row.z)
+    Hn = numerical_jacobian(row, nom)
+    np.testing.assert_allclose(H, Hn, atol=2e-3)
+    assert H[0, nom.block("radalt")] == 1.0
+    # over the slope the first return is the perpendicular distance, not the height above ground
+    expected = 3600.0 / math.sqrt(1 + 0.1**2) + 3.0
+    assert abs(row.predict(nom)[0] - expected) < 1.0
+
+
+def test_onboard_map_error_statistics_and_determinism(demo_scenario):
+    from oins.terrain.tiles import TerrainModel
+
+    terrain = TerrainModel.from_scenario(demo_scenario)
+    cfg = HeightMapConfig(spacing_m=90.0, error_sigma_m=5.0, error_correlation_m=1000.0)
+    hm = OnboardHeightMap.for_terrain(terrain, cfg)
+    rng = np.random.default_rng(0)
+    x, y = rng.uniform(-5e4, 5e4, 4000), rng.uniform(-5e4, 5e4, 4000)
+    e = hm.error_m(x, y)
+    # 4000 points about 1.5 correlation lengths apart on average: sample sigma within 10 %
+    assert abs(np.std(e) - 5.0) < 0.5 and abs(np.mean(e)) < 0.5
+    # the same map whatever the order of the queries
+    xs, ys = rng.uniform(-3000, 3000, 50), rng.uniform(-3000, 3000, 50)  # four map blocks
+    h1 = hm.height_plane_m(xs, ys)
+    hm2 = OnboardHeightMap.for_terrain(terrain, cfg)
+    h2 = hm2.height_plane_m(xs[::-1], ys[::-1])[::-1]
+    np.testing.assert_array_equal(h1, h2)
+    # map = terrain + error at the nodes
+    i, j = np.array([3, -7]), np.array([11, 2])
+    np.testing.assert_allclose(hm.node_heights(i, j), terrain.height_m(i * 90.0, j * 90.0) + hm.error_m(i * 90.0, j * 90.0))
