@@ -350,29 +350,36 @@ class FilterResult:
     calib: np.ndarray | None = None
 
 
-def pseudorange_split(meas, k: int, cols, gnss_cfg):
+def pseudorange_split(meas, k: int, cols, cfg):
     """(white sigma (m,), slowly varying sigma (m,)) of the corrected pseudoranges of satellites
-    ``cols`` at epoch ``k``: code noise (from C/N0, the receiver's DLL) and multipath are the
-    fast part; the rest of the receiver's sigma (signal in space, per-satellite iono / tropo
-    residuals) the slow one."""
+    ``cols`` at epoch ``k``, from the filter's own error model (``cfg``: FilterConfig, datasheet
+    values) and the receiver's outputs (C/N0, elevation, its model delays): code noise (C/N0,
+    the DLL) and multipath are the fast part; signal in space and the per-satellite parts of
+    the iono / tropo model residuals the slow one (the common parts are states)."""
     from oins.sensors.gnss import multipath, signal
     from oins.sensors.gnss.receiver import SYSTEM_ID
 
     glo = meas.system[cols] == SYSTEM_ID["GLONASS"]
     chip = np.where(glo, signal.CHIP_RATE_GLO_HZ, signal.CHIP_RATE_GPS_HZ)
     cn0 = np.maximum(meas.cn0_dbhz[k, cols], 10.0)
-    code = signal.code_sigma_m(cn0, chip, gnss_cfg.dll_bandwidth_hz, gnss_cfg.correlator_spacing_chips)
-    mp = multipath.sigma_m(np.maximum(meas.el_rad[k, cols], math.radians(1.0)), gnss_cfg.multipath_zenith_m,
-                           gnss_cfg.multipath_low_m)
-    white2 = code**2 + mp**2
-    total2 = meas.sigma_pr_m[k, cols] ** 2
-    return np.sqrt(np.minimum(white2, total2)), np.sqrt(np.maximum(total2 - white2, 0.0))
+    code = signal.code_sigma_m(cn0, chip, cfg.dll_bandwidth_hz, cfg.correlator_spacing_chips)
+    mp = multipath.sigma_m(np.maximum(meas.el_rad[k, cols], math.radians(1.0)), cfg.multipath_zenith_m,
+                           cfg.multipath_low_m)
+    si = cfg.iono_residual * math.sqrt(1.0 - cfg.iono_common_share)
+    st = cfg.tropo_residual * math.sqrt(1.0 - cfg.tropo_common_share)
+    slow2 = cfg.sis_sigma_m**2 + (si * meas.iono_corr_m[k, cols]) ** 2 + (st * meas.tropo_corr_m[k, cols]) ** 2
+    return np.sqrt(code**2 + mp**2), np.sqrt(slow2)
 
 
-def epoch_models(meas, k: int, cfg, baro=None, gnss_cfg=None):
+def common_model_sigmas(cfg) -> tuple[float, float]:
+    """(iono, tropo) rms relative errors of the receiver's models common to all satellites (the filter's assumption)."""
+    return cfg.iono_residual * math.sqrt(cfg.iono_common_share), cfg.tropo_residual * math.sqrt(cfg.tropo_common_share)
+
+
+def epoch_models(meas, k: int, cfg, baro=None, sat_states: bool = False):
     """Measurement models of GNSS epoch ``k``: ``(models, satellite columns per model)``.
 
-    With ``gnss_cfg`` (the receiver's settings) the pseudorange rows carry only the fast part
+    With ``sat_states`` the pseudorange rows carry only the fast part
     of the error (:func:`pseudorange_split`): the slow part is the per-satellite states.
     """
     from oins.sensors.gnss.receiver import SYSTEM_ID
@@ -382,7 +389,8 @@ def epoch_models(meas, k: int, cfg, baro=None, gnss_cfg=None):
     if cols.size and cfg.pseudorange:
         glo = meas.system[cols] == SYSTEM_ID["GLONASS"]
         # per-satellite errors only: the common model errors are states
-        sig = meas.sigma_pr_m[k, cols] if gnss_cfg is None else pseudorange_split(meas, k, cols, gnss_cfg)[0]
+        white, slow = pseudorange_split(meas, k, cols, cfg)
+        sig = white if sat_states else np.hypot(white, slow)
         R = np.diag(sig**2)
         m = PseudorangeModel(meas.sat_pos_m[k, cols], meas.pr_corrected_m[k, cols], glo, R * cfg.pr_sigma_scale**2,
                              meas.iono_corr_m[k, cols], meas.tropo_corr_m[k, cols], cols)
@@ -425,18 +433,18 @@ ROW_KINDS = ("pr", "rate", "baro", "cam", "radalt")
 
 
 def run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, imu_psd, clock_psd, baro=None,
-               progress=None, gnss_cfg=None, aiding=()) -> FilterResult:
+               progress=None, aiding=()) -> FilterResult:
     """The filter's loop with BLAS on one thread: its matrices (a few hundred states) gain
     nothing from threads, and on a loaded machine threaded BLAS spins (60x slower measured:
     a 160 x 160 triple product took 93 ms instead of 1.6 ms). See :func:`_run_filter`."""
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1, user_api="blas"):
-        return _run_filter(imu, meas, nav0, ellipsoid, cfg, P0, imu_psd, clock_psd, baro, progress, gnss_cfg, aiding)
+        return _run_filter(imu, meas, nav0, ellipsoid, cfg, P0, imu_psd, clock_psd, baro, progress, aiding)
 
 
 def _run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, imu_psd, clock_psd, baro=None,
-                progress=None, gnss_cfg=None, aiding=()) -> FilterResult:
+                progress=None, aiding=()) -> FilterResult:
     """Fly the filter over the IMU record, the GNSS epochs and the aiding sources, in time order.
 
     Parameters
@@ -452,9 +460,9 @@ def _run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, 
         rows to what they measure, for the rejection log) and may start or drop landmarks.
         Aiding updates do not wait for the GNSS clock to be initialized.
 
-    The common iono / tropo states use the receiver's reported common model errors
-    (``meas.iono_common``, ``meas.tropo_common``) and the correlation times of ``cfg``.
-    With ``gnss_cfg`` (the receiver's settings) and ``cfg.satellite_bias_states``, one
+    Every noise and error model is the filter's own (``cfg``: datasheet values), never the
+    simulator's: the common iono / tropo states use :func:`common_model_sigmas` and the
+    correlation times of ``cfg``. With ``cfg.satellite_bias_states``, one
     pseudorange-error state per satellite column is added (``P0`` stays (N_X, N_X): those
     states start when their satellite is acquired). The solution is recorded at the GNSS
     epochs, after every update at that instant.
@@ -464,7 +472,7 @@ def _run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, 
     if abs(t_imu[0] - t_g[0]) > 1e-9:
         raise ValidationError("imu.t_s[0]", f"the first GNSS epoch ({t_g[0]} s)", t_imu[0])
     t_g = t_g[t_g <= t_imu[-1] + 1e-9]
-    sat_states = bool(cfg.satellite_bias_states and gnss_cfg is not None)
+    sat_states = bool(cfg.satellite_bias_states)
     S = len(meas.prn) if sat_states else 0
     blocks = {}
     for a in aiding:
@@ -479,7 +487,7 @@ def _run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, 
                            np.zeros((3 * nom0.n_landmarks, 3 * nom0.n_landmarks)))
     filt = ErrorStateFilter(nom0, P0, imu_psd, clock_psd,
                             cfg.isb_random_walk_m_sqrts**2, cfg.baro_bias_random_walk_m_sqrts**2, cfg.gate_probability,
-                            ((meas.iono_common, cfg.iono_tau_s), (meas.tropo_common, cfg.tropo_tau_s)),
+                            tuple(zip(common_model_sigmas(cfg), (cfg.iono_tau_s, cfg.tropo_tau_s))),
                             cfg.satellite_bias_tau_s)
     if nom0.n_calib and calib_psd is not None:
         filt.calib_psd = np.asarray(calib_psd, float)
@@ -584,11 +592,11 @@ def _run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, 
         if epoch is not None:
             k = epoch
             state["k"] = k
-            models, sats = epoch_models(meas, k, cfg, baro, gnss_cfg if sat_states else None)
+            models, sats = epoch_models(meas, k, cfg, baro, sat_states)
             if sat_states:
                 cols = np.flatnonzero(meas.tracked[k] & np.isfinite(meas.pr_m[k]))
                 if cols.size:
-                    slow = pseudorange_split(meas, k, cols, gnss_cfg)[1]
+                    slow = pseudorange_split(meas, k, cols, cfg)[1]
                     for c, sg in zip(cols, slow):
                         if not was_tracked[c]:
                             filt.reset_satellite(c, max(sg, 1e-3))

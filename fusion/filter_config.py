@@ -17,9 +17,12 @@ Example (all keys optional; the section's presence turns the ``filter`` stage on
     camera_calibration = true     # focal length, principal point, boresight as states
     radar_altimeter = true        # radar altimeter rows against the onboard map (with [radar_altimeter])
 
-Process noise comes from the ``[imu]`` grade (its one-sigma presets, not the drawn
-realization), scaled by ``process_noise_scale``; the receiver clock from the ``[gnss]``
-oscillator.
+Every assumption of the filter is here or in the ``[imu]`` grade's datasheet presets (its
+one-sigma values, not the drawn realization; scaled by ``process_noise_scale``): the
+pseudorange error model, the receiver's oscillator class, the pixel noise, the map's and
+the radar altimeter's sigmas. None is read from the simulator's settings (``[gnss]``
+error keys, the drawn errors, the renderer's depth or the truth); a user may set them
+wrong on purpose (``noise_assumption_scale`` multiplies every sigma at once).
 """
 
 from __future__ import annotations
@@ -62,6 +65,20 @@ class FilterConfig(BaseModel):
     satellite_bias_states: bool = True
     satellite_bias_tau_s: float = Field(default=600.0, gt=0.0)
     seed_initial_errors: bool = True  #: draw the initial position/velocity errors from the initial sigmas
+    #: multiplies every noise assumption of the filter (its sigma keys, the IMU grade's sigmas,
+    #: the clock's): 2 or 0.5 to study a filter whose datasheets are wrong by that factor
+    noise_assumption_scale: float = Field(default=1.0, gt=0.0, le=100.0)
+    # -- GNSS error model: the receiver's datasheet and the filter's assumptions --
+    oscillator: Literal["TCXO", "OCXO"] = "TCXO"  #: receiver clock class (its PSDs)
+    dll_bandwidth_hz: float = Field(default=0.5, gt=0.0, le=10.0)  #: code loop (receiver datasheet)
+    correlator_spacing_chips: float = Field(default=0.5, gt=0.0, le=1.0)
+    multipath_zenith_m: float = Field(default=0.2, ge=0.0)  #: assumed multipath, 1 sigma at zenith
+    multipath_low_m: float = Field(default=1.6, ge=0.0)  #: ... extra towards the horizon (e-folding 10 deg)
+    sis_sigma_m: float = Field(default=0.6, ge=0.0)  #: signal in space (orbit + clock), GPS SPS typical
+    iono_residual: float = Field(default=0.25, ge=0.0, le=1.0)  #: rms fraction of the delay left by the broadcast model
+    iono_common_share: float = Field(default=0.8, ge=0.0, le=1.0)  #: of its variance, common to all satellites
+    tropo_residual: float = Field(default=0.10, ge=0.0, le=1.0)
+    tropo_common_share: float = Field(default=0.8, ge=0.0, le=1.0)
     # -- camera rows (oins.fusion.camera_model) --
     camera: bool = True
     camera_landmarks: Literal["states", "known"] = "states"
@@ -84,3 +101,18 @@ class FilterConfig(BaseModel):
     radalt_beam_half_angle_deg: float = Field(default=20.0, gt=0.0, lt=80.0)
     radalt_bias_sigma_m: float = Field(default=15.0, gt=0.0)  #: map error + unmapped relief, 1 sigma
     radalt_bias_tau_s: float = Field(default=120.0, gt=0.0)  #: its correlation time
+
+    def with_noise_scaled(self) -> "FilterConfig":
+        """This configuration with every sigma key times ``noise_assumption_scale`` (random-walk
+        and residual keys too; ``process_noise_scale`` squared), the scale then set to 1."""
+        k = self.noise_assumption_scale
+        if k == 1.0:
+            return self
+        upd = {name: getattr(self, name) * k for name in type(self).model_fields
+               if (("sigma" in name or "random_walk" in name or "residual" in name or name.startswith("multipath"))
+                   and isinstance(getattr(self, name), float))}
+        upd["iono_residual"] = min(1.0, upd["iono_residual"])
+        upd["tropo_residual"] = min(1.0, upd["tropo_residual"])
+        upd["process_noise_scale"] = self.process_noise_scale * k**2
+        upd["noise_assumption_scale"] = 1.0
+        return self.model_copy(update=upd)

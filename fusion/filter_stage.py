@@ -20,7 +20,7 @@ from scipy import stats
 
 from oins.errors import ScenarioError
 from oins.fusion import error_model as em
-from oins.fusion.filter import nees, run_filter
+from oins.fusion.filter import common_model_sigmas, nees, run_filter
 from oins.fusion.measurements import ICB, ICD, IBARO, IIONO, IISB, ITROPO, N_X
 from oins.fusion.strapdown import errors_against_truth, state_from_truth
 from oins.sensors import imu as imu_model
@@ -75,28 +75,32 @@ def run_scenario_filter(scenario, truth, products, rng, progress=None, aiding=()
     """
     from oins.sensors.gnss import clock as gnss_clock
 
-    cfg = scenario.filter
+    k_noise = scenario.filter.noise_assumption_scale
+    cfg = scenario.filter.with_noise_scaled()
     if scenario.imu is None or "imu" not in products or "gnss" not in products:
         raise ScenarioError("[filter] needs the [imu] and [gnss] sections (the inertial and gnss stages)")
     imu_cfg = scenario.imu
     data = products["imu"]
     meas = products["gnss"]
     grade = imu_model.GRADES[imu_cfg.grade]
+    # the simulated alignment errors set the initial state; the filter's sigmas are its own
     roll_e, pitch_e, head_e = imu_cfg.initial_attitude_error_rad()
-    tilt = max(math.radians(cfg.initial_tilt_sigma_deg), abs(roll_e), abs(pitch_e))
-    heading = max(math.radians(cfg.initial_heading_sigma_deg), abs(head_e))
-    P0 = initial_covariance(cfg, grade, tilt, heading, meas.iono_common, meas.tropo_common)
+    P0 = initial_covariance(cfg, grade, math.radians(cfg.initial_tilt_sigma_deg),
+                            math.radians(cfg.initial_heading_sigma_deg), *common_model_sigmas(cfg))
+    P0[7:19, 7:19] *= k_noise**2  # the grade's sensor-error sigmas are assumptions too
     if cfg.seed_initial_errors:
+        # the simulated initial error: drawn from the configured (unscaled) sigmas
         r = rng("filter.init")
-        dp = r.standard_normal(3) * cfg.initial_position_sigma_m
-        dv = r.standard_normal(3) * cfg.initial_velocity_sigma_mps
+        dp = r.standard_normal(3) * scenario.filter.initial_position_sigma_m
+        dv = r.standard_normal(3) * scenario.filter.initial_velocity_sigma_mps
     else:
         dp = dv = np.zeros(3)
     nav0 = state_from_truth(truth, 0, (roll_e, pitch_e, head_e), dv, dp)
-    osc = gnss_clock.OSCILLATORS[(scenario.gnss.oscillator if scenario.gnss else "TCXO")]
+    osc = gnss_clock.OSCILLATORS[cfg.oscillator]  # the receiver's datasheet, not the simulated clock
     baro = products.get("baro") if cfg.baro else None
     res = run_filter(data, meas, nav0, truth.ellipsoid, cfg, P0, imu_process_psd(grade, cfg.process_noise_scale),
-                     gnss_clock.clock_psd(osc), baro=baro, progress=progress, gnss_cfg=scenario.gnss, aiding=aiding)
+                     tuple(k_noise**2 * v for v in gnss_clock.clock_psd(osc)), baro=baro, progress=progress,
+                     aiding=aiding)
     dt_truth = float(truth.t_s[1] - truth.t_s[0])
     steps = res.solution.t_s / dt_truth
     stride = int(round(steps[1])) if len(steps) > 1 else 1

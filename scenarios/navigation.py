@@ -311,7 +311,7 @@ def camera_aiding(ctx, height_map):
     from oins.vision.config import VisionConfig
 
     sc = ctx.scenario
-    cfg = sc.filter
+    cfg = sc.filter.with_noise_scaled()
     if sc.camera is None or not cfg.camera:
         return None, None
     nominal = NominalCamera.from_camera(PinholeCamera.from_config(sc.camera))
@@ -365,7 +365,7 @@ def stage_navigation(ctx) -> None:
     if cam is not None:
         aiding.append(cam)
     if want_radalt:
-        aiding.append(RadarAltimeterAiding(ctx.products["radar_altimeter"], hm, cfg))
+        aiding.append(RadarAltimeterAiding(ctx.products["radar_altimeter"], hm, cfg.with_noise_scaled()))
     res, err, nz, stride = run_scenario_filter(sc, ctx.truth, ctx.products, ctx.rng, ctx.progress("filter"),
                                                aiding=aiding)
     ctx.products["filter"] = res

@@ -122,14 +122,16 @@ def test_noiseless_run_keeps_the_error_near_zero(demo_scenario, tmp_path):
     g = demo_scenario.gnss.model_copy(update=dict(
         iono_residual=0.0, tropo_residual=0.0, multipath_zenith_m=0.0, multipath_low_m=0.0, sis_sigma_m=0.0,
         dll_bandwidth_hz=0.01, fll_bandwidth_hz=0.01, oscillator="OCXO"))
-    sc = _demo(demo_scenario, baro=False, seed_initial_errors=False)
+    # the filter is told so (its own assumptions: a user configuring a noiseless receiver)
+    sc = _demo(demo_scenario, baro=False, seed_initial_errors=False, iono_residual=0.0, tropo_residual=0.0,
+               multipath_zenith_m=0.0, multipath_low_m=0.0, sis_sigma_m=0.0, dll_bandwidth_hz=0.01, oscillator="OCXO")
     sc = sc.model_copy(update={"gnss": g, "imu": sc.imu.model_copy(update={"grade": "ideal"}), "baro": None})
     ctx = _fly(sc, tmp_path, duration_s=90.0)
     m = ctx.metrics["filter"]
-    assert m["horizontal_error_max_m"] < 0.3
-    assert m["vertical_error_95_m"] < 0.3
-    assert m["velocity_error_rms_mps"] < 5e-3
-    assert m["rejected_rows"] == 0
+    assert m["horizontal_error_m"]["max"] < 0.3
+    assert m["vertical_error_m"]["p95"] < 0.3
+    assert m["velocity_error_mps"]["rmse"] < 5e-3
+    assert sum(r["rejected"] for r in m["rows"].values()) == 0
     from oins.fusion.filter_stage import NAV_FILTER_COLUMNS
     from oins.io import read_csv
 
@@ -149,17 +151,17 @@ def nominal_runs(demo_scenario, tmp_path_factory):
 def test_filter_beats_spp_and_free_inertial(nominal_runs):
     for seed, ctx in nominal_runs.items():
         f, g, fi = ctx.metrics["filter"], ctx.metrics["gnss"], ctx.metrics["free_inertial"]
-        assert f["horizontal_error_95_m"] <= g["spp_horizontal_error_95_m"], seed
-        assert f["horizontal_error_max_m"] < fi["horizontal_error_max_m"] / 30.0, seed
-        assert f["velocity_error_rms_mps"] < 0.05, seed
-        assert f["attitude_error_rms_deg"] < 0.1, seed
-        assert f["rejected_rows"] <= 3, seed  # nominal data: the gate (pfa 1e-3 per test) hardly fires
+        assert f["horizontal_error_m"]["p95"] <= g["spp_horizontal_error_95_m"], seed
+        assert f["horizontal_error_m"]["max"] < fi["horizontal_error_max_m"] / 30.0, seed
+        assert f["velocity_error_mps"]["rmse"] < 0.05, seed
+        assert f["attitude_error_deg"]["rmse"] < 0.1, seed
+        assert sum(r["rejected"] for r in f["rows"].values()) <= 3, seed  # nominal data: the gate (pfa 1e-3 per test) hardly fires
 
 
 def test_time_averaged_nees_inside_chi_square_bounds(nominal_runs):
     # one time-averaged NEES per seed; their mean treated (conservatively, the samples of a run
     # being correlated) as the mean of one 9-dof chi-square draw per seed
-    nees = np.array([ctx.metrics["filter"]["nees_mean"] for ctx in nominal_runs.values()])
+    nees = np.array([ctx.metrics["filter"]["nees"]["all"]["mean"] for ctx in nominal_runs.values()])
     M = len(nees)
     lo, hi = stats.chi2.ppf([0.005, 0.995], 9 * M) / M
     assert lo < nees.mean() < hi, (nees, lo, hi)
