@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 from oins import __version__
+from oins.cliargs import add_set_option
 from oins.cliargs import nonneg_int as _nonneg_int
 from oins.cliargs import positive_float as _positive_float
 from oins.cliargs import tqdm_progress as _tqdm_progress
@@ -24,9 +25,11 @@ log = logging.getLogger("oins")
 def _cmd_scenarios(args) -> int:
     from oins.scenarios.schema import builtin_names, load_scenario
 
-    for name in builtin_names():
+    names = builtin_names()
+    width = max(len(n) for n in names)
+    for name in names:
         sc = load_scenario(name)
-        print(f"{name:12s} {sc.description}")
+        print(f"{name:{width}s}  {sc.description}")
     return 0
 
 
@@ -35,7 +38,7 @@ def _cmd_trajectory(args) -> int:
     from oins.scenarios.schema import load_scenario
     from oins.scenarios.trajectory import TRUTH_COLUMNS, generate, output_stride
 
-    sc = load_scenario(args.scenario)
+    sc = load_scenario(args.scenario, args.set)
     spec = sc.route.spec()
     tr = generate(spec, duration_s=args.duration, progress=_tqdm_progress("trajectory"))
     every = 1 if args.rate is None else output_stride(args.rate, spec.time_step_s, "--rate")
@@ -45,15 +48,24 @@ def _cmd_trajectory(args) -> int:
 
 
 def _cmd_fly(args) -> int:
+    from oins.render.cache import FrameCache, resolve_cache_dir
     from oins.scenarios.runner import fly
     from oins.scenarios.schema import load_scenario
 
-    sc = load_scenario(args.scenario)
+    sc = load_scenario(args.scenario, args.set)
+    cache_dir = resolve_cache_dir(args.frame_cache, disabled=args.no_frame_cache)
+    cache = None
+    if cache_dir is not None and sc.camera is not None:
+        option = "--frame-cache" if args.frame_cache is not None else "frame cache (OINS_FRAME_CACHE or the default)"
+        cache = FrameCache(cache_dir, option=option)
     metrics = fly(sc, args.out, seed=args.seed, duration_s=args.duration, progress=_tqdm_progress,
-                  truth_rate_hz=args.truth_rate)
+                  truth_rate_hz=args.truth_rate, frame_cache=cache, overrides=args.set)
     out = Path(args.out)
     print(f"flew '{sc.name}' (seed {metrics['seed']}): {metrics['duration_s']:.1f} s, "
           f"{metrics['distance_m'] / 1000:.2f} km in {metrics['timing']['wall_s']:.1f} s wall")
+    fc = metrics.get("timing", {}).get("frame_cache")
+    if fc and fc.get("dir"):
+        print(f"frame cache {fc['dir']}: {fc['hits']} hits, {fc['misses']} rendered")
     print(f"report: {out / 'metrics.json'}")
     return 0
 
@@ -73,14 +85,22 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, type=Path, help="output CSV")
     s.add_argument("--rate", type=_positive_float, default=None, help="output rate, Hz (default: every step)")
     s.add_argument("--duration", type=_positive_float, default=None, help="stop after S seconds")
+    add_set_option(s)
     s.set_defaults(func=_cmd_trajectory)
 
     s = sub.add_parser("fly", help="run the whole pipeline on a scenario")
     s.add_argument("scenario", help="built-in scenario name or path to a TOML file")
     s.add_argument("--out", required=True, type=Path, help="output folder")
     s.add_argument("--seed", type=_nonneg_int, default=None, help="random seed (default: the scenario's)")
-    s.add_argument("--duration", type=_positive_float, default=None, help="stop after S seconds")
+    s.add_argument("--duration", type=_positive_float, default=None,
+                   help="stop after S seconds (capped by the scenario's [route] duration_s)")
     s.add_argument("--truth-rate", type=_positive_float, default=10.0, help="truth.csv rate, Hz (default 10)")
+    add_set_option(s)
+    g = s.add_mutually_exclusive_group()
+    g.add_argument("--frame-cache", type=Path, default=None, metavar="DIR",
+                   help="folder of cached rendered frames shared by runs (default: $OINS_FRAME_CACHE, "
+                        "else $XDG_CACHE_HOME/oins/frames or ~/.cache/oins/frames)")
+    g.add_argument("--no-frame-cache", action="store_true", help="render every frame, read and write no cache")
     s.set_defaults(func=_cmd_fly)
 
     for register in EXTRA_COMMANDS:

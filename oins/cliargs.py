@@ -45,3 +45,14 @@ def tqdm_progress(desc: str) -> Callable[[float], None]:
             bar.close()
 
     return update
+
+
+SET_HELP = ("override a scenario key before validation (repeatable): section.key=value, the value read "
+            "as TOML (else a string), e.g. --set imu.grade=navigation --set camera.boresight_error_deg=[0.1,0,0]; "
+            "a missing section is created")
+
+
+def add_set_option(parser) -> None:
+    """Add ``--set KEY=VALUE`` (repeatable) to a sub-command that loads a scenario; the texts land
+    in ``args.set`` (a list, empty when none) for :func:`oins.scenarios.schema.load_scenario`."""
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help=SET_HELP)

@@ -97,14 +97,53 @@ class PinholeCamera:
 
     @classmethod
     def from_config(cls, cfg) -> "PinholeCamera":
-        """From the scenario's ``[camera]`` section (:class:`oins.render.config.CameraConfig`; None = defaults)."""
+        """The NOMINAL camera of the scenario's ``[camera]`` section (what the estimator assumes).
+
+        ``cfg`` is a :class:`oins.render.config.CameraConfig` (None = defaults); its calibration
+        error keys are ignored here (see :meth:`true_from_config`).
+        """
+        return cls._from_config(cfg, truth=False)
+
+    @classmethod
+    def true_from_config(cls, cfg) -> "PinholeCamera":
+        """The TRUE camera of ``[camera]`` (what renders the frames and scores against truth):
+        the nominal one with the calibration errors of the section applied (seed 2.3, eq 24-32).
+
+        ``fx_true = fx (1 + focal_error_ppm 1e-6)`` (fy likewise), ``(cx, cy)_true = (cx, cy) +
+        principal_point_error_px``, ``C_bc_true = C_bc R(boresight_error_deg)`` (a rotation
+        vector about the nominal camera axes), ``dist_true = dist_coeffs + dist_coeffs_error``.
+        """
+        return cls._from_config(cfg, truth=True)
+
+    @classmethod
+    def _from_config(cls, cfg, truth: bool) -> "PinholeCamera":
         if cfg is None:
             from oins.render.config import CameraConfig
 
             cfg = CameraConfig()
         C_bc = C_BC_NADIR @ Rotation.from_rotvec(np.radians(cfg.boresight_deg)).as_matrix()
-        return cls.from_fov(cfg.width_px, cfg.height_px, cfg.hfov_deg, dist_coeffs=np.array(cfg.dist_coeffs),
-                            C_bc=C_bc, lever_arm_b_m=np.array(cfg.lever_arm_b_m))
+        K = intrinsics_from_hfov(cfg.width_px, cfg.height_px, math.radians(cfg.hfov_deg))
+        dist = np.zeros(5)
+        dist[: len(cfg.dist_coeffs)] = cfg.dist_coeffs
+        if truth:
+            scale = 1.0 + 1e-6 * cfg.focal_error_ppm
+            K[0, 0] *= scale
+            K[1, 1] *= scale
+            K[0, 2] += cfg.principal_point_error_px[0]
+            K[1, 2] += cfg.principal_point_error_px[1]
+            C_bc = C_bc @ Rotation.from_rotvec(np.radians(cfg.boresight_error_deg)).as_matrix()
+            dist[: len(cfg.dist_coeffs_error)] += cfg.dist_coeffs_error
+        return cls(cfg.width_px, cfg.height_px, K, dist_coeffs=dist, C_bc=C_bc, lever_arm_b_m=np.array(cfg.lever_arm_b_m))
+
+    def summary(self) -> dict:
+        """The camera's parameters as plain numbers (for ``metrics.json``): ``fx_px, fy_px, cx_px,
+        cy_px``, ``boresight_deg`` (rotation vector of ``C_BC_NADIR^T C_bc`` about the camera axes),
+        ``dist_coeffs`` and ``lever_arm_b_m``."""
+        K = self.K
+        bore = np.degrees(Rotation.from_matrix(C_BC_NADIR.T @ self.C_bc).as_rotvec())
+        return {"fx_px": float(K[0, 0]), "fy_px": float(K[1, 1]), "cx_px": float(K[0, 2]), "cy_px": float(K[1, 2]),
+                "boresight_deg": [float(x) for x in bore], "dist_coeffs": [float(x) for x in self.dist_coeffs],
+                "lever_arm_b_m": [float(x) for x in self.lever_arm_b_m]}
 
     # -- geometry -------------------------------------------------------------------------------
     @property

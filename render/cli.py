@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
+from oins.cliargs import add_set_option
 from oins.cliargs import nonneg_float as _nonneg_float
 from oins.cliargs import number
 
@@ -40,7 +41,7 @@ def _cmd_render(args) -> int:
     from oins.scenarios.schema import load_scenario
     from oins.scenarios.trajectory import generate
 
-    sc = load_scenario(args.scenario)
+    sc = load_scenario(args.scenario, args.set)
     if Path(args.out).suffix.lower() not in IMAGE_SUFFIXES:
         raise InputError(f"{args.out}: cannot write an image with suffix {Path(args.out).suffix!r} (use .png or .jpg)")
     if args.time < 0:
@@ -86,4 +87,5 @@ def register(subparsers) -> None:
     s.add_argument("--seed", type=int, default=None, help="run seed (default: the scenario's)")
     s.add_argument("--width", type=_pos_int, default=None, help="override [camera] width_px")
     s.add_argument("--height", type=_pos_int, default=None, help="override [camera] height_px")
+    add_set_option(s)
     s.set_defaults(func=_cmd_render)

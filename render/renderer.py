@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from oins.errors import OinsError
+from oins.render.cache import RENDER_VERSION, FrameCache, code_digest, digest_json, file_digest, pose_key
 from oins.render.camera import PinholeCamera
 from oins.render.effects import apply_effects
 from oins.render.pose import camera_pose
@@ -41,17 +42,18 @@ class Frame:
 
     Attributes
     ----------
-    rgb : (H, W, 3) uint8
-    depth_m : (H, W) float32, z_c depth along the optical axis, m (0 where no terrain)
-    cam_pos_e_m : (3,) float64 ECEF camera centre, m
-    C_ec : (3, 3) float64 camera -> ECEF
-    K : (3, 3) float64 intrinsics
-    dist_coeffs : (5,) float64
+    rgb : (H, W, 3) uint8 (image effects applied)
+    depth_m : (H, W) float32, z_c depth along the optical axis, m (0 where no terrain); None when
+        the frame was rendered with ``depth=False``
+    cam_pos_e_m : (3,) float64 ECEF camera centre, m (TRUE pose)
+    C_ec : (3, 3) float64 camera -> ECEF (TRUE attitude, true boresight)
+    K : (3, 3) float64 intrinsics of the TRUE camera
+    dist_coeffs : (5,) float64 of the TRUE camera
     t_s : float or None, scenario time of the frame
     """
 
     rgb: np.ndarray
-    depth_m: np.ndarray
+    depth_m: np.ndarray | None
     cam_pos_e_m: np.ndarray
     C_ec: np.ndarray
     K: np.ndarray
@@ -129,6 +131,22 @@ class TileRenderer:
         self._nodes: dict = {}  # tile index -> node, in least-recently-used order
         self._remap = self._distortion_maps() if camera.distorted else None
         self.flags = pr.RenderFlags.FLAT
+
+    def gl_info(self) -> list[str]:
+        """OpenGL vendor, renderer and version strings of the context (part of the frame-cache key)."""
+        if getattr(self, "_gl_info", None) is None:
+            try:
+                from OpenGL.GL import GL_RENDERER, GL_VENDOR, GL_VERSION, glGetString
+
+                self.gl._platform.make_current()
+                info = [glGetString(x) for x in (GL_VENDOR, GL_RENDERER, GL_VERSION)]
+                self._gl_info = [x.decode("ascii", "replace") if isinstance(x, bytes) else str(x) for x in info]
+            except Exception as exc:  # noqa: BLE001 - a platform without the query still renders
+                self._gl_info = [f"unknown ({type(exc).__name__})"]
+            import OpenGL
+
+            self._gl_info += [f"pyrender {getattr(self.pyrender, '__version__', '?')}", f"PyOpenGL {OpenGL.__version__}"]
+        return self._gl_info
 
     # -- canvas for distorted cameras ----------------------------------------------------------
     @staticmethod
@@ -247,36 +265,65 @@ def nadir_gsd_m(camera: PinholeCamera, scenario) -> float:
 
 
 class ScenarioRenderer:
-    """Renders a scenario's camera frames: terrain model + camera + renderer + effects.
+    """Renders a scenario's camera frames: terrain model + true camera + renderer + frame cache + effects.
 
     Parameters
     ----------
     scenario : oins.scenarios.schema.Scenario (its ``terrain``, ``camera``, ``seed``, ``route`` are used;
         absent sections take their defaults)
     seed : int, optional
-        Run seed (default: the scenario's); the terrain uses ``[terrain] seed`` if given.
-    camera : PinholeCamera, optional (default: from ``[camera]``)
+        Run seed (default: the scenario's). It draws the image noise only: the terrain's seed is
+        ``[terrain] seed``, else the scenario file's ``seed`` key (never a ``--seed`` override),
+        so runs with other seeds see the same ground and share cached frames.
+    camera : PinholeCamera, optional
+        The TRUE camera, which renders (default: :meth:`PinholeCamera.true_from_config` of ``[camera]``).
+    nominal_camera : PinholeCamera, optional
+        The camera the estimator assumes (default: :meth:`PinholeCamera.from_config` of ``[camera]``,
+        or ``camera`` itself when that is given).
     terrain : oins.terrain.tiles.TerrainModel, optional (default: from ``[terrain]``)
     effects : bool
-        Apply the ``[camera]`` image effects (noise, blur, JPEG). Noise is drawn from a
-        generator seeded by the run seed and the camera pose, so frames are reproducible.
+        Apply the ``[camera]`` image effects (noise, blur, JPEG) after the cache. Noise is drawn
+        from a generator seeded by the run seed and the camera pose, so frames are reproducible.
+    frame_cache : oins.render.cache.FrameCache or a folder, optional
+        Disk cache of clean renders (:mod:`oins.render.cache`); None = render every frame.
+
+    Attributes
+    ----------
+    camera, true_camera : the true camera (``Frame.K`` and ``Frame.dist_coeffs`` are its values);
+        truth scoring (ray casts, projections of true points) uses it
+    nominal_camera : what the estimator (front-end prediction, filter) must use instead
     """
 
     def __init__(self, scenario, seed: int | None = None, camera: PinholeCamera | None = None, terrain=None,
-                 effects: bool = True):
+                 effects: bool = True, frame_cache=None, nominal_camera: PinholeCamera | None = None):
         from oins.render.config import CameraConfig
         from oins.terrain.tiles import TerrainModel
 
         self.scenario = scenario
         self.seed = scenario.seed if seed is None else int(seed)
         self.camera_config = getattr(scenario, "camera", None) or CameraConfig()
-        self.camera = camera if camera is not None else PinholeCamera.from_config(self.camera_config)
+        if camera is not None:
+            self.camera = camera
+            self.nominal_camera = nominal_camera if nominal_camera is not None else camera
+        else:
+            self.camera = PinholeCamera.true_from_config(self.camera_config)
+            self.nominal_camera = (nominal_camera if nominal_camera is not None
+                                   else PinholeCamera.from_config(self.camera_config))
+        # the texel size follows the nominal camera: a calibration error never changes the ground
         self.terrain = terrain if terrain is not None else TerrainModel.from_scenario(
-            scenario, seed, camera_gsd_m=nadir_gsd_m(self.camera, scenario))
+            scenario, camera_gsd_m=nadir_gsd_m(self.nominal_camera, scenario))
         self.effects = effects
         cc = self.camera_config
         self.tiles = TileRenderer(self.camera, cc.znear_m, cc.zfar_m, max_gl_tiles=self.terrain.config.max_tiles,
                                   backend=cc.backend)
+        if frame_cache is not None and not isinstance(frame_cache, FrameCache):
+            frame_cache = FrameCache(frame_cache)
+        self.frame_cache: FrameCache | None = frame_cache
+        self._static_digest: str | None = None
+
+    @property
+    def true_camera(self) -> PinholeCamera:
+        return self.camera
 
     @property
     def K(self) -> np.ndarray:
@@ -286,22 +333,76 @@ class ScenarioRenderer:
         """The (built, cached) tiles that a camera pose may see."""
         return [self.terrain.tile(i, j) for i, j in self.terrain.tiles_for_view(cam_pos_e_m, C_ec, self.camera)]
 
-    def render(self, cam_pos_e_m, C_ec, t_s: float | None = None) -> Frame:
-        """Render the frame seen from ``cam_pos_e_m`` (3,) ECEF m with attitude ``C_ec`` (3, 3)."""
+    # -- cache key ----------------------------------------------------------------------------
+    def key_material(self) -> dict:
+        """Everything but the pose that determines a clean frame (see :mod:`oins.render.cache`)."""
+        t = self.terrain
+        cfg = t.config.model_dump(mode="json")
+        cfg.pop("max_tiles", None)
+        cfg["seed"] = t.seed
+        files = {}
+        for name in ("dem_path", "orthophoto_path"):
+            if cfg.get(name):
+                files[name] = file_digest(cfg[name])
+        cam = self.camera
+        cc = self.camera_config
+        return {
+            "render_version": RENDER_VERSION,
+            "code": code_digest(),
+            "gl": self.tiles.gl_info(),
+            "terrain": {"config": cfg, "files": files, "texel_m": t.texel_m,
+                        "origin_rad": [t.origin_lat_rad.hex(), t.origin_lon_rad.hex()],
+                        "ellipsoid": [t.ellipsoid.a_m.hex(), t.ellipsoid.f.hex()]},
+            "camera": {"size_px": [cam.width_px, cam.height_px], "K": [float(x).hex() for x in cam.K.ravel()],
+                       "dist": [float(x).hex() for x in cam.dist_coeffs]},
+            "render": {"znear_m": float(cc.znear_m).hex(), "zfar_m": float(cc.zfar_m).hex(), "backend": cc.backend,
+                       "flags": int(self.tiles.flags)},
+        }
+
+    def frame_key(self, cam_pos_e_m, C_ec) -> str:
+        """Cache key (hex SHA-256) of the clean frame seen from a pose."""
+        if self._static_digest is None:
+            self._static_digest = digest_json(self.key_material())
+        return pose_key(self._static_digest, cam_pos_e_m, C_ec)
+
+    # -- rendering ------------------------------------------------------------------------------
+    def render_clean(self, cam_pos_e_m, C_ec, depth: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+        """The clean (effect-free) render of a pose through the frame cache: ``rgb`` (H, W, 3) uint8
+        and ``depth_m`` (H, W) float32 (None unless ``depth``)."""
+        cam = np.asarray(cam_pos_e_m, dtype=np.float64)
+        C = np.asarray(C_ec, dtype=np.float64)
+        key = None
+        if self.frame_cache is not None:
+            key = self.frame_key(cam, C)
+            got = self.frame_cache.get(key, (self.camera.height_px, self.camera.width_px), depth)
+            if got is not None:
+                return got
+        rgb, dep = self.tiles.render(self.visible_tiles(cam, C), cam, C)
+        if key is not None:
+            self.frame_cache.put(key, rgb, dep if depth else None)
+        return rgb, (dep if depth else None)
+
+    def render(self, cam_pos_e_m, C_ec, t_s: float | None = None, depth: bool = True) -> Frame:
+        """Render the frame seen from ``cam_pos_e_m`` (3,) ECEF m with attitude ``C_ec`` (3, 3).
+
+        The clean image comes from the cache when it holds it; the image effects are applied
+        afterwards. ``depth=False`` leaves ``Frame.depth_m`` None (and the cache stores no depth).
+        """
         cam = np.asarray(cam_pos_e_m, dtype=np.float64).copy()
         C = np.asarray(C_ec, dtype=np.float64).copy()
-        rgb, depth = self.tiles.render(self.visible_tiles(cam, C), cam, C)
+        rgb, dep = self.render_clean(cam, C, depth=depth)
         cc = self.camera_config
         if self.effects and (cc.noise_sigma_dn > 0 or cc.blur_sigma_px > 0 or cc.jpeg_quality > 0):
             rng = np.random.default_rng([self.seed, zlib.crc32(b"camera-noise"),
                                          zlib.crc32(cam.tobytes() + C.tobytes())])
             rgb = apply_effects(rgb, rng, cc.noise_sigma_dn, cc.blur_sigma_px, cc.jpeg_quality)
-        return Frame(rgb, depth, cam, C, self.camera.K.copy(), self.camera.dist_coeffs.copy(), t_s)
+        return Frame(rgb, dep, cam, C, self.camera.K.copy(), self.camera.dist_coeffs.copy(), t_s)
 
-    def render_time(self, truth, t_s: float) -> Frame:
-        """Render the frame at scenario time ``t_s`` (s) of the truth trajectory (interpolated pose)."""
+    def render_time(self, truth, t_s: float, depth: bool = True) -> Frame:
+        """Render the frame at scenario time ``t_s`` (s) of the truth trajectory (interpolated pose,
+        true camera mount), through the frame cache."""
         pos, C_ec = camera_pose(truth, float(t_s), self.camera)
-        return self.render(pos, C_ec, t_s=float(t_s))
+        return self.render(pos, C_ec, t_s=float(t_s), depth=depth)
 
     def frame_times(self, truth) -> np.ndarray:
         """Frame times (s) at the camera's ``frame_rate_hz`` over the trajectory."""
@@ -309,5 +410,16 @@ class ScenarioRenderer:
         n = int(np.floor((truth.t_s[-1] - truth.t_s[0]) / dt + 1e-9)) + 1
         return truth.t_s[0] + dt * np.arange(n)
 
+    def cache_stats(self) -> dict | None:
+        """Hits, misses, rejected (corrupt) and written frames of the cache, with its folder; None without one."""
+        if self.frame_cache is None:
+            return None
+        return {"dir": str(self.frame_cache.root), **self.frame_cache.stats.as_dict()}
+
     def close(self):
+        if self.frame_cache is not None:
+            st = self.frame_cache.stats
+            if st.hits or st.misses:
+                log.info("frame cache %s: %d hits, %d misses (%d corrupt), %d written", self.frame_cache.root,
+                         st.hits, st.misses, st.rejected, st.written)
         self.tiles.close()

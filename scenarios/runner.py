@@ -19,7 +19,7 @@ import numpy as np
 from oins import io
 from oins.errors import ValidationError
 from oins.scenarios.schema import Scenario
-from oins.render.stage import stage_render
+from oins.render.stage import stage_render, stage_render_summary
 from oins.scenarios.inertial import stage_inertial
 from oins.scenarios.trajectory import TRUTH_COLUMNS, Trajectory, generate, output_stride
 from oins.sensors.baro import stage_baro
@@ -45,6 +45,7 @@ class RunContext:
     duration_s: float | None = None
     truth_rate_hz: float = 10.0
     progress: ProgressFactory = _no_progress
+    frame_cache: Any = None  #: oins.render.cache.FrameCache of rendered frames, or None
     truth: Trajectory | None = None
     metrics: dict[str, Any] = field(default_factory=dict)
     products: dict[str, Any] = field(default_factory=dict)
@@ -86,6 +87,7 @@ STAGES: list[tuple[str, Callable[[RunContext], None]]] = [
     # the navigation loop: filter + camera front end + radar altimeter, in time order
     ("filter", stage_navigation),
     ("vision", stage_vision),  # open-loop front end, only when no filter ran the camera
+    ("render_summary", stage_render_summary),  # last: the frame cache's hits and misses over the run
 ]
 
 
@@ -96,13 +98,26 @@ def fly(
     duration_s: float | None = None,
     progress: ProgressFactory | None = None,
     truth_rate_hz: float = 10.0,
+    frame_cache=None,
+    overrides: list[str] | None = None,
 ) -> dict[str, Any]:
-    """Run the whole pipeline on ``scenario``; returns the metrics also written to ``metrics.json``."""
+    """Run the whole pipeline on ``scenario``; returns the metrics also written to ``metrics.json``.
+
+    ``frame_cache``: a folder or :class:`oins.render.cache.FrameCache` for rendered frames (None:
+    render every frame). ``overrides``: the ``--set`` texts the scenario was loaded with, recorded
+    in ``metrics["overrides"]``. ``duration_s`` is capped by ``[route] duration_s``.
+    """
     if duration_s is not None and not duration_s > 0:
         raise ValidationError("--duration", "a positive number of seconds", duration_s)
     if not truth_rate_hz > 0:
         raise ValidationError("truth_rate_hz", "> 0", truth_rate_hz)
     output_stride(truth_rate_hz, scenario.route.time_step_s, "--truth-rate")  # fail before any work
+    duration_s = scenario.route.run_duration_s(duration_s)
+    if frame_cache is not None:
+        from oins.render.cache import FrameCache
+
+        if not isinstance(frame_cache, FrameCache):
+            frame_cache = FrameCache(frame_cache)  # an unwritable folder fails here, before any work
     ctx = RunContext(
         scenario=scenario,
         seed=scenario.seed if seed is None else seed,
@@ -110,6 +125,7 @@ def fly(
         duration_s=duration_s,
         truth_rate_hz=truth_rate_hz,
         progress=progress or _no_progress,
+        frame_cache=frame_cache,
     )
     ctx.out_dir.mkdir(parents=True, exist_ok=True)
     # a rerun into the same folder first removes what the previous run wrote (listed in its
@@ -119,6 +135,8 @@ def fly(
     (ctx.out_dir / "metrics.json").unlink(missing_ok=True)
     started = time.time() - 1.0
     ctx.metrics.update({"scenario": scenario.name, "seed": ctx.seed})
+    if overrides:
+        ctx.metrics["overrides"] = list(overrides)
     t0 = time.perf_counter()
     stage_s = {}
     for name, stage in STAGES:

@@ -14,7 +14,7 @@ import math
 import tomllib
 from importlib import resources
 from pathlib import Path
-from typing import Literal
+from typing import Literal, Sequence
 
 import pydantic
 from geographiclib.geodesic import Geodesic
@@ -53,6 +53,9 @@ class Route(_Strict):
     ellipsoid: Literal["WGS84", "PZ90.11"] = "WGS84"
     time_step_s: float = Field(default=0.01, gt=0.0, le=1.0)
     start_time_utc: dt.datetime = dt.datetime(2018, 9, 13, 8, 0, 0, tzinfo=dt.timezone.utc)
+    #: the flight stops here, s (optional: a scenario that flies only the start of a route);
+    #: ``--duration`` still shortens it, never lengthens it
+    duration_s: float | None = Field(default=None, gt=0.0)
 
     @model_validator(mode="after")
     def _one_speed(self):
@@ -107,6 +110,13 @@ class Route(_Strict):
                 raise ValueError(f"waypoints {i - 1} and {i} are at the same position")
         return v
 
+    def run_duration_s(self, requested_s: float | None = None) -> float | None:
+        """The duration a run flies: ``requested_s`` (``--duration``) capped by ``duration_s``;
+        None = to the last waypoint."""
+        if self.duration_s is None:
+            return requested_s
+        return self.duration_s if requested_s is None else min(requested_s, self.duration_s)
+
     @property
     def speed_mps(self) -> float:
         return self.ground_speed_mps if self.ground_speed_mps is not None else self.ground_speed_kmh * KMH_TO_MPS
@@ -124,6 +134,7 @@ class Route(_Strict):
             max_pitch_rate_radps=math.radians(self.max_pitch_rate_deg_s),
             time_step_s=self.time_step_s,
             ellipsoid=earth.get_ellipsoid(self.ellipsoid),
+            duration_s=self.duration_s,
         )
 
 
@@ -169,7 +180,32 @@ def _format_loc(loc: tuple) -> str:
     return out
 
 
-def _format_error(source: str, err: pydantic.ValidationError) -> str:
+def _data_key(data, loc: tuple) -> str:
+    """The dotted key of an error location in the raw data: pydantic's ``loc`` without the parts
+    the data does not have (the tag of a discriminated union, ``faults[0].gnss_jamming.end_s``
+    -> ``faults[0].end_s``; a missing key -> its table)."""
+    cur, parts = data, []
+    for part in loc:
+        if isinstance(cur, list) and isinstance(part, int) and -len(cur) <= part < len(cur):
+            parts.append(part)
+            cur = cur[part]
+        elif isinstance(cur, dict) and part in cur:
+            parts.append(part)
+            cur = cur[part]
+    return _format_loc(tuple(parts))
+
+
+def _key_label(key: str, overrides: dict[str, str] | None, data_key: str | None = None) -> str:
+    """``key 'imu.grade'``, prefixed by the ``--set`` that touched it (``--set imu.grade=navy: key ...``)."""
+    for okey, text in (overrides or {}).items():
+        for k in {key, data_key if data_key is not None else key}:
+            if k == okey or any(k.startswith(okey + c) or okey.startswith(k + c) for c in ".["):
+                return f"--set {text}: key '{key}'"
+    return f"key '{key}'"
+
+
+def _format_error(source: str, err: pydantic.ValidationError, overrides: dict[str, str] | None = None,
+                  data=None) -> str:
     first = err.errors()[0]
     key = _format_loc(first["loc"]) or "(top level)"
     msg = first["msg"]
@@ -177,7 +213,8 @@ def _format_error(source: str, err: pydantic.ValidationError) -> str:
         msg = "unknown key"
     elif first["type"] == "missing":
         msg = "required key is missing"
-    text = f"{source}: key '{key}': {msg}"
+    data_key = _data_key(data, first["loc"]) if overrides and data is not None else None
+    text = f"{source}: {_key_label(key, overrides, data_key)}: {msg}"
     if first["type"] not in ("missing",) and "input" in first and not isinstance(first["input"], dict):
         text += f" (got {first['input']!r})"
     more = len(err.errors()) - 1
@@ -186,29 +223,33 @@ def _format_error(source: str, err: pydantic.ValidationError) -> str:
     return text
 
 
-def parse_scenario(data: dict, source: str = "<scenario>") -> Scenario:
-    """Validate a scenario dict (as read from TOML); errors name ``source`` and the key."""
+def parse_scenario(data: dict, source: str = "<scenario>", overrides: dict[str, str] | None = None) -> Scenario:
+    """Validate a scenario dict (as read from TOML); errors name ``source`` and the key (and the
+    ``--set`` text when an override touched it: ``overrides`` maps dotted keys to those texts)."""
     try:
         sc = Scenario.model_validate(data)
     except pydantic.ValidationError as exc:
-        raise ScenarioError(_format_error(source, exc)) from None
-    _check_across_sections(sc, source)
+        raise ScenarioError(_format_error(source, exc, overrides, data)) from None
+    _check_across_sections(sc, source, overrides)
     return sc
 
 
-def _check_across_sections(sc: Scenario, source: str) -> None:
+def _check_across_sections(sc: Scenario, source: str, overrides: dict[str, str] | None = None) -> None:
     """Checks that need two sections or the file system, done at load so that ``oins fly``
     fails before it writes anything."""
     from oins.errors import ValidationError
+
+    def key(k: str) -> str:
+        return _key_label(k, overrides)
 
     if sc.imu is not None:
         try:
             sc.imu.decimation(sc.route.time_step_s)
         except ValidationError:
-            raise ScenarioError(f"{source}: key 'imu.rate_hz': expected 1 / (route.time_step_s * integer) "
+            raise ScenarioError(f"{source}: {key('imu.rate_hz')}: expected 1 / (route.time_step_s * integer) "
                                 f"with time_step_s = {sc.route.time_step_s} s (got {sc.imu.rate_hz!r})") from None
     if sc.faults and sc.gnss is None:
-        raise ScenarioError(f"{source}: key 'faults': GNSS faults need a [gnss] section (none in this file)")
+        raise ScenarioError(f"{source}: {key('faults')}: GNSS faults need a [gnss] section (none in this file)")
     files = []
     if sc.gnss is not None and sc.gnss.almanac is not None:
         files += [("gnss.almanac", p) for p in sc.gnss.almanac_paths()]
@@ -217,10 +258,80 @@ def _check_across_sections(sc: Scenario, source: str) -> None:
             files.append(("terrain.dem_path", sc.terrain.dem_path))
         if sc.terrain.orthophoto_path:
             files.append(("terrain.orthophoto_path", sc.terrain.orthophoto_path))
-    for key, p in files:
+    for k, p in files:
         if not Path(p).is_file():
-            raise ScenarioError(f"{source}: key '{key}': no such file {p!r} (relative paths are taken from "
+            raise ScenarioError(f"{source}: {key(k)}: no such file {p!r} (relative paths are taken from "
                                 "the current directory)")
+
+
+# --- command-line overrides (`--set section.key=value`) -------------------------------
+
+
+def parse_override(text: str) -> tuple[list[str | int], object]:
+    """Split one ``--set`` text ``section.key=value`` into its key path and value.
+
+    The value is read as a TOML value (``3``, ``2.5``, ``true``, ``[0.1, 0, 0]``, ``"x"``,
+    ``{ a = 1 }``, a date) and, when it is none, taken as a plain string (``navigation``).
+    Path parts that are integers index arrays of tables (``faults.0.end_s``).
+
+    Raises
+    ------
+    ScenarioError : no ``=``, or an empty key part.
+    """
+    key, sep, value = text.partition("=")
+    key = key.strip()
+    parts = key.split(".")
+    if not sep or not key or any(not p.strip() for p in parts):
+        raise ScenarioError(f"--set {text!r}: expected section.key=value (e.g. imu.grade=navigation)")
+    try:
+        parsed = tomllib.loads(f"v = {value.strip()}")["v"] if value.strip() else value
+    except tomllib.TOMLDecodeError:
+        parsed = value.strip()
+    return [p.strip() for p in parts], parsed
+
+
+def apply_overrides(data: dict, overrides: Sequence[str], source: str = "<scenario>") -> dict[str, str]:
+    """Apply ``--set`` texts to a raw scenario dict (as read from TOML), in order, in place.
+
+    A missing table on the way is created (``--set filter.baro=false`` adds a ``[filter]``);
+    an array of tables is indexed by an integer part (``faults.0.end_s=2000``).
+    Returns the dotted keys touched, mapped to their ``--set`` texts (for error messages).
+
+    Raises
+    ------
+    ScenarioError : a malformed text, a path through a value that is not a table, an index
+        out of range; one line naming the ``--set`` text.
+    """
+    touched: dict[str, str] = {}
+    for text in overrides:
+        parts, value = parse_override(text)
+        cur: object = data
+        where = ""
+        for i, part in enumerate(parts):
+            last = i == len(parts) - 1
+            if isinstance(cur, list):
+                try:
+                    idx = int(part)
+                except ValueError:
+                    raise ScenarioError(f"{source}: --set {text}: '{where}' is an array: index it with an "
+                                        f"integer (got {part!r})") from None
+                if not -len(cur) <= idx < len(cur):
+                    raise ScenarioError(f"{source}: --set {text}: '{where}' has {len(cur)} entries (index {idx})")
+                if last:
+                    cur[idx] = value
+                else:
+                    cur = cur[idx]
+                where += f"[{idx}]"
+                continue
+            if not isinstance(cur, dict):
+                raise ScenarioError(f"{source}: --set {text}: '{where}' is a value, not a table")
+            if last:
+                cur[part] = value
+            else:
+                cur = cur.setdefault(part, {})
+            where += ("." if where else "") + part
+        touched[".".join(p if not p.isdigit() else f"[{p}]" for p in parts).replace(".[", "[")] = text
+    return touched
 
 
 BUILTIN_PACKAGE = "oins.scenarios"
@@ -232,8 +343,14 @@ def builtin_names() -> list[str]:
     return sorted(p.name[:-5] for p in files.iterdir() if p.name.endswith(".toml"))
 
 
-def load_scenario(name_or_path: str | Path) -> Scenario:
-    """Load a built-in scenario by name, or a TOML file by path."""
+def load_scenario(name_or_path: str | Path, overrides: Sequence[str] = ()) -> Scenario:
+    """Load a built-in scenario by name, or a TOML file by path.
+
+    ``overrides``: ``--set`` texts (``section.key=value``, see :func:`apply_overrides`), applied
+    to the file's tables before validation, so a bad value fails like a bad file (naming the
+    ``--set`` text). The scenario's ``seed`` key may be overridden too (``seed=5``): unlike
+    ``oins fly --seed``, that also changes the terrain.
+    """
     text: str
     source = str(name_or_path)
     path = Path(name_or_path)
@@ -254,4 +371,5 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{source}: malformed TOML: {exc}") from None
-    return parse_scenario(data, source)
+    touched = apply_overrides(data, overrides, source) if overrides else None
+    return parse_scenario(data, source, touched)

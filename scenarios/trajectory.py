@@ -76,6 +76,7 @@ class RouteSpec:
     time_step_s: float
     ellipsoid: earth.Ellipsoid
     guidance_rate_hz: float = 10.0
+    duration_s: float | None = None  #: the flight stops here (``[route] duration_s``); None = at the last waypoint
 
 
 @dataclass
@@ -220,7 +221,7 @@ def generate(
     ----------
     spec : RouteSpec
     duration_s : float, optional
-        Stop after this many seconds (default: at the last waypoint).
+        Stop after this many seconds (default: at the last waypoint), capped by ``spec.duration_s``.
     progress : callable, optional
         Called with the fraction of the route done (0..1) now and then.
     oversample : int, optional
@@ -241,6 +242,8 @@ def generate(
     total_len = sum(leg.length_m for leg in legs)
     if duration_s is not None and duration_s <= 0:
         raise ValidationError("duration_s", "> 0", duration_s)
+    if spec.duration_s is not None:
+        duration_s = spec.duration_s if duration_s is None else min(duration_s, spec.duration_s)
     t_max = duration_s if duration_s is not None else 10.0 * total_len / V + 3600.0
     n_max = (int(math.floor(t_max / spec.time_step_s + 1e-9))) * oversample + 1
     guidance_every = max(1, int(round(1.0 / (spec.guidance_rate_hz * spec.time_step_s)))) * oversample

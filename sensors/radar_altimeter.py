@@ -146,7 +146,7 @@ def stage_radar_altimeter(ctx) -> None:
     else:
         from oins.terrain.tiles import TerrainModel
 
-        terrain = TerrainModel.from_scenario(ctx.scenario, seed=ctx.seed)
+        terrain = TerrainModel.from_scenario(ctx.scenario)
     data = RadarAltimeter(terrain, cfg).simulate(ctx.truth, ctx.rng("radar_altimeter"))
     from oins import io
 

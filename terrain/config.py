@@ -4,7 +4,7 @@ Keys (all optional)::
 
     [terrain]
     source = "procedural"        # or "dem": heights from dem_path, procedural outside it
-    seed = 7                     # default: the run's seed
+    seed = 7                     # default: the scenario file's seed key (not `oins fly --seed`)
     tile_size_m = 2048.0         # square tiles in the terrain plane
     mesh_spacing_m = 32.0        # vertex spacing (tile_size_m / mesh_spacing_m must be an integer)
     texel_m = 4.0                # texture sample distance; default: the largest power of two <= the

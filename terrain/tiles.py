@@ -116,7 +116,7 @@ class TerrainModel:
     ----------
     config : TerrainConfig
     seed : int
-        Terrain seed (the scenario seed unless ``[terrain] seed`` is given).
+        Terrain seed (``[terrain] seed``, else the scenario file's ``seed``: see :meth:`from_scenario`).
     ellipsoid : oins.earth.Ellipsoid
     origin_lat_rad, origin_lon_rad : float
         Centre of the terrain plane.
@@ -163,14 +163,16 @@ class TerrainModel:
         self._nseg = int(round(config.tile_size_m / config.mesh_spacing_m))
 
     @classmethod
-    def from_scenario(cls, scenario, seed: int | None = None, camera_gsd_m: float | None = None) -> "TerrainModel":
+    def from_scenario(cls, scenario, camera_gsd_m: float | None = None) -> "TerrainModel":
         """The terrain of a scenario (``scenario.terrain``, default section if absent).
 
-        ``camera_gsd_m`` (ground sample distance of the camera at the flight height) sets the
+        Its seed is ``[terrain] seed``, else the scenario file's ``seed`` key: never the run's
+        seed (``oins fly --seed``), which draws the sensor noise, so that runs over seeds fly
+        over the same ground (and share cached frames). ``camera_gsd_m`` (ground sample distance of the camera at the flight height) sets the
         texel size when ``[terrain] texel_m`` is not given (see :func:`auto_texel_m`).
         """
         cfg = getattr(scenario, "terrain", None) or TerrainConfig()
-        tseed = cfg.seed if cfg.seed is not None else (scenario.seed if seed is None else seed)
+        tseed = cfg.seed if cfg.seed is not None else scenario.seed
         ell = earth.get_ellipsoid(scenario.route.ellipsoid)
         if cfg.origin_lat_deg is not None:
             lat0, lon0 = cfg.origin_lat_deg, cfg.origin_lon_deg

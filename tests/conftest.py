@@ -7,6 +7,19 @@ import pytest
 os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _frame_cache_in_tmp(tmp_path_factory):
+    """``oins fly`` caches rendered frames (oins.render.cache): the tests' runs use a folder of
+    their own session, never the user's ~/.cache (and runs of one session share it, as a sweep would)."""
+    old = os.environ.get("OINS_FRAME_CACHE")
+    os.environ["OINS_FRAME_CACHE"] = str(tmp_path_factory.mktemp("frame-cache"))
+    yield
+    if old is None:
+        os.environ.pop("OINS_FRAME_CACHE", None)
+    else:
+        os.environ["OINS_FRAME_CACHE"] = old
+
+
 @pytest.fixture(scope="session")
 def seed_male():
     from oins.scenarios.schema import load_scenario

@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 from oins import io
+from oins.cliargs import add_set_option
 from oins.cliargs import nonneg_int as _nonneg_int
 from oins.cliargs import number as _number
 from oins.cliargs import positive_float as _positive_float
@@ -23,7 +24,7 @@ def _cmd_dataset(args) -> int:
     from oins.scenarios.schema import load_scenario
     from oins.vision.dataset import generate_dataset, parse_pairs
 
-    sc = load_scenario(args.scenario)
+    sc = load_scenario(args.scenario, args.set)
     info = generate_dataset(sc, args.out, duration_s=args.duration, seed=args.seed,
                             pair_gaps=parse_pairs(args.pairs), grid_step_px=args.grid_step,
                             max_frames=args.frames or 0, progress=_progress("dataset"))
@@ -41,6 +42,7 @@ def register_dataset(sub) -> None:
     s.add_argument("--seed", type=_nonneg_int, default=None, help="run seed (default: the scenario's)")
     s.add_argument("--pairs", default="1,2", help="frame gaps of the correspondence pairs (default 1,2)")
     s.add_argument("--grid-step", type=_number(int, 1), default=16, help="pixel grid of the correspondences (default 16)")
+    add_set_option(s)
     s.set_defaults(func=_cmd_dataset)
 
 

@@ -44,16 +44,20 @@ def test_water_frame_has_few_corners(demo_scenario, demo_truth_coarse, demo_fram
 
 def test_frames_bit_identical(demo_scenario, demo_truth_coarse):
     small = demo_scenario.model_copy(update={"terrain": TerrainConfig(texel_m=16.0, mesh_spacing_m=64.0)})
+    other_ground = small.model_copy(update={"terrain": TerrainConfig(texel_m=16.0, mesh_spacing_m=64.0, seed=8)})
     frames = []
-    for seed in (7, 7, 8):
-        r = ScenarioRenderer(small, seed=seed)
+    for sc, seed in ((small, 7), (small, 8), (other_ground, 7)):
+        r = ScenarioRenderer(sc, seed=seed)
         try:
+            assert r.terrain.seed == (8 if sc is other_ground else demo_scenario.seed)
             frames.append(r.render_time(demo_truth_coarse, 150.25))
         finally:
             r.close()
+    # another renderer gives the same bits; the run seed draws sensor noise only (none here), so
+    # another run seed sees the same ground
     assert np.array_equal(frames[0].rgb, frames[1].rgb)
     assert np.array_equal(frames[0].depth_m, frames[1].depth_m)
-    assert not np.array_equal(frames[0].rgb, frames[2].rgb)  # another seed, another terrain
+    assert not np.array_equal(frames[0].rgb, frames[2].rgb)  # another [terrain] seed, another terrain
 
 
 def test_effects_reproducible_and_distorted_camera_consistent(demo_scenario, demo_truth_coarse):

@@ -5,28 +5,6 @@ import pytest
 
 from oins.cli import main
 
-CHEAP = """
-name = "cheap"
-seed = 4
-[route]
-ground_speed_kmh = 110.0
-waypoints = [ { lat_deg = 45.0, lon_deg = 45.0, h_m = 4000.0 }, { lat_deg = 45.02, lon_deg = 45.0, h_m = 4000.0 } ]
-[terrain]
-texel_m = 32.0
-mesh_spacing_m = 128.0
-[camera]
-width_px = 160
-height_px = 120
-preview_frames = 2
-"""
-
-
-@pytest.fixture(scope="module")
-def cheap_toml(tmp_path_factory):
-    p = tmp_path_factory.mktemp("sc") / "cheap.toml"
-    p.write_text(CHEAP)
-    return p
-
 
 def test_render_command_writes_png_and_depth(cheap_toml, tmp_path, capsys):
     import cv2

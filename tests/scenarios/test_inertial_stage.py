@@ -59,7 +59,7 @@ def test_bias_instability_does_not_lower_the_predicted_error(tmp_path):
     from oins.scenarios.schema import load_scenario
 
     sc = load_scenario("seed-male")
-    sc = sc.model_copy(update={"gnss": None})
+    sc = sc.model_copy(update={k: None for k in ("gnss", "filter", "camera", "terrain", "vision", "radar_altimeter")})
     quiet = sc.model_copy(update={"imu": sc.imu.model_copy(update={
         "accel_bias_instability_mg": (0.0, 0.0, 0.0), "gyro_bias_instability_deg_h": (0.0, 0.0, 0.0)})})
     with_gm = fly(sc, tmp_path / "a", duration_s=600.0)["free_inertial"]["predicted_horizontal_sigma_final_m"]

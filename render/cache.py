@@ -1,0 +1,252 @@
+"""Disk cache of rendered frames, shared by runs (a sweep over seeds and IMU grades renders each frame once).
+
+What is cached
+    The CLEAN render of a camera pose: colour (H, W, 3) uint8 and, when asked for, the
+    z-depth (H, W) float32. Image effects (noise, blur, JPEG) are the camera's sensor
+    errors, drawn per run seed: they are applied after the cache
+    (:meth:`oins.render.renderer.ScenarioRenderer.render`), never stored.
+Key
+    SHA-256 of everything the clean image depends on: :data:`RENDER_VERSION`, the source
+    code of ``oins.render`` and ``oins.terrain`` (any edit there invalidates the cache), the
+    GL stack (pyrender, PyOpenGL, the OpenGL vendor / renderer / version strings), the
+    terrain (its ``[terrain]`` keys but ``max_tiles``, its seed, texel size, plane origin,
+    ellipsoid, and the contents of a DEM or orthophoto file), the true camera's size,
+    intrinsics and distortion, the render settings (near / far planes, backend, flags) and
+    the exact float64 bits of the camera pose (``cam_pos_e_m``, ``C_ec``). The pose is the
+    renderer's only per-frame input, so it stands for the route, the frame time and the
+    camera mount: a change of the trajectory generator can never serve a stale frame.
+Layout and format
+    ``DIR/<k[:2]>/<k>.npz`` (``k`` the hex key): an uncompressed ``np.savez`` archive with
+    ``key`` (the hex key again), ``rgb_png`` (PNG bytes, lossless) and, if stored,
+    ``depth_zlib`` (the float32 depth's four byte planes, deflated: lossless). About 150-250
+    kB colour + 250-350 kB depth per 640 x 480 frame of the default terrain (2.4 GB colour
+    for the whole 13,300-frame seed-male at 2 Hz).
+Concurrency and integrity
+    A file is written to a temporary name in its folder and renamed into place (atomic on
+    POSIX), so concurrent runs may share a folder; two runs missing the same frame write
+    identical bytes. A read checks the zip CRCs, the stored key, the PNG and the array
+    sizes; a file failing any check is reported (warning), removed and rendered again.
+Location
+    ``--frame-cache DIR`` of ``oins fly``, else the environment variable ``OINS_FRAME_CACHE``,
+    else ``$XDG_CACHE_HOME/oins/frames`` (``~/.cache/oins/frames``); ``--no-frame-cache`` or
+    ``OINS_FRAME_CACHE=off`` switch it off (:func:`resolve_cache_dir`).
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import io as _io
+import json
+import logging
+import os
+import zipfile
+import zlib
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from oins import io
+from oins.errors import InputError
+
+log = logging.getLogger(__name__)
+
+#: Bump when a change outside ``oins.render`` / ``oins.terrain`` (whose sources are hashed
+#: into every key) changes the rendered pixels.
+RENDER_VERSION = 1
+
+#: Environment variable naming the cache folder (``off`` or empty: no cache).
+CACHE_ENV = "OINS_FRAME_CACHE"
+
+_OFF = ("", "off", "none", "0", "false", "no")
+
+
+def default_cache_dir() -> Path:
+    """``$XDG_CACHE_HOME/oins/frames``, or ``~/.cache/oins/frames``."""
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "oins" / "frames"
+
+
+def resolve_cache_dir(option: str | os.PathLike | None = None, disabled: bool = False) -> Path | None:
+    """The cache folder a command uses: ``option`` (``--frame-cache``), else ``$OINS_FRAME_CACHE``,
+    else :func:`default_cache_dir`; None when ``disabled`` (``--no-frame-cache``) or switched off
+    by the environment variable (``off``, empty)."""
+    if disabled:
+        return None
+    if option is not None:
+        return Path(option).expanduser()
+    env = os.environ.get(CACHE_ENV)
+    if env is not None:
+        return None if env.strip().lower() in _OFF else Path(env).expanduser()
+    return default_cache_dir()
+
+
+@dataclass
+class CacheStats:
+    """Counts of one renderer's cache use (not reproducible results: they depend on what
+    earlier runs left in the folder)."""
+
+    hits: int = 0
+    misses: int = 0
+    rejected: int = 0  #: unreadable or corrupt files (removed and rendered again)
+    written: int = 0
+    write_errors: int = 0
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def _shuffle_f32(a: np.ndarray) -> bytes:
+    """Byte planes of a float32 array (all first bytes, then all second bytes, ...): deflates better."""
+    return np.ascontiguousarray(a, dtype="<f4").view(np.uint8).reshape(-1, 4).T.tobytes()
+
+
+def _unshuffle_f32(b: bytes, shape: tuple[int, int]) -> np.ndarray:
+    planes = np.frombuffer(b, np.uint8).reshape(4, -1)
+    return np.ascontiguousarray(planes.T).view("<f4").reshape(shape).astype(np.float32)
+
+
+class CorruptEntry(Exception):
+    """A cache file that fails a check (internal: turned into a warning and a re-render)."""
+
+
+class FrameCache:
+    """A folder of cached clean renders (see the module docstring).
+
+    Parameters
+    ----------
+    root : the folder (created if missing; must be writable)
+    option : the name to give in errors (e.g. ``"--frame-cache"``)
+
+    Raises
+    ------
+    oins.errors.InputError
+        The folder cannot be created or written (before any rendering).
+    """
+
+    def __init__(self, root: str | os.PathLike, option: str = "--frame-cache"):
+        self.root = Path(root).expanduser()
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+            probe = self.root / f".probe.{os.getpid()}"
+            probe.write_bytes(b"")
+            probe.unlink()
+        except OSError as exc:
+            raise InputError(f"{option} {self.root}: cannot write there ({exc.strerror or exc})") from None
+        self.stats = CacheStats()
+        self._warned_write = False
+
+    def path(self, key: str) -> Path:
+        return self.root / key[:2] / f"{key}.npz"
+
+    # -- read -------------------------------------------------------------------------------------
+    def get(self, key: str, shape: tuple[int, int], depth: bool) -> tuple[np.ndarray, np.ndarray | None] | None:
+        """The cached ``(rgb (H, W, 3) uint8, depth (H, W) float32 or None)`` of ``key``, or None
+        (a miss: no file, no depth stored though ``depth`` is asked for, or a corrupt file).
+
+        ``shape`` = (H, W) expected.
+        """
+        p = self.path(key)
+        try:
+            with np.load(p, allow_pickle=False) as z:
+                names = set(z.files)
+                if depth and "depth_zlib" not in names:
+                    self.stats.misses += 1
+                    return None
+                rgb, dep = self._decode(z, key, shape, depth)
+        except FileNotFoundError:
+            self.stats.misses += 1
+            return None
+        except (CorruptEntry, OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+            log.warning("frame cache: %s is corrupt (%s); rendering the frame again", p, exc)
+            self.stats.rejected += 1
+            self.stats.misses += 1
+            try:
+                p.unlink()
+            except OSError:
+                pass
+            return None
+        self.stats.hits += 1
+        return rgb, dep
+
+    @staticmethod
+    def _decode(z, key: str, shape: tuple[int, int], depth: bool):
+        import cv2
+
+        stored = bytes(z["key"]).decode("ascii", "replace")
+        if stored != key:
+            raise CorruptEntry(f"holds key {stored[:12]}..., expected {key[:12]}...")
+        bgr = cv2.imdecode(z["rgb_png"], cv2.IMREAD_UNCHANGED)
+        if bgr is None or bgr.shape != (shape[0], shape[1], 3) or bgr.dtype != np.uint8:
+            raise CorruptEntry("colour image does not decode to the camera's size")
+        rgb = np.ascontiguousarray(bgr[:, :, ::-1])
+        dep = None
+        if depth:
+            raw = zlib.decompress(z["depth_zlib"].tobytes())
+            if len(raw) != 4 * shape[0] * shape[1]:
+                raise CorruptEntry("depth map has the wrong size")
+            dep = _unshuffle_f32(raw, shape)
+        return rgb, dep
+
+    # -- write ------------------------------------------------------------------------------------
+    def put(self, key: str, rgb: np.ndarray, depth_m: np.ndarray | None) -> None:
+        """Store a clean render (atomically). A failed write is a warning, never an error: the
+        run goes on without caching that frame."""
+        import cv2
+
+        ok, png = cv2.imencode(".png", np.ascontiguousarray(rgb[:, :, ::-1]),
+                               [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE])
+        members = {"key": np.frombuffer(key.encode("ascii"), np.uint8), "rgb_png": np.asarray(png, np.uint8).ravel()}
+        if depth_m is not None:
+            members["depth_zlib"] = np.frombuffer(zlib.compress(_shuffle_f32(depth_m), 1), np.uint8)
+        buf = _io.BytesIO()
+        np.savez(buf, **members)
+        try:
+            with io.atomic_path(self.path(key)) as tmp:
+                tmp.write_bytes(buf.getvalue())
+        except OSError as exc:
+            self.stats.write_errors += 1
+            if not self._warned_write:
+                log.warning("frame cache: cannot write %s (%s); going on without caching", self.path(key),
+                            exc.strerror or exc)
+                self._warned_write = True
+            return
+        self.stats.written += 1
+
+
+def digest_json(obj) -> str:
+    """SHA-256 hex of ``obj`` as canonical JSON (sorted keys, exact float repr)."""
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def file_digest(path: str | os.PathLike) -> str:
+    """SHA-256 hex of a file's bytes (a DEM or orthophoto in the key)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+@functools.cache
+def code_digest() -> str:
+    """SHA-256 of the source files of ``oins.render`` and ``oins.terrain`` (computed once)."""
+    import oins.render
+    import oins.terrain
+
+    h = hashlib.sha256()
+    for pkg in (oins.render, oins.terrain):
+        root = Path(pkg.__file__).parent
+        for f in sorted(root.glob("*.py")):
+            h.update(f"{pkg.__name__}/{f.name}\0".encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def pose_key(static_digest: str, cam_pos_e_m: np.ndarray, C_ec: np.ndarray) -> str:
+    """The key of one frame: the renderer's static digest and the pose's float64 bits."""
+    h = hashlib.sha256(static_digest.encode())
+    h.update(np.ascontiguousarray(cam_pos_e_m, dtype="<f8").tobytes())
+    h.update(np.ascontiguousarray(C_ec, dtype="<f8").tobytes())
+    return h.hexdigest()
