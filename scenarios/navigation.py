@@ -288,7 +288,7 @@ def onboard_map(ctx):
     if "height_map" in ctx.products:
         return ctx.products["height_map"]
     renderer = ctx.products.get("renderer")
-    terrain = renderer.terrain if renderer is not None else TerrainModel.from_scenario(ctx.scenario, seed=ctx.seed)
+    terrain = renderer.terrain if renderer is not None else TerrainModel.from_scenario(ctx.scenario)
     hm = OnboardHeightMap.for_terrain(terrain, ctx.scenario.height_map)
     ctx.products["height_map"] = hm
     return hm
