@@ -83,6 +83,8 @@ class FilterConfig(BaseModel):
     camera: bool = True
     camera_landmarks: Literal["states", "known"] = "states"
     camera_measurements: Literal["tracker", "exact"] = "tracker"
+    #: test mode only: white noise the simulator adds to the exact pixels, px (not an assumption)
+    exact_pixel_noise_px: float = Field(default=0.0, ge=0.0, le=50.0)
     max_landmarks: int = Field(default=24, ge=1, le=200)
     landmark_min_obs: int = Field(default=3, ge=1, le=1000)  #: a track seen this often may become a landmark
     landmark_births_per_frame: int = Field(default=4, ge=1, le=200)

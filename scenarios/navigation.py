@@ -83,17 +83,21 @@ class MapPredictor:
 
 
 class ExactFrontEnd:
-    """Test mode: exact pixels of map grid nodes seen from the TRUE pose by the TRUE camera.
+    """Test mode: exact pixels of map grid nodes seen from the TRUE pose by the TRUE camera,
+    plus optional white noise of ``noise_px`` (the simulator's draw, stream ``"camera.exact"``).
 
     ``observe(t_s) -> (ids (N,), uv (N, 2), n_obs (N,))``; ids are the nodes' grid indices.
     """
 
-    def __init__(self, truth_pose, true_camera: NominalCamera, height_map, spacing_nodes: int = 3):
+    def __init__(self, truth_pose, true_camera: NominalCamera, height_map, spacing_nodes: int = 3,
+                 noise_px: float = 0.0, rng: np.random.Generator | None = None):
         self.truth_pose = truth_pose  # t_s -> Nominal with the true pose
         self.camera = true_camera
         self.map = height_map
         self.step = int(spacing_nodes)
         self.count: dict[int, int] = {}
+        self.noise_px = float(noise_px)
+        self.rng = rng
 
     def observe(self, t_s: float):
         nom = self.truth_pose(t_s)
@@ -117,7 +121,10 @@ class ExactFrontEnd:
         for i in ids.tolist():
             self.count[i] = self.count.get(i, 0) + 1
         order = np.argsort(ids)
-        return ids[order], uv[inside][order], n_obs[order]
+        uv = uv[inside][order]
+        if self.noise_px > 0:
+            uv = uv + self.noise_px * self.rng.standard_normal(uv.shape)
+        return ids[order], uv, n_obs[order]
 
 
 class CameraAiding:
@@ -324,17 +331,21 @@ def camera_aiding(ctx, height_map):
         renderer = ctx.products.get("renderer")
         true_cam = NominalCamera.from_camera(renderer.camera if renderer is not None
                                              else PinholeCamera.from_config(sc.camera))
-        efe = ExactFrontEnd(_truth_pose(ctx.truth), true_cam, height_map)
+        efe = ExactFrontEnd(_truth_pose(ctx.truth), true_cam, height_map, noise_px=sc.filter.exact_pixel_noise_px,
+                            rng=ctx.rng("camera.exact"))
         return CameraAiding(times, nominal, height_map, cfg, lambda t, predict: efe.observe(t)), None
     from oins.vision.frontend import FrontEndScorer, TruthCaster
 
     renderer = ctx.products["renderer"]
     tracker = vcfg.tracker()
-    scorer = FrontEndScorer(renderer.camera, TruthCaster(renderer, renderer.camera), vcfg.sigma_px)
+    caster = TruthCaster(renderer, renderer.camera)
+    scorer = FrontEndScorer(renderer.camera, caster, vcfg.sigma_px)
     truth = ctx.truth
+    depth = caster.source != "raycast"  # the scorer's truth needs the depth buffer only without the ray caster
 
     def observe(t_s, predict):
-        fr = renderer.render_time(truth, float(t_s))  # the simulator's frame: only its image is used
+        # the simulator's frame: the estimator uses only its image
+        fr = renderer.render_time(truth, float(t_s), depth=depth)
         t0 = time.perf_counter()
         ft = tracker.step(fr.rgb, float(t_s), predict=predict if vcfg.predict else None)
         scorer.add(fr, ft.ids, ft.uv, 1e3 * (time.perf_counter() - t0))

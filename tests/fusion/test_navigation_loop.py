@@ -94,3 +94,42 @@ def test_onboard_map_error_statistics_and_determinism(demo_scenario):
     # map = terrain + error at the nodes
     i, j = np.array([3, -7]), np.array([11, 2])
     np.testing.assert_allclose(hm.node_heights(i, j), terrain.height_m(i * 90.0, j * 90.0) + hm.error_m(i * 90.0, j * 90.0))
+
+
+def test_camera_aided_coast_is_consistent_over_seeds(demo_scenario, tmp_path):
+    """Exact-mode pixels with 0.5 px white noise (the filter's own pixel sigma), tactical IMU,
+    GNSS lost from 60 s to 150 s: the camera carries the navigation, and the 9-dof NEES at the
+    end of the outage summed over 6 seeds follows chi2(54) if the landmark cross-covariances
+    are right. Bounds are the 0.05 % and 99.95 % quantiles (failure probability 1e-3 for a
+    consistent filter); without the cross-covariance ("known" points) the filter is far outside.
+    """
+    from scipy import stats
+
+    from oins.sensors.gnss.config import GnssJammingFault
+
+    jam = GnssJammingFault(kind="gnss_jamming", start_s=60.0, end_s=150.0, js_start_db=70.0, js_end_db=70.0)
+    sc = demo_scenario.model_copy(update={
+        "filter": FilterConfig(camera_measurements="exact", exact_pixel_noise_px=0.5, pixel_sigma_px=0.5,
+                               map_sigma_m=0.5, radar_altimeter=False, camera_calibration=False),
+        "height_map": HeightMapConfig(error_sigma_m=0.0),
+        "faults": [jam],
+        "camera": demo_scenario.camera.model_copy(update={"preview_frames": 0}),
+    })
+    end_nees, h_end, fi_end = [], [], []
+    for seed in range(6):
+        ctx = _run(sc, tmp_path / str(seed), 150.0, seed=seed, skip=("vision", "render", "radar_altimeter"))
+        f = ctx.metrics["filter"]
+        seg = f["segments"][-1]
+        assert seg["t_end_s"] >= 149.0
+        res = ctx.products["filter"]
+        from oins.fusion.filter_stage import run_scenario_filter  # noqa: F401  (documented entry point)
+        k = len(res.solution.t_s) - 1
+        nav = np.genfromtxt(tmp_path / str(seed) / "nav.csv", delimiter=",", names=True)
+        end_nees.append(float(nav["nees"][k]))
+        h_end.append(seg["horizontal_error_final_m"])
+        fi_end.append(ctx.metrics["free_inertial"]["horizontal_error_final_m"])
+    total = float(np.sum(end_nees))
+    lo, hi = stats.chi2.ppf([5e-4, 1 - 5e-4], 9 * len(end_nees))
+    assert lo < total < hi, (end_nees, lo, hi)
+    # the camera carries the navigation: far better than free inertial over the same flights
+    assert np.median(h_end) < 0.2 * np.median(fi_end), (h_end, fi_end)
