@@ -330,7 +330,7 @@ def camera_aiding(ctx, height_map):
     if cfg.camera_measurements == "exact":
         renderer = ctx.products.get("renderer")
         true_cam = NominalCamera.from_camera(renderer.camera if renderer is not None
-                                             else PinholeCamera.from_config(sc.camera))
+                                             else PinholeCamera.true_from_config(sc.camera))
         efe = ExactFrontEnd(_truth_pose(ctx.truth), true_cam, height_map, noise_px=sc.filter.exact_pixel_noise_px,
                             rng=ctx.rng("camera.exact"))
         return CameraAiding(times, nominal, height_map, cfg, lambda t, predict: efe.observe(t)), None
