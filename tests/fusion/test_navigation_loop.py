@@ -133,3 +133,29 @@ def test_camera_aided_coast_is_consistent_over_seeds(demo_scenario, tmp_path):
     assert lo < total < hi, (end_nees, lo, hi)
     # the camera carries the navigation: far better than free inertial over the same flights
     assert np.median(h_end) < 0.2 * np.median(fi_end), (h_end, fi_end)
+
+
+def test_camera_calibration_states_estimate_the_true_errors(demo_scenario, tmp_path):
+    """The renderer's (true) camera differs from the nominal one the estimator uses: focal
+    length +3000 ppm, principal point (2, -1.5) px, boresight (0.05, -0.03, 0.1) deg. With GNSS
+    and exact pixels (0.3 px noise), after 150 s every calibration state lies within 3.5 of its
+    own sigma of the truth (6 checks, failure probability < 3e-3 for a consistent filter) and
+    the focal length and principal point are learned (sigma well below the prior's 5 px)."""
+    cam = demo_scenario.camera.model_copy(update={"preview_frames": 0, "focal_error_ppm": 3000.0,
+                                                  "principal_point_error_px": [2.0, -1.5],
+                                                  "boresight_error_deg": [0.05, -0.03, 0.1]})
+    sc = demo_scenario.model_copy(update={
+        "filter": FilterConfig(camera_measurements="exact", exact_pixel_noise_px=0.3, pixel_sigma_px=0.3,
+                               map_sigma_m=0.5, radar_altimeter=False),
+        "height_map": HeightMapConfig(error_sigma_m=0.0), "camera": cam})
+    ctx = _run(sc, tmp_path, 150.0, skip=("vision", "render", "radar_altimeter"))
+    res = ctx.products["filter"]
+    est, sig = res.calib[-1, :6], res.calib[-1, 6:]
+    from oins.render.camera import PinholeCamera
+
+    nom, true = PinholeCamera.from_config(cam), PinholeCamera.true_from_config(cam)
+    truth = np.concatenate([[true.K[0, 0] - nom.K[0, 0], true.K[0, 2] - nom.K[0, 2], true.K[1, 2] - nom.K[1, 2]],
+                            np.radians(cam.boresight_error_deg)])
+    z = (est - truth) / sig
+    assert np.all(np.abs(z) < 3.5), (est, truth, sig)
+    assert np.all(sig[:3] < 1.0), sig
