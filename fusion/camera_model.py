@@ -46,9 +46,18 @@ from oins import earth
 from oins.errors import ValidationError
 from oins.fusion import error_model as em
 from oins.fusion.measurements import Nominal
-from oins.rotations import skew
 
 IPOS = np.array([em.IE, em.IN, em.IH])
+
+
+def skew_batch(v) -> np.ndarray:
+    """Cross-product matrices (N, 3, 3) of vectors (N, 3): ``skew_batch(v)[i] @ w = v[i] x w``."""
+    v = np.asarray(v, float)
+    S = np.zeros(v.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
+    return S
 
 
 class NominalCamera:
@@ -199,14 +208,14 @@ class CameraRows:
         J = f * D @ dproj  # (m, 2, 3) d uv / d p_c
         JC = J @ C_cn
         A = _frame_rotation_matrix(nom)
-        G = np.stack([skew(gi) for gi in g])
+        G = skew_batch(g)
         H_pos = JC @ (G @ A - np.eye(3))
         H_phi = -JC @ G
         H_lm = JC @ C_en.T
         H_cal = np.zeros((len(z), 2, 6))
         H_cal[:, 0, 0], H_cal[:, 1, 0] = xd, yd
         H_cal[:, 0, 1] = H_cal[:, 1, 2] = 1.0
-        H_cal[:, :, 3:] = J @ np.stack([skew(pi) for pi in p])
+        H_cal[:, :, 3:] = J @ skew_batch(p)
         uv = np.column_stack([f * xd + cx, f * yd + cy])
         return uv, H_pos, H_phi, H_cal, H_lm
 
