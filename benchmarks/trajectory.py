@@ -21,7 +21,7 @@ from geographiclib.geodesic import Geodesic
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "scenarios"))
 
-from test_trajectory import _reconstruct, _smooth  # noqa: E402
+from test_trajectory import FD_HALF, _reconstruct, _smooth  # noqa: E402
 
 from oins import earth  # noqa: E402
 from oins.scenarios import trajectory as T  # noqa: E402
@@ -58,8 +58,8 @@ def main() -> None:
     print(f"ground speed {vh.min():.4f} .. {vh.max():.4f} m/s, |bank| max {np.degrees(np.abs(tr.roll_rad)).max():.4f} deg")
     f_b, w_b = _reconstruct(tr, spec)
     ok = _smooth(tr, spec)
-    print(f"finite differences: |f_ib_b| diff max {np.max(np.abs(f_b - tr.f_ib_b_mps2[2:-2])[ok]):.2e} m/s^2, "
-          f"|omega_ib_b| diff max {np.max(np.abs(w_b - tr.omega_ib_b_radps[2:-2])[ok]):.2e} rad/s")
+    print(f"finite differences: |f_ib_b| diff max {np.max(np.abs(f_b - tr.f_ib_b_mps2[FD_HALF:-FD_HALF])[ok]):.2e} m/s^2, "
+          f"|omega_ib_b| diff max {np.max(np.abs(w_b - tr.omega_ib_b_radps[FD_HALF:-FD_HALF])[ok]):.2e} rad/s")
 
 
 if __name__ == "__main__":

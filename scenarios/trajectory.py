@@ -15,10 +15,22 @@ Kinematics (n = ENU, see the ``oins`` package docstring), state
     theta' = q (pitch-rate command)   gamma' = p (roll-rate command)
 
 The first term of ``psi'`` is the heading change of a geodesic (Clairaut), so zero bank
-flies a geodesic; the second is the coordinated turn. Controls ``p, q`` are computed by
-the guidance at ``guidance_rate_hz`` and held; the state is integrated by RK4 at the
-scenario step. The ideal IMU outputs follow from the state and its exact derivatives
-(seed eq 51-58, re-derived; the seed's angle conventions are not used)::
+flies a geodesic; the second is the coordinated turn (``g`` the normal gravity at the
+aircraft). The guidance picks, at each tick of ``guidance_rate_hz`` (hold ``H``), the
+roll and pitch rates to reach one hold later; over the hold the rate blends from its
+value at the tick to that target by a smoothstep, ``r(u) = r0 + (r1 - r0)(3u^2 - 2u^3)``
+with ``u`` the fraction of the hold, so the rates are continuous with a continuous slope
+(C1; the slope is zero at the ticks) and the angles are their closed-form integrals (a
+quartic in time within a hold). A rate moves by at most its limit per ``_RATE_RISE_S``
+(roll acceleration <= 10 deg/s^2 with the 5 deg/s default), and the targets keep the
+bank and pitch within their limits at every instant (:func:`_limit_rate`). Stepped rate
+commands (held constant between ticks, as before) met the strapdown's two-sample coning
+and sculling corrections at every tick: an ideal IMU's free-inertial round trip left
+1.5 cm through the demo's turn and 13.5 cm through seed-male's first; with the blend the
+round trip stays below a millimetre through a turn. The position, heading and the rest
+are integrated by RK4 at the scenario step. The ideal IMU outputs follow from the state
+and its exact derivatives (seed eq 51-58, re-derived; the seed's angle conventions are
+not used)::
 
     f_n        = dv_n/dt + (2 omega_ie_n + omega_en_n) x v_n - g_n,   g_n = [0, 0, -g(lat, h)]
     f_ib_b     = C_nb^T f_n
@@ -61,6 +73,7 @@ _PITCH_GAIN_PER_S = 1.0  # commanded pitch rate per rad of flight-path error
 _XTRACK_L1_M = 2000.0  # cross-track capture distance
 _XTRACK_MAX_RAD = 30.0 * DEG
 _VERTICAL_MARGIN_M = 3000.0  # reach a waypoint's height this far before it
+_RATE_RISE_S = 0.5  # a roll or pitch rate moves by at most its limit in this time (roll accel 10 deg/s^2)
 
 
 @dataclass(frozen=True)
@@ -190,6 +203,38 @@ def _wrap_pi(x: float) -> float:
     return (x + math.pi) % (2.0 * math.pi) - math.pi
 
 
+def _blend_rate(r0: float, r1: float, u: float) -> float:
+    """Rate at the fraction ``u`` (0..1) of a guidance hold: the smoothstep
+    ``r0 + (r1 - r0) (3 u^2 - 2 u^3)`` (continuous, with zero slope at both ends)."""
+    return r0 + (r1 - r0) * u * u * (3.0 - 2.0 * u)
+
+
+def _blend_angle(r0: float, r1: float, u: float) -> float:
+    """Integral of :func:`_blend_rate` from 0 to ``u``, in units of the hold (multiply by H)."""
+    return r0 * u + (r1 - r0) * u * u * u * (1.0 - 0.5 * u)
+
+
+def _limit_rate(rate_cmd: float, angle: float, rate_now: float, max_angle: float, max_rate: float,
+                hold: float) -> float:
+    """The rate to reach at the end of the next hold: ``rate_cmd`` moved by at most
+    ``max_rate H / _RATE_RISE_S`` from ``rate_now``, then limited so that ``|angle|`` stays
+    within ``max_angle`` (the angle limit wins over the rise limit).
+
+    Over the hold the rate blends from ``rate_now`` to the result ``r``; the angle at its end
+    is ``angle + H (rate_now + r) / 2``. Keeping ``angle_end + H max(r, 0) <= max_angle`` (and
+    the mirror image) at every tick bounds the angle inside this hold and the next one
+    whatever rate the next tick picks (between two ticks the rate is monotone, so the angle
+    can only peak inside a hold whose end rate has the other sign, and then by less than
+    ``H rate_now``). ``r = 0`` always satisfies it, so the bounds never cross.
+    """
+    step = max_rate * hold / _RATE_RISE_S
+    rate_cmd = max(rate_now - step, min(rate_now + step, rate_cmd))
+    base = angle + 0.5 * hold * rate_now
+    hi = max(0.0, (max_angle - base) / (1.5 * hold))
+    lo = min(0.0, (-max_angle - base) / (1.5 * hold))
+    return max(lo, min(hi, rate_cmd))
+
+
 def build_legs(spec: RouteSpec) -> list[_Leg]:
     """Geodesic legs of the route, with fly-by lead distances at interior waypoints."""
     geod = _geodesic(spec.ellipsoid)
@@ -226,10 +271,9 @@ def generate(
     oversample : int, optional
         Integrate and sample at ``spec.time_step_s / oversample`` (default 1: the scenario
         step). Guidance still runs at the same instants (every ``oversample`` times more
-        sub-steps), so the controls stay piecewise constant between scenario-step nodes and
+        sub-steps), so the rate profiles are the same functions of time and
         ``traj.t_s[::oversample]`` are the scenario-step instants. Used by the IMU model to
-        integrate rates inside a step (:mod:`oins.sensors.imu`). ``oversample=1`` gives
-        exactly the historical output.
+        integrate rates inside a step (:mod:`oins.sensors.imu`).
     """
     ell = spec.ellipsoid
     a, e2 = ell.a_m, ell.e2
@@ -249,29 +293,47 @@ def generate(
     psi = math.radians(legs[0].azi_start_deg)
     theta = 0.0
     gam = 0.0
-    gscale = float(earth.gravity_somigliana(lat, h, ell))
+    gscale = float(earth.gravity_somigliana(lat, h, ell))  # the guidance's gravity (held per tick)
+    hold = guidance_every * dt  # guidance interval H, s
+    # the blend of a hold at the sub-step starts, mid-points and ends: s(u) and H * (u, S(u))
+    u_start = [m / guidance_every for m in range(guidance_every)]
+    u_mid = [(m + 0.5) / guidance_every for m in range(guidance_every)]
+    u_end = [(m + 1) / guidance_every for m in range(guidance_every)]
+    blend_start = [_blend_rate(0.0, 1.0, u) for u in u_start]
+    lin_mid, blend_mid = [hold * u for u in u_mid], [hold * _blend_angle(0.0, 1.0, u) for u in u_mid]
+    lin_end, blend_end = [hold * u for u in u_end], [hold * _blend_angle(0.0, 1.0, u) for u in u_end]
+    # Somigliana normal gravity with height (earth.gravity_somigliana, inlined for the scalar loop)
+    g_k = (ell.b_m * ell.gamma_p_mps2) / (a * ell.gamma_e_mps2) - 1.0
+    g_m = ell.omega_ie_radps**2 * a * a * ell.b_m / ell.gm_m3ps2
+    g_c1, g_c2, g_c3 = 2.0 / a * (1.0 + ell.f + g_m), 2.0 / a * 2.0 * ell.f, 3.0 / (a * a)
 
     def deriv(lat, h, psi, theta, gam):
         sl = math.sin(lat)
-        w = math.sqrt(1.0 - e2 * sl * sl)
+        s2 = sl * sl
+        w = math.sqrt(1.0 - e2 * s2)
         n_r = a / w + h
         m_r = a * (1.0 - e2) / (w * w * w) + h
+        g = ell.gamma_e_mps2 * (1.0 + g_k * s2) / w * (1.0 - (g_c1 - g_c2 * s2) * h + g_c3 * h * h)
         vh = V * math.cos(theta)
         ve = vh * math.sin(psi)
         vn = vh * math.cos(psi)
-        dpsi = ve * math.tan(lat) / n_r + gscale * math.tan(gam) / vh
+        dpsi = ve * math.tan(lat) / n_r + g * math.tan(gam) / vh
         return vn / m_r, ve / (n_r * math.cos(lat)), V * math.sin(theta), dpsi
 
     cols = {k: [] for k in ("lat", "lon", "h", "psi", "theta", "gam", "p", "q", "leg")}
     k_leg = 0
     s_along = 0.0
-    p = q = 0.0
+    # roll (p) and pitch (q) rates: from (p0, q0) at the last guidance tick to (p1, q1) one
+    # hold later (smoothstep, _blend_rate); theta0, gam0 are the angles at that tick
+    p0 = p1 = q0 = q1 = 0.0
+    theta0, gam0 = theta, gam
     finished = False
     n = 0
     last_report = 0.0
     done_before = 0.0
     while n < n_max:
-        if n % guidance_every == 0:
+        m = n % guidance_every
+        if m == 0:
             leg = legs[k_leg]
             # closest point on the leg's geodesic (two Gauss-Newton steps in the local plane)
             for _ in range(2):
@@ -298,10 +360,7 @@ def generate(
             vh = V * math.cos(theta)
             r_cmd = _HEADING_GAIN_PER_S * _wrap_pi(psi_des - psi)
             bank_cmd = max(-spec.max_bank_rad, min(spec.max_bank_rad, math.atan(vh * r_cmd / gscale)))
-            p = max(-spec.max_roll_rate_radps, min(spec.max_roll_rate_radps, _ROLL_GAIN_PER_S * (bank_cmd - gam)))
-            # keep |bank| within its limit at the end of the hold
-            hold = guidance_every * dt
-            p = max((-spec.max_bank_rad - gam) / hold, min((spec.max_bank_rad - gam) / hold, p))
+            p_cmd = max(-spec.max_roll_rate_radps, min(spec.max_roll_rate_radps, _ROLL_GAIN_PER_S * (bank_cmd - gam)))
             # vertical: constant gradient to reach the next waypoint's height 3 km before it,
             # then hold it (gradient dh / 1 km, a time constant of about 1000 m / V)
             dh = leg.h_end_m - h
@@ -309,8 +368,10 @@ def generate(
             theta_cmd = max(-spec.max_pitch_rad, min(spec.max_pitch_rad, math.atan2(dh, run)))
             if abs(dh) < 0.5 and abs(theta) < 1e-9:
                 theta_cmd = theta
-            q = max(-spec.max_pitch_rate_radps, min(spec.max_pitch_rate_radps, _PITCH_GAIN_PER_S * (theta_cmd - theta)))
-            q = max((-spec.max_pitch_rad - theta) / hold, min((spec.max_pitch_rad - theta) / hold, q))
+            q_cmd = max(-spec.max_pitch_rate_radps, min(spec.max_pitch_rate_radps, _PITCH_GAIN_PER_S * (theta_cmd - theta)))
+            p0, p1 = p1, _limit_rate(p_cmd, gam, p1, spec.max_bank_rad, spec.max_roll_rate_radps, hold)
+            q0, q1 = q1, _limit_rate(q_cmd, theta, q1, spec.max_pitch_rad, spec.max_pitch_rate_radps, hold)
+            theta0, gam0 = theta, gam
             gscale = float(earth.gravity_somigliana(lat, h, ell))
             if progress is not None:
                 frac = min(1.0, (done_before + s_along) / total_len)
@@ -325,18 +386,20 @@ def generate(
         cols["psi"].append(psi)
         cols["theta"].append(theta)
         cols["gam"].append(gam)
-        cols["p"].append(p)
-        cols["q"].append(q)
+        cols["p"].append(p0 + (p1 - p0) * blend_start[m])
+        cols["q"].append(q0 + (q1 - q0) * blend_start[m])
         cols["leg"].append(k_leg)
         n += 1
         if finished or n >= n_max:
             break
-        # RK4 step; theta and gamma are linear in time within the step
+        # RK4 step; theta and gamma are the closed-form integrals of the blended rates
+        th2 = theta0 + q0 * lin_mid[m] + (q1 - q0) * blend_mid[m]
+        ga2 = gam0 + p0 * lin_mid[m] + (p1 - p0) * blend_mid[m]
+        th4 = theta0 + q0 * lin_end[m] + (q1 - q0) * blend_end[m]
+        ga4 = gam0 + p0 * lin_end[m] + (p1 - p0) * blend_end[m]
         k1 = deriv(lat, h, psi, theta, gam)
-        th2, ga2 = theta + 0.5 * dt * q, gam + 0.5 * dt * p
         k2 = deriv(lat + 0.5 * dt * k1[0], h + 0.5 * dt * k1[2], psi + 0.5 * dt * k1[3], th2, ga2)
         k3 = deriv(lat + 0.5 * dt * k2[0], h + 0.5 * dt * k2[2], psi + 0.5 * dt * k2[3], th2, ga2)
-        th4, ga4 = theta + dt * q, gam + dt * p
         k4 = deriv(lat + dt * k3[0], h + dt * k3[2], psi + dt * k3[3], th4, ga4)
         lat += dt / 6.0 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
         lon += dt / 6.0 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])

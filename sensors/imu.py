@@ -17,14 +17,16 @@ int omega_meas dt`` (rad) and ``delta_v_k = int f_meas dt`` (m/s), in body axes
 (x right wing, y nose, z up). Coning and sculling are *not* compensated inside the IMU
 (the strapdown mechanization does it, :mod:`oins.fusion.strapdown`).
 
-Integration of the truth rates inside an interval: the trajectory generator holds its
-controls (roll and pitch rates) piecewise constant between guidance ticks, so its rate
-samples jump at those nodes and a trapezoid across a node is wrong by half the jump.
-With ``oversample = m >= 2`` (even) the truth is sampled ``m`` times per scenario step
-(:func:`oins.scenarios.trajectory.generate`) and each increment is the composite
-midpoint rule over the sub-samples inside the interval (exact for rates linear in time,
-never across a jump). With ``oversample = 1`` the trapezoid of the two end samples is
-used (documented error at guidance ticks, about 1e-7 rad per tick in turns).
+Integration of the truth rates inside an interval: the trajectory generator's roll and
+pitch rates are smooth cubics within each guidance hold, joined with a continuous slope
+at the ticks (:mod:`oins.scenarios.trajectory`), and the ticks fall on scenario-step
+nodes. With ``oversample = m >= 2`` (even) the truth is sampled ``m`` times per scenario
+step (:func:`oins.scenarios.trajectory.generate`) and each increment is the composite
+Simpson rule over the sub-samples inside the interval (exact for cubics; the roll-rate
+part of a step is one). The midpoint rule, used while the rates were stepped, left
+transient angle errors of up to 4e-7 rad per interval in the rate blends, and through the
+strapdown's coning correction 7 mm of free-inertial error after the demo's turn (Simpson:
+1e-11 rad). With ``oversample = 1`` the trapezoid of the two end samples is used.
 """
 
 from __future__ import annotations
@@ -277,11 +279,11 @@ def integrate_rates(t_s, omega_ib_b_radps, f_ib_b_mps2, oversample: int = 1, dec
             step = 0.5 * (x[1 : k * per + 1] + x[: k * per]) * np.diff(t[: k * per + 1])[:, None]
             return step.reshape(k, per, 3).sum(axis=1)
     else:
-        # composite midpoint: pairs (0,1,2), (2,3,4), ... ; value at odd index times 2h
+        # composite Simpson: pairs (0,1,2), (2,3,4), ... ; (x0 + 4 x1 + x2) 2h / 6
         def integ(x):
             h2 = (t[2 : k * per + 1 : 2] - t[: k * per - 1 : 2])[:, None]
-            mid = x[1 : k * per : 2] * h2
-            return mid.reshape(k, per // 2, 3).sum(axis=1)
+            simp = (x[: k * per - 1 : 2] + 4.0 * x[1 : k * per : 2] + x[2 : k * per + 1 : 2]) * (h2 / 6.0)
+            return simp.reshape(k, per // 2, 3).sum(axis=1)
     return edges, integ(w), integ(f)
 
 

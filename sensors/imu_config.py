@@ -60,7 +60,7 @@ class ImuSection(BaseModel):
     @classmethod
     def _even(cls, v: int) -> int:
         if v != 1 and v % 2:
-            raise ValueError("must be 1 or an even number (increments use the midpoint rule on sub-sample pairs)")
+            raise ValueError("must be 1 or an even number (increments use the Simpson rule on sub-sample pairs)")
         return v
 
     def errors(self, rng: np.random.Generator | None) -> imu.ImuErrors:

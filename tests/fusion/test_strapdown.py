@@ -24,20 +24,44 @@ def round_trip(seed_male_truth_x2, seed_male_ideal_imu):
 
 
 def test_ideal_imu_round_trip_30_min(round_trip):
+    # straight flight before the first turn: round-off only (1e-6 m, 5e-12 rad, 5e-10 m/s)
     sol, err = round_trip
     i30 = int(np.searchsorted(sol.t_s, 1800.0))
     assert abs(sol.t_s[i30] - 1800.0) < 1e-6
-    assert err["horizontal_m"][i30] < 1.0
-    assert np.max(np.linalg.norm(err["attitude_rad"][: i30 + 1], axis=1)) < 1.0 * ARCSEC
-    assert np.max(np.abs(err["v_n_mps"][: i30 + 1])) < 1e-3
+    assert np.max(err["horizontal_m"][: i30 + 1]) < 1e-4
+    assert np.max(np.linalg.norm(err["attitude_rad"][: i30 + 1], axis=1)) < 1e-3 * ARCSEC
+    assert np.max(np.abs(err["v_n_mps"][: i30 + 1])) < 1e-7
 
 
 def test_ideal_imu_round_trip_whole_route(round_trip, seed_male_truth_x2):
+    # each turn leaves ~3e-6 m/s (the strapdown's second-order velocity update, falling as
+    # T^2), a Schuler oscillation of ~ dv / w_s = 2.4 mm: 5 mm over the route's two turns
     sol, err = round_trip
     assert sol.t_s[-1] == pytest.approx(seed_male_truth_x2.t_s[-1])
     assert sol.t_s[-1] > 1.8 * 3600
-    assert err["horizontal_m"][-1] < 10.0
-    assert np.max(err["horizontal_m"]) < 10.0
+    assert np.max(err["horizontal_m"]) < 0.02
+
+
+def test_ideal_imu_round_trip_through_first_turn(seed_male_truth_x2, seed_male_ideal_imu):
+    """From 60 s before the first turn to 100 s after its roll-in (the turn takes ~40 s), started
+    from the truth: within 1 mm. (Stepped 10 Hz roll-rate commands meeting the two-sample
+    coning correction left 13.5 cm here.)"""
+    fine, imu = seed_male_truth_x2, seed_male_ideal_imu
+    switch = int(np.flatnonzero(np.diff(fine.leg))[0]) + 1  # the first turn starts at the leg switch
+    k0 = (switch - 2 * 6000) // 2  # IMU edge 60 s before it
+    k1 = k0 + 16000
+    win = fine.slice(2 * k0, 2 * k1 + 1)
+    assert np.degrees(np.abs(win.roll_rad)).max() > 14.9  # the window holds the turn
+    assert np.degrees(np.abs(win.roll_rad[-1])) < 0.5  # and its roll-out
+    prev = (imu.dtheta_rad[k0 - 1], imu.dv_mps[k0 - 1])
+    before = fine.slice(2 * k0 - 2, 2 * k0 - 1)
+    prev_state = (before.lat_rad[0], before.h_m[0], *before.v_n_mps[0])
+    sol = Strapdown(fine.ellipsoid, "external").run(
+        state_from_truth(win), imu.t_s[k0:k1 + 1], imu.dtheta_rad[k0:k1], imu.dv_mps[k0:k1],
+        h_ext_m=win.h_m[::2], v_u_ext_mps=win.v_n_mps[::2, 2], prev_increments=prev, prev_state=prev_state)
+    err = errors_against_truth(sol, win, stride=2)
+    assert np.max(err["horizontal_m"]) < 1e-3
+    assert np.max(np.linalg.norm(err["attitude_rad"], axis=1)) < 1e-3 * ARCSEC
 
 
 def test_free_vertical_channel_first_30_min(seed_male_truth_x2, seed_male_ideal_imu):

@@ -45,11 +45,16 @@ def test_no_imu_section_skips_the_stage(tmp_path, demo_scenario):
 
 
 def test_ideal_grade_free_inertial_is_the_truth(tmp_path, demo_scenario):
+    """Tier 3 round trip through the whole demo, its 90 deg turn included: ideal increments
+    integrated by the strapdown stay within 1 mm of the truth. (With the roll rate stepped
+    at each guidance tick the turn left 1.5 cm; what remains is the strapdown's own
+    second-order velocity update in the turn, 2.5e-6 m/s at 100 Hz, falling as T^2.)"""
     from oins.sensors.imu_config import ImuSection
 
     sc = demo_scenario.model_copy(update={"imu": ImuSection(grade="ideal")})
-    m = fly(sc, tmp_path, duration_s=120.0)
-    assert m["free_inertial"]["horizontal_error_max_m"] < 0.05
+    m = fly(sc, tmp_path)
+    assert m["duration_s"] > 290.0  # past the turn (137.8 s to about 173 s) to the end
+    assert m["free_inertial"]["horizontal_error_max_m"] < 1e-3
 
 
 def test_bias_instability_does_not_lower_the_predicted_error(tmp_path):

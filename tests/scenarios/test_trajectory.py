@@ -62,28 +62,33 @@ def test_velocity_is_derivative_of_position(seed_male_truth):
     assert np.max(np.abs(v_n - tr.v_n_mps[1:-1])) < 1e-3
 
 
+#: Half-width (steps) of the finite-difference stencils of :func:`_reconstruct`.
+FD_HALF = 3
+
+
 def _reconstruct(tr, spec):
     """Specific force and angular rate from finite differences of velocity and attitude.
 
-    Central differences over +-dt and +-2 dt combined by Richardson extrapolation (4th order);
-    the attitude rate from the rotation vector of C(t-h)^T C(t+h), independent of Euler rates.
-    Returns values at samples 2..N-3.
+    Central differences over +-dt, +-2 dt and +-3 dt combined by Richardson extrapolation
+    (weights 3/2, -3/5, 1/10: the h^2 and h^4 terms cancel); the attitude rate from the
+    rotation vector of C(t-h)^T C(t+h), independent of Euler rates.
+    Returns values at samples FD_HALF..N-1-FD_HALF.
     """
     dt = spec.time_step_s
     C = C_nb_from_euler(tr.roll_rad, tr.pitch_rad, tr.heading_rad)
+    n, m = len(tr), FD_HALF
 
-    def w_nb(k):  # central estimate at samples 2..N-3 with half-width k steps
-        n = len(tr)
-        a, b = C[2 - k:n - 2 - k], C[2 + k:n - 2 + k]
+    def w_nb(k):  # central estimate at samples m..n-1-m with half-width k steps
+        a, b = C[m - k:n - m - k], C[m + k:n - m + k]
         return rotvec_from_dcm(np.einsum("kji,kjl->kil", a, b)) / (2 * k * dt)
 
     def dv(k):
-        n = len(tr)
-        return (tr.v_n_mps[2 + k:n - 2 + k] - tr.v_n_mps[2 - k:n - 2 - k]) / (2 * k * dt)
+        return (tr.v_n_mps[m + k:n - m + k] - tr.v_n_mps[m - k:n - m - k]) / (2 * k * dt)
 
-    w_nb_b = (4 * w_nb(1) - w_nb(2)) / 3
-    dv_n = (4 * dv(1) - dv(2)) / 3
-    mid = slice(2, -2)
+    weights = (1.5, -0.6, 0.1)
+    w_nb_b = sum(w * w_nb(k) for k, w in enumerate(weights, 1))
+    dv_n = sum(w * dv(k) for k, w in enumerate(weights, 1))
+    mid = slice(m, n - m)
     lat, h, v = tr.lat_rad[mid], tr.h_m[mid], tr.v_n_mps[mid]
     w_ie = earth.omega_ie_n(lat, tr.ellipsoid)
     w_en = earth.omega_en_n(lat, h, v, tr.ellipsoid)
@@ -95,20 +100,21 @@ def _reconstruct(tr, spec):
 
 
 def _smooth(tr, spec):
-    """Samples 2..N-3 whose +-2-step stencil does not straddle a control change."""
+    """Samples FD_HALF..N-1-FD_HALF whose stencil does not straddle a guidance tick (the
+    rates are C1 there: the blends of two holds meet with a jump of the second derivative)."""
     every = max(1, int(round(1.0 / (spec.guidance_rate_hz * spec.time_step_s))))
     r = np.arange(len(tr)) % every
-    return ((r >= 2) & (r <= every - 2))[2:-2]
+    return ((r >= FD_HALF) & (r <= every - FD_HALF))[FD_HALF:-FD_HALF]
 
 
 def test_imu_outputs_match_finite_differences(seed_male, seed_male_truth):
     spec = seed_male.route.spec()
     tr = seed_male_truth.slice(200_000, 250_000)
     f_b, w_ib_b = _reconstruct(tr, spec)
-    # stencils that straddle a control change (guidance ticks) are left out
+    # stencils that straddle a guidance tick are left out
     ok = _smooth(tr, spec)
-    assert np.max(np.abs(f_b - tr.f_ib_b_mps2[2:-2])[ok]) < 1e-6
-    assert np.max(np.abs(w_ib_b - tr.omega_ib_b_radps[2:-2])[ok]) < 1e-9
+    assert np.max(np.abs(f_b - tr.f_ib_b_mps2[FD_HALF:-FD_HALF])[ok]) < 1e-6
+    assert np.max(np.abs(w_ib_b - tr.omega_ib_b_radps[FD_HALF:-FD_HALF])[ok]) < 1e-9
     # closed form, straight and level: f_up = g - Eotvos (2 Omega cos(lat) v_E + v_E^2/(N+h) + v_N^2/(M+h))
     lat0, h0 = tr.lat_rad[0], tr.h_m[0]
     g = earth.gravity_somigliana(lat0, h0, tr.ellipsoid)
@@ -149,8 +155,8 @@ def test_climb_pitch_limit_and_consistency():
     assert np.allclose(np.hypot(tr.v_n_mps[:, 0], tr.v_n_mps[:, 1]), 40.0 * np.cos(tr.pitch_rad), atol=1e-9)
     f_b, w_ib_b = _reconstruct(tr, spec)
     ok = _smooth(tr, spec)
-    assert np.max(np.abs(f_b - tr.f_ib_b_mps2[2:-2])[ok]) < 1e-6
-    assert np.max(np.abs(w_ib_b - tr.omega_ib_b_radps[2:-2])[ok]) < 1e-9
+    assert np.max(np.abs(f_b - tr.f_ib_b_mps2[FD_HALF:-FD_HALF])[ok]) < 1e-6
+    assert np.max(np.abs(w_ib_b - tr.omega_ib_b_radps[FD_HALF:-FD_HALF])[ok]) < 1e-9
 
 
 def test_duration_truncates_and_is_deterministic(demo_scenario):

@@ -23,14 +23,16 @@ def _synthetic(n=2001, h=0.005):
     return t, w, integ
 
 
-def test_midpoint_increments_match_closed_form():
+def test_simpson_increments_match_closed_form():
     t, w, integ = _synthetic()
     edges, dth, dv = imu.integrate_rates(t, w, 2 * w, oversample=2)
     assert len(edges) == 1001 and dth.shape == (1000, 3)
     exact = integ(edges[:-1], edges[1:])
-    # composite midpoint error: T^3/24 max|w''| per interval (w'' = -c sin t)
-    np.testing.assert_allclose(dth, exact, atol=0.01**3 / 24 * 0.5 * 1.01)
-    np.testing.assert_allclose(dv, 2 * exact, atol=2 * 0.01**3 / 24 * 0.5 * 1.01)
+    # Simpson error: T^5/2880 max|w| per interval (w = c sin t), plus round-off
+    # (the midpoint rule's T^3/24 max|w''| = 2e-8 would fail it)
+    tol = 0.01**5 / 2880 * 0.5 * 1.01 + 1e-17
+    np.testing.assert_allclose(dth, exact, rtol=0, atol=tol)
+    np.testing.assert_allclose(dv, 2 * exact, rtol=0, atol=2 * tol)
     # decimation sums the intervals
     e2, d2, _ = imu.integrate_rates(t, w, w, oversample=2, decimation=5)
     np.testing.assert_allclose(d2, dth.reshape(200, 5, 3).sum(axis=1), rtol=1e-13)
@@ -40,7 +42,7 @@ def test_midpoint_increments_match_closed_form():
 def test_trapezoid_without_oversampling_and_jumps():
     t = np.arange(11) * 0.01
     w = np.zeros((11, 3))
-    w[5:, 0] = 1.0  # a step at node 5, held over the interval that follows (as the generator does)
+    w[5:, 0] = 1.0  # a step at node 5, held over the interval that follows
     _, d1, _ = imu.integrate_rates(t, w, w, oversample=1)
     assert d1[4, 0] == pytest.approx(0.005)  # trapezoid sees half the jump: the documented error
     assert d1[5, 0] == pytest.approx(0.01)
