@@ -1,6 +1,6 @@
 """Strapdown inertial mechanization on the ellipsoid (n = ENU, b = right-forward-up).
 
-Continuous-time model (the reference the discrete loop implements, and the nonlinear
+Continuous-time model (the reference the discrete update implements, and the nonlinear
 model the error-state Jacobians of :mod:`oins.fusion.error_model` are checked against)::
 
     C_nb'  = C_nb [omega_ib_b x] - [omega_in_n x] C_nb,   omega_in_n = omega_ie_n + omega_en_n
@@ -15,7 +15,7 @@ Discrete update per IMU interval ``k`` (increments ``dtheta_k``, ``dv_k``, step 
 * attitude (quaternion ``q_nb``, Hamilton, wxyz): body rotation vector with the two-sample
   coning correction ``alpha = dtheta_k + dtheta_{k-1} x dtheta_k / 12``;
   ``q_nb <- q(-zeta) * q_nb * q(alpha)`` with the navigation-frame rotation
-  ``zeta = omega_in_n(mid) T``;
+  ``zeta = omega_in_n(mid) T``, ``q(-zeta) = (1, -zeta / 2)``, normalized;
 * velocity: ``dv_b = dv_k + dtheta_k x dv_k / 2 + (dtheta_{k-1} x dv_k + dv_{k-1} x dtheta_k) / 12``
   (rotation compensation + two-sample sculling), ``v <- v + (I - [zeta x]/2) C_nb(k) dv_b
   + (g_n - (2 omega_ie + omega_en) x v)(mid) T``;
@@ -30,9 +30,19 @@ channel modes:
 * ``"external"``: the seed's two-channel INS (seed 2.1): ``h`` and ``v_U`` are taken from
   outside (baro, radar altimeter, GNSS) at every step.
 
-The coning/sculling corrections and the body quaternion increments do not depend on the
-navigation state and are computed for the whole record at once (numpy); the loop itself
-works on plain floats.
+Implementation. The coning/sculling corrections and the body quaternion increments do not
+depend on the navigation state and are computed for the whole record at once (numpy).
+A short record (up to ``_LOOP_MAX`` intervals, e.g. a filter's 0.5 s segment) is then
+integrated interval by interval on plain floats (:func:`_integrate_loop`, the reference).
+A longer one goes by windows of about ``_WINDOW_S`` (:func:`_solve_window`): each
+interval's update is explicit in the two edges before it and the intervals are only
+weakly coupled (Coriolis, transport rate, gravity gradient: ~1e-4 /s), so fixed-point
+sweeps over a whole window at once converge in 2 to 4 sweeps at 100 Hz; the attitude
+splits into a body-side product (a prefix product of the coning-corrected quaternions,
+once per record) and the small navigation-frame product swept with the rest. The two
+paths agree to round-off (1e-9 m after 5 min, 1e-6 m after 1.85 h of tactical-grade data);
+the windows are about 4x faster per interval from a few hundred intervals on, the loop
+faster below (numpy's per-call cost).
 """
 
 from __future__ import annotations
@@ -52,6 +62,27 @@ VERTICAL_MODES = ("free", "baro", "external")
 #: Column names of ``free_inertial.csv``.
 NAV_COLUMNS = ("t_s", "lat_deg", "lon_deg", "h_m", "v_e_mps", "v_n_mps", "v_u_mps",
                "roll_deg", "pitch_deg", "heading_deg")
+
+#: Longest record integrated interval by interval (:func:`_integrate_loop`); longer ones go
+#: by windows (:func:`_solve_window`). The crossover measured on one core is 200-300 intervals.
+_LOOP_MAX = 256
+#: Duration of a window, s (2000 intervals at 100 Hz), and its bounds in intervals (longer
+#: windows take more sweeps, shorter ones more per-window work).
+_WINDOW_S = 20.0
+_WINDOW_MIN, _WINDOW_MAX = 1024, 4096
+#: Sweeps of a window before it is halved (a window of fewer intervals than this always
+#: converges: every sweep makes at least one more interval exact).
+_MAX_SWEEPS = 12
+#: A sweep has converged when its change of (lat rad, h m, v_e, v_n, v_u m/s) is within
+#: ``_ATOL + _RTOL |x|`` and that of the navigation-frame quaternion within ``_QTOL``, or
+#: when the error it leaves, predicted from the contraction of the last two sweeps, is.
+_ATOL = np.array([1e-15, 1e-10, 1e-12, 1e-12, 1e-12])
+_RTOL = 8.0 * np.finfo(float).eps
+_QTOL = 1e-15
+#: Intervals per chunk of the body-increment computation (cache-sized arrays).
+_CHUNK = 8192
+#: Records up to this long take their body prefix product by a Hillis-Steele scan.
+_SCAN_DIRECT = 4096
 
 
 @dataclass
@@ -150,18 +181,115 @@ def _skew(v):
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
+def _mechanization_constants(ell: earth.Ellipsoid):
+    """``(a, e2, a (1 - e2), omega_ie, gamma_e, k, c1, c2, c3)``: radii of curvature and the
+    Somigliana gravity with height (same formula as :func:`oins.earth.gravity_somigliana`)::
+
+        g = gamma_e (1 + k sin^2) / sqrt(1 - e2 sin^2) (1 - (c1 - c2 sin^2) h + c3 h^2)
+    """
+    a, W = ell.a_m, ell.omega_ie_radps
+    k = (ell.b_m * ell.gamma_p_mps2) / (a * ell.gamma_e_mps2) - 1.0
+    m = W * W * a * a * ell.b_m / ell.gm_m3ps2
+    return (a, ell.e2, a * (1.0 - ell.e2), W, ell.gamma_e_mps2, k,
+            2.0 / a * (1.0 + ell.f + m), 2.0 / a * 2.0 * ell.f, 3.0 / (a * a))
+
+
+def _product_tables():
+    """Coefficient tables of the bilinear products used here: ``product(a, b)[m] = sum_ij
+    table[m, i n_b + j] a_i b_j`` (see :func:`_bilinear`)."""
+    def hamilton(a, b):
+        return np.array([a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+                         a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+                         a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+                         a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0]])
+
+    e3, e4 = np.eye(3), np.eye(4)
+    pure = np.vstack([np.zeros((1, 3)), e3])  # column j: the pure quaternion of e_j
+    conj = np.array([1.0, -1.0, -1.0, -1.0])
+    qq = [hamilton(e4[i], e4[j]) for i in range(4) for j in range(4)]
+    vq = [hamilton(pure[:, i], e4[j]) for i in range(3) for j in range(4)]
+    qv = [hamilton(e4[i], pure[:, j]) for i in range(4) for j in range(3)]
+    qcv = [hamilton(e4[i], conj * e4[j])[1:] for i in range(4) for j in range(4)]
+    cr = [np.cross(e3[i], e3[j]) for i in range(3) for j in range(3)]
+    return tuple(np.ascontiguousarray(np.array(x).T) for x in (qq, vq, qv, qcv, cr))
+
+
+#: quaternion (x) quaternion, (0, vector) (x) quaternion, quaternion (x) (0, vector), the
+#: vector part of quaternion (x) conj(quaternion), vector x vector
+_QQ, _VQ, _QV, _QCV, _CROSS = _product_tables()
+
+
+def _bilinear(table, a, b):
+    """Bilinear products of component-major arrays ``a`` (m, N) and ``b`` (n, N) (either N may
+    be 1): one outer product and one small matrix product, whatever N."""
+    return table @ (a[:, None, :] * b[None, :, :]).reshape(table.shape[1], -1)
+
+
+def _rotate(q, v):
+    """``|q|^2 C(q) v`` for (4, N) quaternions and (3, N) vectors: the vector part of
+    ``q (x) (0, v) (x) conj(q)``."""
+    return _bilinear(_QCV, _bilinear(_QV, q, v), q)
+
+
+def _left_product(a, B):
+    """``a (x) B`` for one quaternion ``a`` (4,) and (4, N) quaternions."""
+    aw, ax, ay, az = (float(x) for x in a)
+    return np.array([[aw, -ax, -ay, -az], [ax, aw, -az, ay], [ay, az, aw, -ax], [az, -ay, ax, aw]]) @ B
+
+
 def _body_increments(dtheta: np.ndarray, dv: np.ndarray, prev_dtheta: np.ndarray, prev_dv: np.ndarray):
-    """Coning-corrected body quaternions (K, 4) and sculling-corrected dv (K, 3), vectorized."""
-    pth = np.vstack([prev_dtheta[None, :], dtheta[:-1]])
-    pdv = np.vstack([prev_dv[None, :], dv[:-1]])
-    alpha = dtheta + np.cross(pth, dtheta) / 12.0
-    dvb = dv + 0.5 * np.cross(dtheta, dv) + (np.cross(pth, dv) + np.cross(pdv, dtheta)) / 12.0
-    ang = np.linalg.norm(alpha, axis=1)
+    """Coning-corrected body quaternions (4, K) and sculling-corrected dv (3, K) of (K, 3)
+    increments, component-major."""
+    th = dtheta.T
+    dvt = dv.T
+    pth = np.concatenate([prev_dtheta[:, None], th[:, :-1]], axis=1)
+    pdv = np.concatenate([prev_dv[:, None], dvt[:, :-1]], axis=1)
+    # the four cross products pth x th, th x dv, pth x dv, pdv x th in one batch
+    n = th.shape[1]
+    cr = _bilinear(_CROSS, np.concatenate([pth, th, pth, pdv], axis=1),
+                   np.concatenate([th, dvt, dvt, th], axis=1)).reshape(3, 4, n)
+    alpha = th + cr[:, 0] / 12.0
+    dvb = dvt + 0.5 * cr[:, 1] + (cr[:, 2] + cr[:, 3]) / 12.0
+    ang = np.sqrt(np.einsum("ij,ij->j", alpha, alpha))
     half = 0.5 * ang
     small = ang < 1e-6
     k = np.where(small, 0.5 - ang * ang / 48.0, np.sin(half) / np.where(small, 1.0, ang))
-    q = np.column_stack([np.cos(half), k[:, None] * alpha])
+    q = np.empty((4, n))
+    q[0] = np.cos(half)
+    q[1:] = k * alpha
     return q, dvb
+
+
+def _body_prefix(qb):
+    """``G_k = qb_0 (x) ... (x) qb_{k-1}``, k = 0..K, of (4, K) quaternions, as (4, K + 1).
+
+    Up to ``_SCAN_DIRECT`` quaternions a Hillis-Steele scan (log2 K batched products);
+    beyond, blocks of ~sqrt(K): the prefix inside every block (one batched product per
+    position, across the blocks), the prefix of the block totals, one batched product.
+    """
+    K = qb.shape[1]
+    G = np.empty((4, K + 1))
+    G[:, 0] = (1.0, 0.0, 0.0, 0.0)
+    if K <= _SCAN_DIRECT:
+        X = G[:, 1:]
+        X[:] = qb
+        d = 1
+        while d < K:
+            X[:, d:] = _bilinear(_QQ, X[:, :-d], X[:, d:])
+            d *= 2
+        return G
+    b = int(math.ceil(math.sqrt(K)))
+    nb = -(-K // b)
+    X = np.zeros((4, nb * b))
+    X[0] = 1.0
+    X[:, :K] = qb
+    X = np.ascontiguousarray(X.reshape(4, nb, b).transpose(0, 2, 1))  # X[:, i, j]: increment i of block j
+    for i in range(1, b):
+        X[:, i] = _bilinear(_QQ, X[:, i - 1], X[:, i])
+    run = _body_prefix(X[:, -1, :-1])  # (4, nb): the product of the blocks before each
+    X = _bilinear(_QQ, np.tile(run, b), X.reshape(4, b * nb)).reshape(4, b, nb)
+    G[:, 1:] = X.transpose(0, 2, 1).reshape(4, nb * b)[:, :K]
+    return G
 
 
 class Strapdown:
@@ -183,6 +311,7 @@ class Strapdown:
         self.vertical = vertical
         self.k1 = 2.0 * baro_damping * baro_natural_freq_radps
         self.k2 = baro_natural_freq_radps**2
+        self._constants = _mechanization_constants(ellipsoid)
 
     def run(self, state0: NavState, t_s, dtheta_rad, dv_mps, h_ext_m=None, v_u_ext_mps=None,
             record_every: int = 1, progress: Callable[[float], None] | None = None,
@@ -203,7 +332,9 @@ class Strapdown:
             Navigation state at the edge before ``t_s[0]`` (mid-interval extrapolation);
             ``None`` = ``state0``. With both given, a flight run segment by segment (each
             segment continuing from the last two edges and the last increments of the
-            previous one, see :func:`segment_carry`) reproduces the one-piece run exactly.
+            previous one, see :func:`segment_carry`) reproduces the one-piece run: exactly
+            where both go interval by interval (records up to ``_LOOP_MAX`` intervals), to
+            round-off otherwise.
 
         Returns
         -------
@@ -223,134 +354,306 @@ class Strapdown:
                 a = np.asarray(arr)
                 if a.shape != (K + 1,):
                     raise InputError(f"strapdown: {name} must have shape ({K + 1},), got {a.shape}")
-                bad = np.flatnonzero(~np.isfinite(a))
-                if bad.size:
-                    raise InputError(f"strapdown: {name} is not finite at sample {bad[0]}")
+                finite = np.isfinite(a)
+                if not finite.all():
+                    raise InputError(f"strapdown: {name} is not finite at sample {np.flatnonzero(~finite)[0]}")
         dth = np.asarray(dtheta_rad, float)
         dvm = np.asarray(dv_mps, float)
         p_th, p_dv = (np.zeros(3), np.zeros(3)) if prev_increments is None else (
             np.asarray(prev_increments[0], float), np.asarray(prev_increments[1], float))
-        qb, dvb = _body_increments(dth, dvm, p_th, p_dv)
-        ell = self.ellipsoid
-        a = ell.a_m
-        e2 = ell.e2
-        W = ell.omega_ie_radps
-        # Somigliana constants (same formula as earth.gravity_somigliana)
-        ksom = (ell.b_m * ell.gamma_p_mps2) / (ell.a_m * ell.gamma_e_mps2) - 1.0
-        ge = ell.gamma_e_mps2
-        msom = W * W * a * a * ell.b_m / ell.gm_m3ps2
-        c1 = 2.0 / a * (1.0 + ell.f + msom)
-        c2 = 2.0 / a * 2.0 * ell.f
-        c3 = 3.0 / (a * a)
-        a1e2 = a * (1.0 - e2)
-        mode = 0 if self.vertical == "free" else (1 if self.vertical == "baro" else 2)
-        k1, k2 = self.k1, self.k2
-
+        hx = np.asarray(h_ext_m, float) if h_ext_m is not None else None
+        vx = np.asarray(v_u_ext_mps, float) if v_u_ext_mps is not None else None
         lat, lon, h = float(state0.lat_rad), float(state0.lon_rad), float(state0.h_m)
-        ve, vn, vu = (float(x) for x in state0.v_n_mps)
-        qw, qx, qy, qz = (float(x) for x in state0.q_nb_wxyz)
-        hx = np.asarray(h_ext_m, float).tolist() if h_ext_m is not None else None
-        vx = np.asarray(v_u_ext_mps, float).tolist() if v_u_ext_mps is not None else None
-        if mode == 2:
-            h, vu = hx[0], vx[0]
-        lat_p, h_p, ve_p, vn_p, vu_p = lat, h, ve, vn, vu
-        if prev_state is not None:
-            lat_p, h_p, ve_p, vn_p, vu_p = (float(x) for x in prev_state)
-        dts = np.diff(t).tolist()
+        v = [float(x) for x in state0.v_n_mps]
+        if self.vertical == "external":
+            h, v[2] = float(hx[0]), float(vx[0])
+        start = np.array([lat, h, *v])
+        before = start.copy() if prev_state is None else np.array([float(x) for x in prev_state])
+        q = np.asarray(state0.q_nb_wxyz, float)
+        T = np.diff(t)
         every = max(1, int(record_every))
-        n_rec = K // every + 1 + (1 if K % every else 0)
-        rec = np.empty((n_rec, 10))
-        rec_t = np.empty(n_rec)
-        rec[0] = (lat, lon, h, ve, vn, vu, qw, qx, qy, qz)
-        rec_t[0] = t[0]
-        ir = 1
-        sqrt, sin, cos = math.sqrt, math.sin, math.cos
-        report_every = max(1, K // 50)
-        rows = zip(range(K), dts, qb.tolist(), dvb.tolist())
-        for k, T, (aw, ax, ay, az), (bx, by, bz) in rows:
-            # mid-interval extrapolation of position and velocity
-            latm = 1.5 * lat - 0.5 * lat_p
-            hm = 1.5 * h - 0.5 * h_p
-            vem = 1.5 * ve - 0.5 * ve_p
-            vnm = 1.5 * vn - 0.5 * vn_p
-            vum = 1.5 * vu - 0.5 * vu_p
-            sl = sin(latm)
-            cl = cos(latm)
-            s2 = sl * sl
-            w2 = 1.0 - e2 * s2
-            w = sqrt(w2)
-            rn = a / w + hm
-            rm = a1e2 / (w2 * w) + hm
-            g = ge * (1.0 + ksom * s2) / w * (1.0 - (c1 - c2 * s2) * hm + c3 * hm * hm)
-            wie_n = W * cl
-            wie_u = W * sl
-            wen_e = -vnm / rm
-            wen_n = vem / rn
-            wen_u = vem * sl / (cl * rn)
-            ze = wen_e * T
-            zn = (wie_n + wen_n) * T
-            zu = (wie_u + wen_u) * T
-            # DCM of q_nb(k)
-            xx, yy, zz = qx * qx, qy * qy, qz * qz
-            xy, xz, yz = qx * qy, qx * qz, qy * qz
-            wx, wy, wz = qw * qx, qw * qy, qw * qz
-            dve = (1.0 - 2.0 * (yy + zz)) * bx + 2.0 * (xy - wz) * by + 2.0 * (xz + wy) * bz
-            dvn = 2.0 * (xy + wz) * bx + (1.0 - 2.0 * (xx + zz)) * by + 2.0 * (yz - wx) * bz
-            dvu = 2.0 * (xz - wy) * bx + 2.0 * (yz + wx) * by + (1.0 - 2.0 * (xx + yy)) * bz
-            # rotation of n during the interval: (I - [zeta x]/2) dv_n
-            dve2 = dve - 0.5 * (zn * dvu - zu * dvn)
-            dvn2 = dvn - 0.5 * (zu * dve - ze * dvu)
-            dvu2 = dvu - 0.5 * (ze * dvn - zn * dve)
-            # Coriolis + gravity at mid: a = g_n - (2 w_ie + w_en) x v
-            ce = wen_e
-            cn = 2.0 * wie_n + wen_n
-            cu = 2.0 * wie_u + wen_u
-            ae = -(cn * vum - cu * vnm)
-            an = -(cu * vem - ce * vum)
-            au = -(ce * vnm - cn * vem) - g
-            lat_p, h_p, ve_p, vn_p, vu_p = lat, h, ve, vn, vu
-            ve = ve + dve2 + ae * T
-            vn = vn + dvn2 + an * T
-            # attitude: q <- q(-zeta) * q * q(alpha)
-            rw = qw * aw - qx * ax - qy * ay - qz * az
-            rx = qw * ax + qx * aw + qy * az - qz * ay
-            ry = qw * ay - qx * az + qy * aw + qz * ax
-            rz = qw * az + qx * ay - qy * ax + qz * aw
-            he, hn, hu = -0.5 * ze, -0.5 * zn, -0.5 * zu
-            qw = rw - he * rx - hn * ry - hu * rz
-            qx = rx + he * rw + hn * rz - hu * ry
-            qy = ry - he * rz + hn * rw + hu * rx
-            qz = rz + he * ry - hn * rx + hu * rw
-            nq = 1.0 / sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-            qw *= nq
-            qx *= nq
-            qy *= nq
-            qz *= nq
-            # vertical channel
-            if mode == 0:
-                vu = vu + dvu2 + au * T
-                h = h + 0.5 * (vu_p + vu) * T
-            elif mode == 1:
-                dh = h - hx[k]
-                vu = vu + dvu2 + au * T - k2 * dh * T
-                h = h + (0.5 * (vu_p + vu) - k1 * dh) * T
-            else:
-                h = hx[k + 1]
-                vu = vx[k + 1]
-            # horizontal position (trapezoid, radii at mid)
-            lat = lat + 0.5 * (vn_p + vn) / rm * T
-            lon = lon + 0.5 * (ve_p + ve) / (rn * cl) * T
-            if (k + 1) % every == 0 or k == K - 1:
-                rec[ir] = (lat, lon, h, ve, vn, vu, qw, qx, qy, qz)
-                rec_t[ir] = t[k + 1]
-                ir += 1
-            if progress is not None and k % report_every == 0:
-                progress(k / K)
+        kept = np.arange(0, K + 1, every)
+        if kept[-1] != K:
+            kept = np.append(kept, K)
+        rec = np.empty((10, len(kept)))  # lat, lon, h, v_e, v_n, v_u, q_wxyz at the kept edges
+        if K <= _LOOP_MAX:
+            rec[:, 0] = (lat, lon, h, *v, *q)
+            qb, dvb = _body_increments(dth, dvm, p_th, p_dv)
+            _integrate_loop(self, before, start, lon, q, qb, dvb, T, hx, vx, kept, rec)
+        else:
+            q = q / math.sqrt(float(q @ q))
+            rec[:, 0] = (lat, lon, h, *v, *q)
+            self._run_windows(before, start, lon, q, dth, dvm, p_th, p_dv, T, hx, vx, kept, rec, progress)
         if progress is not None:
             progress(1.0)
-        rec = rec[:ir]
-        q = rec[:, 6:10] * np.where(rec[:, 6:7] < 0, -1.0, 1.0)
-        return NavSolution(rec_t[:ir], rec[:, 0], rec[:, 1], rec[:, 2], rec[:, 3:6].copy(), q)
+        q_rec = rec[6:10].T * np.where(rec[6] < 0, -1.0, 1.0)[:, None]
+        return NavSolution(t[kept], rec[0].copy(), rec[1].copy(), rec[2].copy(), rec[3:6].T.copy(), q_rec)
+
+    def _run_windows(self, before, start, lon, q, dth, dvm, p_th, p_dv, T, hx, vx, kept, rec, progress):
+        """:meth:`run` for a long record: window by window (:func:`_solve_window`)."""
+        K = len(T)
+        qb = np.empty((4, K))
+        dvb = np.empty((3, K))
+        for c0 in range(0, K, _CHUNK):  # in cache-sized chunks
+            c1 = min(K, c0 + _CHUNK)
+            qb[:, c0:c1], dvb[:, c0:c1] = _body_increments(
+                dth[c0:c1], dvm[c0:c1], *((p_th, p_dv) if c0 == 0 else (dth[c0 - 1], dvm[c0 - 1])))
+        G = _body_prefix(qb)  # G_k = qb_0 (x) ... (x) qb_{k-1}
+        conj = np.array([1.0, -1.0, -1.0, -1.0])
+        nominal = int(min(_WINDOW_MAX, max(_WINDOW_MIN, round(_WINDOW_S / float(np.median(T))))))
+        s0, L, ir = 0, nominal, 1
+        while s0 < K:
+            e = min(K, s0 + L)
+            # P_k = q_s (x) qb_s (x) ... (x) qb_{k-1} = q_s (x) conj(G_s) (x) G_k
+            P = _left_product(_left_product(q, (conj * G[:, s0])[:, None])[:, 0], G[:, s0:e + 1])
+            w = _solve_window(self, before, start, lon, P, dvb[:, s0:e], T[s0:e],
+                              None if hx is None else hx[s0:e + 1], None if vx is None else vx[s0:e + 1])
+            if w is None:  # slow convergence (violent motion, long steps): a shorter window
+                L = max(1, L // 2)
+                continue
+            S, lons, Q = w
+            nk = int(np.searchsorted(kept, e, side="right"))
+            if nk > ir:
+                j = kept[ir:nk] - s0
+                rec[0, ir:nk] = S[0, j]
+                rec[1, ir:nk] = lons[j]
+                rec[2:6, ir:nk] = S[1:, j]
+                rec[6:, ir:nk] = Q[:, j]
+                ir = nk
+            before, start, lon, q = S[:, -2], S[:, -1], float(lons[-1]), Q[:, -1]
+            s0, L = e, min(nominal, 2 * L)
+            if progress is not None:
+                progress(s0 / K)
+
+
+def _integrate_loop(sd: Strapdown, before, start, lon, q, qb, dvb, T, hx, vx, kept, rec) -> None:
+    """The discrete update of the module docstring, interval by interval, on plain floats
+    (for short records, and the reference the windows are tested against).
+
+    ``before``, ``start``: (5,) ``(lat, h, v_e, v_n, v_u)`` at the edge before the first and
+    at the first; ``qb`` (4, K), ``dvb`` (3, K): body increments; ``T`` (K,) s; ``kept``:
+    the edges to record into the columns 1.. of ``rec`` (10, len(kept)).
+    """
+    a, e2, a1e2, W, ge, ksom, c1, c2, c3 = sd._constants
+    mode = VERTICAL_MODES.index(sd.vertical)
+    k1, k2 = sd.k1, sd.k2
+    lat_p, h_p, ve_p, vn_p, vu_p = before.tolist()
+    lat, h, ve, vn, vu = start.tolist()
+    qw, qx, qy, qz = q.tolist()
+    hxl = hx.tolist() if hx is not None else None
+    vxl = vx.tolist() if vx is not None else None
+    keep = None if len(kept) == len(T) + 1 else set(kept.tolist())  # None: every edge
+    out = []
+    sqrt, sin, cos = math.sqrt, math.sin, math.cos
+    for k, dt, aw, ax, ay, az, bx, by, bz in zip(range(len(T)), T.tolist(), *qb.tolist(), *dvb.tolist()):
+        # mid-interval extrapolation of position and velocity
+        latm = 1.5 * lat - 0.5 * lat_p
+        hm = 1.5 * h - 0.5 * h_p
+        vem = 1.5 * ve - 0.5 * ve_p
+        vnm = 1.5 * vn - 0.5 * vn_p
+        vum = 1.5 * vu - 0.5 * vu_p
+        sl = sin(latm)
+        cl = cos(latm)
+        s2 = sl * sl
+        w2 = 1.0 - e2 * s2
+        w = sqrt(w2)
+        rn = a / w + hm
+        rm = a1e2 / (w2 * w) + hm
+        g = ge * (1.0 + ksom * s2) / w * (1.0 - (c1 - c2 * s2) * hm + c3 * hm * hm)
+        wie_n = W * cl
+        wie_u = W * sl
+        wen_e = -vnm / rm
+        wen_n = vem / rn
+        wen_u = vem * sl / (cl * rn)
+        ze = wen_e * dt
+        zn = (wie_n + wen_n) * dt
+        zu = (wie_u + wen_u) * dt
+        # C_nb(k) dv_b
+        xx, yy, zz = qx * qx, qy * qy, qz * qz
+        xy, xz, yz = qx * qy, qx * qz, qy * qz
+        wx, wy, wz = qw * qx, qw * qy, qw * qz
+        dve = (1.0 - 2.0 * (yy + zz)) * bx + 2.0 * (xy - wz) * by + 2.0 * (xz + wy) * bz
+        dvn = 2.0 * (xy + wz) * bx + (1.0 - 2.0 * (xx + zz)) * by + 2.0 * (yz - wx) * bz
+        dvu = 2.0 * (xz - wy) * bx + 2.0 * (yz + wx) * by + (1.0 - 2.0 * (xx + yy)) * bz
+        # rotation of n during the interval: (I - [zeta x]/2) dv_n
+        dve2 = dve - 0.5 * (zn * dvu - zu * dvn)
+        dvn2 = dvn - 0.5 * (zu * dve - ze * dvu)
+        dvu2 = dvu - 0.5 * (ze * dvn - zn * dve)
+        # Coriolis + gravity at mid: a = g_n - (2 w_ie + w_en) x v
+        ce = wen_e
+        cn = 2.0 * wie_n + wen_n
+        cu = 2.0 * wie_u + wen_u
+        lat_p, h_p, ve_p, vn_p, vu_p = lat, h, ve, vn, vu
+        ve = ve + dve2 - (cn * vum - cu * vnm) * dt
+        vn = vn + dvn2 - (cu * vem - ce * vum) * dt
+        # attitude: q <- q(-zeta) * q * q(alpha)
+        rw = qw * aw - qx * ax - qy * ay - qz * az
+        rx = qw * ax + qx * aw + qy * az - qz * ay
+        ry = qw * ay - qx * az + qy * aw + qz * ax
+        rz = qw * az + qx * ay - qy * ax + qz * aw
+        he, hn, hu = -0.5 * ze, -0.5 * zn, -0.5 * zu
+        qw = rw - he * rx - hn * ry - hu * rz
+        qx = rx + he * rw + hn * rz - hu * ry
+        qy = ry - he * rz + hn * rw + hu * rx
+        qz = rz + he * ry - hn * rx + hu * rw
+        nq = 1.0 / sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        qw *= nq
+        qx *= nq
+        qy *= nq
+        qz *= nq
+        # vertical channel
+        if mode == 0:
+            vu = vu + dvu2 - ((ce * vnm - cn * vem) + g) * dt
+            h = h + 0.5 * (vu_p + vu) * dt
+        elif mode == 1:
+            dh = h - hxl[k]
+            vu = vu + dvu2 - ((ce * vnm - cn * vem) + g) * dt - k2 * dh * dt
+            h = h + (0.5 * (vu_p + vu) - k1 * dh) * dt
+        else:
+            h = hxl[k + 1]
+            vu = vxl[k + 1]
+        # horizontal position (trapezoid, radii at mid)
+        lat = lat + 0.5 * (vn_p + vn) / rm * dt
+        lon = lon + 0.5 * (ve_p + ve) / (rn * cl) * dt
+        if keep is None or k + 1 in keep:
+            out.append((lat, lon, h, ve, vn, vu, qw, qx, qy, qz))
+    rec[:, 1:] = np.array(out).T
+
+
+def _solve_window(sd: Strapdown, before, start, lon0, P, dvb, T, hx, vx):
+    """The discrete update of the module docstring over a window of ``L`` intervals, by
+    fixed-point sweeps over the whole window at once.
+
+    Each interval's update is explicit in the two edges before it (mid-interval
+    extrapolation), so a sweep ``x <- F(x)`` makes at least one more interval exact, and the
+    intervals are weakly coupled (Coriolis, transport rate, gravity gradient: ~1e-4 /s), so
+    the sweeps contract by ~1e-3 per sweep over 20 s. The attitude is ``q_k = Qn_k (x) P_k``:
+    ``P_k`` the body-side product (given), ``Qn_k`` the product of the navigation-frame
+    factors ``(1, -zeta/2)``, swept with the rest; the normalization of the loop is a
+    scalar factor, applied at the end. A first guess holds the rates of the first edge.
+
+    Parameters
+    ----------
+    before, start : (5,) ``(lat_rad, h_m, v_e, v_n, v_u)`` at the edge before the window and at its first edge
+    lon0 : float, rad, at the first edge
+    P : (4, L + 1) body-side quaternions at the window's edges
+    dvb : (3, L) sculling-corrected body increments, m/s; T : (L,) s
+    hx, vx : (L + 1,) outside height / vertical speed at the edges, or None
+
+    Returns
+    -------
+    ``(S (5, L + 1), lon (L + 1,), q (4, L + 1))`` at the window's edges (``S`` rows lat, h,
+    v_e, v_n, v_u), or None when the sweeps did not converge within ``_MAX_SWEEPS``.
+    """
+    a, e2, a1e2, W, ge, ksom, c1, c2, c3 = sd._constants
+    mode = VERTICAL_MODES.index(sd.vertical)
+    L = len(T)
+    P = P / np.sqrt(np.einsum("ij,ij->j", P, P))  # unit to round-off (|P|^2 - 1 would bias u)
+    u = _rotate(P[:, :-1], dvb)  # C(P_k) dv_b: in the navigation frame of the window's start
+    # state at the edges: column 0 the edge before the window, column 1 its first edge
+    S = np.empty((5, L + 2))
+    S[:, 0] = before
+    S[:, 1:] = start[:, None]
+    if mode == 2:
+        S[1, 1:] = hx
+        S[4, 1:] = vx
+    inc = np.empty((5, L + 1))  # first column: the values at the first edge, then the increments
+    inc[:, 0] = start
+    dQ = np.empty((4, L + 1))
+    dQ[:, 0] = (1.0, 0.0, 0.0, 0.0)
+    # first guess: the rates, gravity and radii of the first edge held over the window
+    lat_s, h_s, ve_s, vn_s, vu_s = start.tolist()
+    sl0, cl0 = math.sin(lat_s), math.cos(lat_s)
+    w0 = math.sqrt(1.0 - e2 * sl0 * sl0)
+    rn0, rm0 = a / w0 + h_s, a1e2 / w0**3 + h_s
+    g0 = ge * (1.0 + ksom * sl0 * sl0) / w0 * (1.0 - (c1 - c2 * sl0 * sl0) * h_s + c3 * h_s * h_s)
+    win0 = np.array([-vn_s / rm0, W * cl0 + ve_s / rn0, W * sl0 + ve_s * sl0 / (cl0 * rn0)])
+    cor0 = win0 + np.array([0.0, W * cl0, W * sl0])
+    th = -win0[:, None] * np.concatenate([[0.0], np.cumsum(T)])  # rotation of n since the start
+    Qn = np.empty((4, L + 1))
+    Qn[1:] = 0.5 * th  # ~ (1 - |th|^2 / 8, th / 2)
+    Qn[0] = 1.0 - 0.125 * np.einsum("ij,ij->j", th, th)
+    thu = _bilinear(_CROSS, th[:, :-1], u)
+    du = u + thu + 0.5 * _bilinear(_CROSS, th[:, :-1], thu)
+    # the Coriolis acceleration of a first pass's velocity (which held the first edge's)
+    acc0 = -np.cross(cor0, start[2:])
+    acc0[2] -= g0
+    V = np.cumsum(np.concatenate([start[2:, None], du + acc0[:, None] * T], axis=1), axis=1)
+    vm = np.concatenate([1.5 * V[:, :1] - 0.5 * before[2:, None], 1.5 * V[:, 1:-1] - 0.5 * V[:, :-2]], axis=1)
+    inc[2:, 1:] = du - _bilinear(_CROSS, cor0[:, None], vm) * T
+    inc[4, 1:] -= g0 * T
+    V = np.cumsum(inc[2:], axis=1)
+    S[0, 2:] = lat_s + np.cumsum(0.5 * (V[1, :-1] + V[1, 1:]) / rm0 * T)
+    if mode == 2:
+        V[2] = vx
+    else:
+        S[1, 2:] = h_s + np.cumsum(0.5 * (V[2, :-1] + V[2, 1:]) * T)
+    S[2:, 1:] = V
+    r_prev = None
+    lim = None
+    for _ in range(_MAX_SWEEPS):
+        M = 1.5 * S[:, 1:-1] - 0.5 * S[:, :-2]  # mid-interval extrapolation
+        latm, hm = M[0], M[1]
+        vm = M[2:]
+        sl = np.sin(latm)
+        cl = np.cos(latm)
+        s2 = sl * sl
+        w2 = 1.0 - e2 * s2
+        w = np.sqrt(w2)
+        rn = a / w + hm
+        rm = a1e2 / (w2 * w) + hm
+        g = ge * (1.0 + ksom * s2) / w * (1.0 - (c1 - c2 * s2) * hm + c3 * hm * hm)
+        wie_n = W * cl
+        wie_u = W * sl
+        wen_n = vm[0] / rn
+        w_in = np.array([-vm[1] / rm, wie_n + wen_n, wie_u + wen_n * sl / cl])  # omega_in_n
+        zeta = w_in * T
+        cor = w_in.copy()  # 2 omega_ie_n + omega_en_n
+        cor[1] += wie_n
+        cor[2] += wie_u
+        # navigation-frame rotation: Qn_{k+1} = Qn_k + (0, -zeta_k / 2) (x) Qn_k
+        dQ[:, 1:] = _bilinear(_VQ, -0.5 * zeta, Qn[:, :-1])
+        Qn_new = np.cumsum(dQ, axis=1)
+        Qk = Qn_new[:, :-1]
+        dvn = _rotate(Qk, u) / np.einsum("ij,ij->j", Qk, Qk)  # C(Qn_k / |Qn_k|) u_k
+        # (I - [zeta x] / 2) dv_n + (g_n - (2 omega_ie + omega_en) x v) T
+        inc[2:, 1:] = dvn - 0.5 * _bilinear(_CROSS, zeta, dvn) - _bilinear(_CROSS, cor, vm) * T
+        inc[4, 1:] -= g * T
+        if mode == 1:
+            dh = S[1, 1:-1] - hx[:-1]
+            inc[4, 1:] -= sd.k2 * dh * T
+        S_new = np.empty_like(S)
+        S_new[:, 0] = before
+        V = np.cumsum(inc[2:], axis=1, out=S_new[2:, 1:])
+        if mode == 2:
+            V[2] = vx
+            S_new[1, 1:] = hx
+        else:
+            dz = 0.5 * (V[2, :-1] + V[2, 1:])
+            inc[1, 1:] = (dz - sd.k1 * dh) * T if mode == 1 else dz * T
+            np.cumsum(inc[1], out=S_new[1, 1:])
+        inc[0, 1:] = 0.5 * (V[1, :-1] + V[1, 1:]) / rm * T
+        np.cumsum(inc[0], out=S_new[0, 1:])
+        if lim is None:
+            lim = _ATOL + _RTOL * np.abs(S_new[:, 1:]).max(axis=1)
+        # the change of this sweep in units of the tolerances; with a contraction rho (the
+        # ratio of two changes) the error it leaves is below rho / (1 - rho) times the change
+        r = max(float((np.abs(S_new[:, 2:] - S[:, 2:]).max(axis=1) / lim).max()),
+                float(np.abs(Qn_new - Qn).max()) / _QTOL)
+        done = r <= 1.0
+        if not done and r_prev is not None and r < 0.5 * r_prev:
+            rho = r / r_prev
+            done = r * rho / (1.0 - rho) <= 1.0
+        r_prev = r
+        S, Qn = S_new, Qn_new
+        if done:
+            dlon = np.empty(L + 1)
+            dlon[0] = lon0
+            dlon[1:] = 0.5 * (S[2, 1:-1] + S[2, 2:]) / (rn * cl) * T
+            Q = _bilinear(_QQ, Qn, P)
+            Q /= np.sqrt(np.einsum("ij,ij->j", Q, Q))
+            return S[:, 1:], np.cumsum(dlon), Q
+    return None
 
 
 def segment_carry(sol: NavSolution, dtheta_rad, dv_mps):

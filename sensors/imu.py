@@ -215,21 +215,24 @@ def _check_series(name: str, t_s, arrays: dict[str, np.ndarray], n_rows: int | N
     t = np.asarray(t_s)
     if t.ndim != 1:
         raise InputError(f"{name}: t_s must have shape (N,), got {t.shape}")
-    bad = np.flatnonzero(~np.isfinite(t))
-    if bad.size:
+    # (each check looks for the first bad sample only when there is one: the strapdown
+    # validates every 0.5 s segment of a filter run)
+    finite = np.isfinite(t)
+    if not finite.all():
+        bad = np.flatnonzero(~finite)
         raise InputError(f"{name}: t_s is not finite at sample {bad[0]} ({t[bad[0]]!r})")
-    dt = np.diff(t)
-    bad = np.flatnonzero(~(dt > 0))
-    if bad.size:
-        i = bad[0] + 1
+    increasing = np.diff(t) > 0
+    if not increasing.all():
+        i = np.flatnonzero(~increasing)[0] + 1
         raise InputError(f"{name}: t_s is not strictly increasing at sample {i} ({t[i - 1]!r} -> {t[i]!r})")
     for key, a in arrays.items():
         a = np.asarray(a)
         rows = n_rows if n_rows is not None else len(t)
         if a.ndim != 2 or a.shape != (rows, 3):
             raise InputError(f"{name}: {key} must have shape ({rows}, 3), got {a.shape}")
-        bad = np.flatnonzero(~np.all(np.isfinite(a), axis=1))
-        if bad.size:
+        finite = np.isfinite(a)
+        if not finite.all():
+            bad = np.flatnonzero(~np.all(finite, axis=1))
             raise InputError(f"{name}: {key} is not finite at sample {bad[0]} ({a[bad[0]].tolist()})")
 
 

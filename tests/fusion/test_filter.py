@@ -110,10 +110,13 @@ def test_strapdown_in_segments_reproduces_one_piece(demo_scenario):
         carry = segment_carry(sol, imu.dtheta_rad[a:b], imu.dv_mps[a:b])
         state = sol.state(len(sol) - 1)
         parts.append(sol)
-    for name in ("lat_rad", "lon_rad", "h_m"):
-        assert getattr(parts[-1], name)[-1] == getattr(whole, name)[-1]
-    np.testing.assert_array_equal(parts[-1].q_nb_wxyz[-1], whole.q_nb_wxyz[-1])
-    np.testing.assert_array_equal(parts[1].v_n_mps[-1], whole.v_n_mps[301])
+    # to round-off: records longer than the strapdown's _LOOP_MAX go by windows of fixed-point
+    # sweeps, so the parts and the whole do not add in the same order (1e-16 rad is 0.6 nm)
+    for name in ("lat_rad", "lon_rad"):
+        assert abs(getattr(parts[-1], name)[-1] - getattr(whole, name)[-1]) < 1e-15
+    assert abs(parts[-1].h_m[-1] - whole.h_m[-1]) < 1e-9
+    np.testing.assert_allclose(parts[-1].q_nb_wxyz[-1], whole.q_nb_wxyz[-1], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(parts[1].v_n_mps[-1], whole.v_n_mps[301], rtol=0, atol=1e-12)
 
 
 # --- whole runs ----------------------------------------------------------------------------

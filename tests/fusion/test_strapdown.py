@@ -148,3 +148,89 @@ def test_bad_inputs():
         Strapdown(earth.WGS84).run(s0, t, bad, dv)
     with pytest.raises(InputError, match=r"h_ext_m"):
         Strapdown(earth.WGS84, "baro").run(s0, t, dth, dv, h_ext_m=np.zeros(5))
+
+
+# --- the two integration paths (interval by interval, by windows) ------------------------------
+
+@pytest.fixture(scope="module")
+def demo_tactical(demo_scenario):
+    """200 s of the demo (straight flight, then its 90 deg turn), tactical-grade increments."""
+    from oins.scenarios.trajectory import generate
+    from oins.sensors.imu import draw_errors, simulate
+
+    fine = generate(demo_scenario.route.spec(), duration_s=200.0, oversample=2)
+    rng = np.random.default_rng(5)
+    return fine, simulate(fine, draw_errors("tactical", rng), rng, oversample=2)
+
+
+def _position_difference_m(a, b):
+    m_m, n_m = earth.radii_of_curvature(a.lat_rad, earth.WGS84)
+    return np.max(np.hypot((a.lat_rad - b.lat_rad) * (m_m + a.h_m),
+                           (a.lon_rad - b.lon_rad) * (n_m + a.h_m) * np.cos(a.lat_rad)) + np.abs(a.h_m - b.h_m))
+
+
+@pytest.mark.parametrize("vertical", ["free", "baro", "external"])
+def test_windows_match_the_interval_loop(demo_tactical, monkeypatch, vertical):
+    """The window solver (records longer than _LOOP_MAX) against the interval-by-interval loop
+    (the implementation before the windows, bit for bit): round-off only, 1e-9 m here."""
+    from oins.fusion import strapdown as sdm
+
+    fine, imu = demo_tactical
+    h_ext = fine.h_m[::2] + 3.0 * np.sin(imu.t_s / 50.0)  # a baro height that differs
+    kw = {"free": {}, "baro": dict(h_ext_m=h_ext), "external": dict(h_ext_m=fine.h_m[::2], v_u_ext_mps=fine.v_n_mps[::2, 2])}[vertical]
+    i0 = 3000  # start mid-flight, continuing from the edge before (segment API)
+    s0 = state_from_truth(fine, 2 * i0)
+    prev = dict(prev_increments=(imu.dtheta_rad[i0 - 1], imu.dv_mps[i0 - 1]),
+                prev_state=(fine.lat_rad[2 * i0 - 2], fine.h_m[2 * i0 - 2], *fine.v_n_mps[2 * i0 - 2]))
+    args = (s0, imu.t_s[i0:], imu.dtheta_rad[i0:], imu.dv_mps[i0:])
+    kw = {k: v[i0:] for k, v in kw.items()}
+    sd = Strapdown(fine.ellipsoid, vertical)
+    for every in (1, 7):
+        windows = sd.run(*args, record_every=every, **kw, **prev)
+        assert len(args[1]) - 1 > 50 * sdm._LOOP_MAX
+        monkeypatch.setattr(sdm, "_LOOP_MAX", 10**9)
+        loop = sd.run(*args, record_every=every, **kw, **prev)
+        monkeypatch.undo()
+        np.testing.assert_array_equal(windows.t_s, loop.t_s)
+        assert _position_difference_m(windows, loop) < 1e-6
+        assert np.max(np.abs(windows.v_n_mps - loop.v_n_mps)) < 1e-9
+        assert np.max(np.abs(windows.q_nb_wxyz - loop.q_nb_wxyz)) < 1e-11
+        assert np.max(np.abs(windows.v_n_mps - loop.v_n_mps)) > 0  # two different computations
+
+
+def test_windows_that_do_not_converge_are_halved(demo_tactical, monkeypatch):
+    """With two sweeps allowed, windows converge only when halved down to one interval (each
+    sweep makes one more interval exact): the result is still the loop's."""
+    from oins.fusion import strapdown as sdm
+
+    fine, imu = demo_tactical
+    n = 400
+    args = (state_from_truth(fine), imu.t_s[:n + 1], imu.dtheta_rad[:n], imu.dv_mps[:n])
+    sd = Strapdown(fine.ellipsoid, "free")
+    loop = sd.run(*args)
+    monkeypatch.setattr(sdm, "_LOOP_MAX", 0)
+    monkeypatch.setattr(sdm, "_MAX_SWEEPS", 2)
+    halved = sd.run(*args)
+    assert _position_difference_m(halved, loop) < 1e-9
+    assert np.max(np.abs(halved.v_n_mps - loop.v_n_mps)) < 1e-12
+
+
+def test_segments_reproduce_one_piece(demo_tactical):
+    """Segments of every size (loop and windows) chained with segment_carry against one call."""
+    from oins.fusion.strapdown import segment_carry
+
+    fine, imu = demo_tactical
+    sd = Strapdown(fine.ellipsoid, "free")
+    s0 = state_from_truth(fine)
+    whole = sd.run(s0, imu.t_s, imu.dtheta_rad, imu.dv_mps)
+    carry, state, a = (None, None), s0, 0
+    for b in (50, 100, 101, 1500, 1550, 9000, len(imu)):
+        sol = sd.run(state, imu.t_s[a:b + 1], imu.dtheta_rad[a:b], imu.dv_mps[a:b], prev_increments=carry[0],
+                     prev_state=carry[1])
+        carry = segment_carry(sol, imu.dtheta_rad[a:b], imu.dv_mps[a:b])
+        state = sol.state(len(sol) - 1)
+        last = type(sol)(*(getattr(sol, f)[-1:] for f in ("t_s", "lat_rad", "lon_rad", "h_m", "v_n_mps", "q_nb_wxyz")))
+        ref = type(sol)(*(getattr(whole, f)[b:b + 1] for f in ("t_s", "lat_rad", "lon_rad", "h_m", "v_n_mps", "q_nb_wxyz")))
+        assert _position_difference_m(last, ref) < 1e-8
+        np.testing.assert_allclose(sol.v_n_mps[-1], whole.v_n_mps[b], rtol=0, atol=1e-10)
+        a = b
