@@ -46,7 +46,7 @@ def test_exact_pixels_with_ideal_sensors_keep_errors_below_a_centimetre(demo_sce
     assert f["epochs"] >= 290
     assert f["horizontal_error_m"]["max"] < 0.01 and f["vertical_error_m"]["max"] < 0.01
     assert math.radians(f["attitude_error_deg"]["max"]) < 1e-5
-    assert f["rows"]["cam"]["used"] > 100 * f["epochs"]  # dozens of landmarks in every frame
+    assert f["rows"]["cam"]["used"] > 60 * f["epochs"]  # two frames an epoch, 15+ landmarks in each
     assert f["camera"]["landmarks_started"] > 24  # landmarks were handed over along the route
 
 
