@@ -159,3 +159,27 @@ def test_camera_calibration_states_estimate_the_true_errors(demo_scenario, tmp_p
     z = (est - truth) / sig
     assert np.all(np.abs(z) < 3.5), (est, truth, sig)
     assert np.all(sig[:3] < 1.0), sig
+
+
+def test_rendered_closed_loop_carries_the_navigation_through_an_outage(tmp_path):
+    """End to end (tier 6): rendered frames, Harris tracks steered by the filter, camera and
+    radar-altimeter rows; GNSS lost from 30 s to 90 s. The horizontal error at the end of the
+    outage is inside the filter's own 99.9 % ellipse (chi2(2): 13.8) and well below free
+    inertial's; the front end matched with > 95 % precision; nothing read the depth buffer
+    (the frames were rendered without it)."""
+    from oins.scenarios.runner import fly
+    from oins.scenarios.schema import load_scenario
+
+    sc = load_scenario("demo-outage", overrides=["faults.0.start_s=30.0", "faults.0.end_s=90.0",
+                                                 "camera.preview_frames=0"])
+    m = fly(sc, tmp_path / "run", duration_s=90.0)
+    f = m["filter"]
+    assert f["rows"]["cam"]["used"] > 2000 and f["rows"]["radalt"]["used"] > 50
+    assert m["vision"]["match_precision"] > 0.95 and m["vision"]["prediction"] == "filter (closed loop)"
+    nav = np.genfromtxt(tmp_path / "run" / "nav.csv", delimiter=",", names=True)
+    k = int(np.searchsorted(nav["t_s"], 89.5))
+    assert nav["n_pr"][k] == 0 and nav["n_cam"][k] > 0
+    P = np.diag([nav["sigma_e_m"][k] ** 2, nav["sigma_n_m"][k] ** 2])
+    e = np.array([nav["err_e_m"][k], nav["err_n_m"][k]])
+    assert e @ np.linalg.solve(P, e) < 13.8
+    assert np.hypot(*e) < 0.3 * m["free_inertial"]["horizontal_error_final_m"]
