@@ -8,8 +8,11 @@ Prints, over all tracked (epoch, satellite) pairs of the nominal run: rms / 95 %
 each error component, the zenith and 5 deg values of the troposphere and ionosphere
 before correction (seed: tropo 2 m at zenith to 25 m at 5 deg, models remove ~90 %;
 iono 3 m night / 15 m day at zenith, ~25 % left after a single-frequency model), the
-residual fractions after the receiver's models, satellites in view, DOP, SPP 95 %
-errors, RAIM figures, and the simulation's wall time.
+residual fractions after the receiver's models, satellites in view, DOP, and the SPP 95 %
+errors and RAIM figures with four error budgets: the receiver's own (the datasheet
+``[gnss] spp_*`` keys, what ``oins fly`` uses), one matched to the simulated errors, and
+that one with every one-sigma assumption wrong by a factor of 2 either way; and the
+simulation's wall time.
 """
 
 from __future__ import annotations
@@ -25,7 +28,17 @@ from oins.fusion import spp
 from oins.scenarios.schema import load_scenario
 from oins.scenarios.trajectory import generate
 from oins.sensors.gnss import iono, tropo
+from oins.sensors.gnss.error_budget import PseudorangeErrorBudget, simulation_matched_keys
 from oins.sensors.gnss.stage import rng_streams, simulate_scenario
+
+
+def scaled(budget: PseudorangeErrorBudget, factor: float) -> PseudorangeErrorBudget:
+    """Every one-sigma assumption of ``budget`` times ``factor`` (the common shares kept)."""
+    return dataclasses.replace(budget, iono_fraction=budget.iono_fraction * factor,
+                               tropo_fraction=budget.tropo_fraction * factor,
+                               multipath_zenith_m=budget.multipath_zenith_m * factor,
+                               multipath_low_m=budget.multipath_low_m * factor, sis_gps_m=budget.sis_gps_m * factor,
+                               sis_glonass_m=budget.sis_glonass_m * factor)
 
 
 def stats(x):
@@ -33,7 +46,7 @@ def stats(x):
     return np.sqrt(np.mean(x**2)), np.percentile(np.abs(x), 95), np.abs(x).max()
 
 
-def raim_monte_carlo(meas, pfa: float, every: int = 30, step_m: float = 30.0) -> None:
+def raim_monte_carlo(meas, pfa: float, every: int = 30, step_m: float = 30.0, budget=None) -> None:
     """A ``step_m`` step on each tracked satellite in turn, every ``every``-th epoch; detection by elevation."""
     prc = meas.pr_corrected_m
     bins = ((5, 10), (10, 15), (15, 30), (30, 90))
@@ -42,7 +55,7 @@ def raim_monte_carlo(meas, pfa: float, every: int = 30, step_m: float = 30.0) ->
         cols = np.flatnonzero(meas.tracked[k])
         if len(cols) < 6:
             continue
-        R = meas.covariance(k, cols)
+        R = meas.covariance(k, cols, budget)
         f = spp.solve_epoch(meas.sat_pos_m[k, cols], prc[k, cols], R, meas.system[cols], None, True, pfa)
         for i in range(len(cols)):
             pr = prc[k, cols].copy()
@@ -54,12 +67,12 @@ def raim_monte_carlo(meas, pfa: float, every: int = 30, step_m: float = 30.0) ->
             det[b][1] += g.fault_detected
             det[b][2] += g.fault_detected and g.excluded[:1] == [i]
     tot = np.sum([v for v in det.values()], axis=0)
-    print(f"RAIM Monte Carlo, {step_m:g} m step on each tracked satellite in turn (every {every}-th epoch):")
+    print(f"  RAIM Monte Carlo, {step_m:g} m step on each tracked satellite in turn (every {every}-th epoch):")
     for b, (n, d, c) in det.items():
         if n:
-            print(f"  elevation {b[0]:2d}-{b[1]:<2d} deg: {n:5d} trials, detected {100 * d / n:6.2f} %, "
+            print(f"    elevation {b[0]:2d}-{b[1]:<2d} deg: {n:5d} trials, detected {100 * d / n:6.2f} %, "
                   f"faulty one excluded {100 * c / max(d, 1):6.2f} % of detections")
-    print(f"  all: {tot[0]} trials, detected {100 * tot[1] / tot[0]:.2f} %, correct exclusion {100 * tot[2] / max(tot[1], 1):.2f} %")
+    print(f"    all: {tot[0]} trials, detected {100 * tot[1] / tot[0]:.2f} %, correct exclusion {100 * tot[2] / max(tot[1], 1):.2f} %")
 
 
 def main() -> None:
@@ -113,7 +126,7 @@ def main() -> None:
     rt = math.sqrt(np.mean(meas.errors["tropo_residual"][tr] ** 2) / np.mean(meas.errors["tropo"][tr] ** 2))
     print(f"  residual after the receiver's models: iono {100 * ri:.0f} % (seed ~25 %), tropo {100 * rt:.0f} % (seed ~10 %)")
 
-    print("\nby elevation (tracked):  el bin    n   iono   tropo   mp    noise  sigma_pr (independent part)")
+    print("\nby elevation (tracked):  el bin    n   iono   tropo   mp    noise  receiver sigma_pr_m (independent part)")
     for lo, hi in ((5, 10), (10, 20), (20, 40), (40, 90)):
         b = tr & (meas.el_rad >= math.radians(lo)) & (meas.el_rad < math.radians(hi))
         if b.any():
@@ -128,10 +141,20 @@ def main() -> None:
     print(f"\nsatellites tracked: GPS mean {gps.mean():.1f} (min {gps.min()}, max {gps.max()}), "
           f"GLONASS mean {glo.mean():.1f} (min {glo.min()}, max {glo.max()})")
     print(f"PDOP mean {np.nanmean(track.pdop):.2f}, HDOP {np.nanmean(track.hdop):.2f}, VDOP {np.nanmean(track.vdop):.2f}")
-    print(f"SPP 95 %: horizontal {np.percentile(np.hypot(err[ok, 0], err[ok, 1]), 95):.2f} m (SPS <= 9), "
-          f"vertical {np.percentile(np.abs(err[ok, 2]), 95):.2f} m (SPS <= 15)")
-    print(f"RAIM (pfa {cfg.raim_pfa:g}): alarms on nominal epochs {track.fault_detected.sum()} / {ok.sum()}")
-    raim_monte_carlo(meas, cfg.raim_pfa, every=a.raim_every)
+    matched = PseudorangeErrorBudget.from_config(cfg.model_copy(update=simulation_matched_keys(cfg)))
+    budgets = {"receiver's own (datasheet spp_* keys)": None, "matched to the simulation": matched,
+               "matched x 2": scaled(matched, 2.0), "matched x 0.5": scaled(matched, 0.5)}
+    for label, budget in budgets.items():
+        tk = track if budget is None else spp.spp_track(meas, cfg.raim_pfa, cfg.raim, truth.ellipsoid, budget)
+        err = spp.enu_errors(tk.pos_m, meas.rx_pos_m, truth.ellipsoid)
+        ok = tk.valid
+        dof = tk.n_used[ok] - 5.0
+        print(f"\nSPP + RAIM weighted with the {label} error budget:")
+        print(f"  SPP 95 %: horizontal {np.percentile(np.hypot(err[ok, 0], err[ok, 1]), 95):.2f} m (SPS <= 9), "
+              f"vertical {np.percentile(np.abs(err[ok, 2]), 95):.2f} m (SPS <= 15); "
+              f"mean T / dof {np.mean(tk.test_statistic[ok] / dof):.2f} (1 when the budget is right)")
+        print(f"  RAIM (pfa {cfg.raim_pfa:g}): alarms on nominal epochs {tk.fault_detected.sum()} / {ok.sum()}")
+        raim_monte_carlo(meas, cfg.raim_pfa, every=a.raim_every, budget=budget)
     print(f"receiver clock: bias {meas.clock_bias_m[0]:.1f} -> {meas.clock_bias_m[-1]:.1f} m, "
           f"drift {meas.clock_drift_mps[0]:.2f} -> {meas.clock_drift_mps[-1]:.2f} m/s ({cfg.oscillator})")
 

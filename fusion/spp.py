@@ -5,10 +5,18 @@ ionosphere and troposphere; satellite positions in the receive-time ECEF frame):
 
     pr_i = | r_sat_i - x | + b_s + e_i,   e ~ N(0, R)
 
-``R`` is the receiver's measurement covariance: diagonal (independent errors) or full
-(independent errors plus the common scale errors of the iono / tropo models, see
-:func:`oins.sensors.gnss.receiver.pseudorange_covariance`); the fix is then the
+``R`` is the measurement covariance: diagonal (independent errors) or full (independent
+errors plus the common scale errors of the iono / tropo models, see
+:func:`oins.sensors.gnss.error_budget.pseudorange_covariance`); the fix is then the
 generalised least-squares one.
+
+Assumptions: :func:`spp_track` weights with the receiver's own error budget
+(:class:`oins.sensors.gnss.error_budget.PseudorangeErrorBudget`, the ``[gnss] spp_*`` keys:
+datasheet one-sigma values of the Klobuchar and tropo model residuals, multipath against
+elevation and signal-in-space error) evaluated on receiver outputs only (the code noise it
+derives from C/N0, elevation, its own corrections), or with a ``budget`` given to it. It
+never reads the simulated error parameters (``[gnss] iono_residual``, ``tropo_residual``,
+``multipath_*``, ``sis_sigma_m``) nor the truth; ``raim_pfa`` is its own setting.
 
 Unknowns: ``x`` (ECEF, m) and one clock ``b_s`` (m) per system present (so the GLONASS
 clock absorbs the GPS-GLONASS time offset and the receiver's inter-system bias). Gauss-
@@ -28,6 +36,7 @@ remains).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -127,6 +136,18 @@ def w_test(H, r, R, P) -> np.ndarray:
     return np.abs(num) / np.sqrt(np.maximum(den, 1e-300))
 
 
+@functools.lru_cache(maxsize=256)
+def _chi2_threshold(pfa: float, dof: int) -> float:
+    """Global test bound: the ``1 - pfa/2`` quantile of chi-square(dof)."""
+    return float(chi2.ppf(1.0 - 0.5 * pfa, dof))
+
+
+@functools.lru_cache(maxsize=256)
+def _w_threshold(pfa: float, m: int) -> float:
+    """w-test bound: two-sided Bonferroni ``z(1 - pfa / (4 m))`` for ``m`` satellites."""
+    return float(norm.isf(pfa / (4.0 * m)))
+
+
 def solve_epoch(sat_pos_m, pr_m, cov, system_id, x0=None, raim: bool = True, pfa: float = 1e-4,
                 max_exclusions: int = 1, ellipsoid: earth.Ellipsoid = earth.WGS84) -> EpochFix:
     """Fix one epoch from (m,) satellites; NaN pseudoranges are skipped.
@@ -154,8 +175,8 @@ def solve_epoch(sat_pos_m, pr_m, cov, system_id, x0=None, raim: bool = True, pfa
         dof = int(mask.sum()) - H.shape[1]
         T = float(r @ np.linalg.solve(R, r))
         w = w_test(H, r, R, P) if dof > 0 else np.zeros(len(r))
-        thr = float(chi2.ppf(1.0 - 0.5 * pfa, dof)) if dof > 0 else np.nan
-        w_thr = float(norm.isf(pfa / (4.0 * len(r))))
+        thr = _chi2_threshold(pfa, dof) if dof > 0 else np.nan
+        w_thr = _w_threshold(pfa, len(r))
         failed = dof > 0 and (T > thr or float(w.max()) > w_thr)
         return x, systems, H, r, P, dof, T, thr, w, failed
 
@@ -208,8 +229,13 @@ class SppTrack:
     threshold: np.ndarray
 
 
-def spp_track(meas, pfa: float = 1e-4, raim: bool = True, ellipsoid: earth.Ellipsoid | None = None) -> SppTrack:
-    """SPP at every epoch of a :class:`oins.sensors.gnss.receiver.GnssMeasurements`."""
+def spp_track(meas, pfa: float = 1e-4, raim: bool = True, ellipsoid: earth.Ellipsoid | None = None,
+              budget=None) -> SppTrack:
+    """SPP at every epoch of a :class:`oins.sensors.gnss.receiver.GnssMeasurements`.
+
+    Weights: the receiver's own error budget (``meas.budget``), or ``budget``
+    (:class:`oins.sensors.gnss.error_budget.PseudorangeErrorBudget`) on the same receiver outputs.
+    """
     ell = ellipsoid or earth.get_ellipsoid(meas.datum)
     n = len(meas.t_s)
     pos = np.full((n, 3), np.nan)
@@ -226,7 +252,7 @@ def spp_track(meas, pfa: float = 1e-4, raim: bool = True, ellipsoid: earth.Ellip
         if len(cols) < 4:
             excl.append([])
             continue
-        f = solve_epoch(meas.sat_pos_m[k, cols], prc[k, cols], meas.covariance(k, cols), meas.system[cols], x0,
+        f = solve_epoch(meas.sat_pos_m[k, cols], prc[k, cols], meas.covariance(k, cols, budget), meas.system[cols], x0,
                         raim, pfa, ellipsoid=ell)
         excl.append([int(cols[i]) for i in f.excluded])
         if not f.valid:

@@ -11,6 +11,8 @@ Modules (one per physical model):
 - :mod:`.signal` -- C/N0, jamming, tracking threshold, code / rate noise.
 - :mod:`.faults` -- wave-structure errors, steps, jamming, spoofing.
 - :mod:`.receiver` -- visibility, pseudorange and pseudorange rate generation.
+- :mod:`.error_budget` -- the receiver's own (datasheet) error budget: its reported sigmas
+  and the SPP weights, never the simulated error parameters.
 - :mod:`.stage` -- the ``gnss`` stage of ``oins fly`` (``gnss.csv``, metrics).
 
 Units: SI (m, s, rad), C/N0 in dB-Hz. ECEF positions are in the scenario's datum

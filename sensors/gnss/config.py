@@ -16,7 +16,18 @@ class _Strict(BaseModel):
 
 
 class Gnss(_Strict):
-    """``[gnss]``: receiver, constellations and nominal error model (seed section 2.2 and introduction)."""
+    """``[gnss]``: receiver, constellations, simulated error model (seed section 2.2 and introduction)
+    and the receiver's own error budget (``spp_*``, :mod:`oins.sensors.gnss.error_budget`).
+
+    The simulation keys (``iono_residual``, ``tropo_residual``, ``multipath_*``, ``sis_sigma_m``,
+    ...) set the errors put into the pseudoranges; the receiver's reported sigmas, SPP and RAIM
+    never read them. The ``spp_*`` keys
+    are what the receiver assumes (its reported ``sigma_pr_m``, the SPP weights and RAIM
+    thresholds); their defaults are datasheet values, not the simulation's.
+    ``iono_night_zenith_m`` / ``iono_day_zenith_m`` play the broadcast Klobuchar coefficients:
+    the truth is that model times ``1 + residual``, and the receiver corrects with the model
+    (as a receiver does with the coefficients of the navigation message).
+    """
 
     almanac: str | list[str] | None = None  #: user almanac file(s); replace the packaged default of their system
     systems: list[Literal["GPS", "GLONASS"]] = Field(default=["GPS", "GLONASS"], min_length=1)
@@ -46,6 +57,17 @@ class Gnss(_Strict):
     fll_bandwidth_hz: float = Field(default=2.0, gt=0.0, le=20.0)
     raim_pfa: float = Field(default=1e-3, gt=0.0, lt=0.5)  #: RAIM false-alarm probability per epoch
     raim: bool = True
+    # -- the receiver's own error budget (estimator assumptions, datasheet one-sigma values):
+    # its reported sigma_pr_m and the SPP / RAIM weights. Never taken from the simulation keys
+    # above; sources in oins.sensors.gnss.error_budget.
+    spp_iono_residual_fraction: float = Field(default=0.5, ge=0.0, le=1.0)  #: rms Klobuchar residual / model delay
+    spp_iono_common_share: float = Field(default=0.8, ge=0.0, le=1.0)  #: share of that variance common to all satellites
+    spp_tropo_residual_fraction: float = Field(default=0.05, ge=0.0, le=1.0)  #: rms tropo model residual / model delay
+    spp_tropo_common_share: float = Field(default=0.8, ge=0.0, le=1.0)
+    spp_multipath_zenith_m: float = Field(default=0.13, ge=0.0)  #: multipath sigma 0.13 + 0.53 exp(-E / 10 deg) m (DO-229D)
+    spp_multipath_low_m: float = Field(default=0.53, ge=0.0)
+    spp_sis_sigma_gps_m: float = Field(default=2.4, ge=0.0)  #: signal-in-space (URA index 0)
+    spp_sis_sigma_glonass_m: float = Field(default=5.0, ge=0.0)
 
     @model_validator(mode="after")
     def _thresholds(self):

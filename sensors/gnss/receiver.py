@@ -13,6 +13,10 @@ af0/af1 plus a per-satellite signal-in-space error); ``I``: ionosphere (:mod:`.i
 the corrections it would apply (almanac satellite clock, model ionosphere and
 troposphere) and its own 1-sigma, so that ``pr_corrected = pr + sat_clock - iono_corr -
 tropo_corr`` is ready for a position fix (and ``rate + sat_clock_rate`` for a velocity fix).
+That 1-sigma (``sigma_pr_m``) and the covariance SPP weights with (:meth:`GnssMeasurements.covariance`)
+come from the receiver's own error budget (:mod:`.error_budget`, the ``[gnss] spp_*`` keys,
+datasheet values) evaluated on its outputs (C/N0, elevation, its corrections), never from
+the simulated error parameters.
 
 A satellite is *visible* above the elevation mask and, with airframe masking, above the
 antenna's horizon tilted with the body (top-mounted antenna on body z, so a bank hides low
@@ -35,6 +39,7 @@ from oins.rotations import C_nb_from_euler
 from oins.sensors.gnss import C_MPS, clock, iono, multipath, signal, tropo
 from oins.sensors.gnss.almanac import GLONASS, GPS, Almanac
 from oins.sensors.gnss.config import Gnss
+from oins.sensors.gnss.error_budget import PseudorangeErrorBudget
 from oins.sensors.gnss.faults import jamming_js_db, satellite_fault, spoofing_offset
 from oins.sensors.gnss.orbits import satellite_state
 
@@ -103,8 +108,10 @@ class GnssMeasurements:
     sat_clock_rate_mps: np.ndarray  #: c * d(dt_sv)/dt from the almanac (af1)
     iono_corr_m: np.ndarray  #: the receiver's model ionosphere (it subtracts it)
     tropo_corr_m: np.ndarray
-    sigma_pr_m: np.ndarray  #: the receiver's 1-sigma of the corrected pseudorange
+    sigma_pr_m: np.ndarray  #: the receiver's 1-sigma of the corrected pseudorange (its error budget)
     sigma_rate_mps: np.ndarray
+    sigma_code_m: np.ndarray  #: (N,S) the receiver's code-tracking noise 1-sigma from its C/N0, m
+    budget: PseudorangeErrorBudget  #: the receiver's own error budget (``[gnss] spp_*``)
     errors: dict = field(default_factory=dict)  #: truth error components (N,S), m
     rx_pos_m: np.ndarray | None = None  #: (N,3) true antenna ECEF
     rx_vel_mps: np.ndarray | None = None
@@ -115,13 +122,26 @@ class GnssMeasurements:
     spoof_offset_enu_m: np.ndarray | None = None
     spoofed: np.ndarray | None = None
     datum: str = "WGS84"
-    iono_common: float = 0.0  #: rms relative common (scale) error of the iono model
-    tropo_common: float = 0.0
 
-    def covariance(self, k: int, cols) -> np.ndarray:
-        """(m, m) covariance of the corrected pseudoranges of satellites ``cols`` at epoch ``k``."""
-        return pseudorange_covariance(self.sigma_pr_m[k, cols], self.iono_corr_m[k, cols], self.tropo_corr_m[k, cols],
-                                      self.iono_common, self.tropo_common)
+    @property
+    def iono_common(self) -> float:
+        """The receiver's assumed rms relative common (scale) error of its iono model."""
+        return self.budget.iono_common
+
+    @property
+    def tropo_common(self) -> float:
+        """The receiver's assumed rms relative common (scale) error of its tropo model."""
+        return self.budget.tropo_common
+
+    def covariance(self, k: int, cols, budget: PseudorangeErrorBudget | None = None) -> np.ndarray:
+        """(m, m) covariance of the corrected pseudoranges of satellites ``cols`` at epoch ``k``:
+        the receiver's own (:attr:`budget`), or that of ``budget`` on the same receiver outputs."""
+        if budget is None:
+            return self.budget.covariance(self.sigma_pr_m[k, cols], self.iono_corr_m[k, cols], self.tropo_corr_m[k, cols])
+        glo = self.system[cols] == SYSTEM_ID[GLONASS]
+        sig = budget.sigma_m(self.sigma_code_m[k, cols], self.el_rad[k, cols], glo, self.iono_corr_m[k, cols],
+                             self.tropo_corr_m[k, cols])
+        return budget.covariance(sig, self.iono_corr_m[k, cols], self.tropo_corr_m[k, cols])
 
     @property
     def pr_corrected_m(self) -> np.ndarray:
@@ -157,31 +177,6 @@ def geometry(system, rec, t_gps_s, rx_pos_m, rx_vel_mps, datum):
     los = (p_rot - rx_pos_m) / rho[:, None]
     rate = np.einsum("ni,ni->n", los, v_rot - rx_vel_mps)
     return rho, rate, p_rot, v_rot, clk, clk_dot
-
-
-def pseudorange_sigma_m(cfg: Gnss, el_rad, cn0, chip_rate_hz, iono_m, tropo_m):
-    """The receiver's 1-sigma of the satellite-independent error of a corrected pseudorange, m.
-
-    Code noise, multipath, the independent parts of the iono / tropo model residuals and the
-    signal-in-space error. The common parts (model scale errors) are in
-    :func:`pseudorange_covariance`.
-    """
-    code = signal.code_sigma_m(cn0, chip_rate_hz, cfg.dll_bandwidth_hz, cfg.correlator_spacing_chips)
-    mp = multipath.sigma_m(el_rad, cfg.multipath_zenith_m, cfg.multipath_low_m)
-    _, si = iono.MODEL_ERROR.split(cfg.iono_residual)
-    _, st = tropo.MODEL_ERROR.split(cfg.tropo_residual)
-    return np.sqrt(code**2 + mp**2 + (si * iono_m) ** 2 + (st * tropo_m) ** 2 + cfg.sis_sigma_m**2)
-
-
-def pseudorange_covariance(sigma_m, iono_corr_m, tropo_corr_m, iono_common: float, tropo_common: float):
-    """(m, m) covariance of corrected pseudoranges of one epoch.
-
-    ``diag(sigma^2) + iono_common^2 I I^T + tropo_common^2 T T^T`` with ``I, T`` the
-    receiver's model delays (m,): the model scale errors are common to all satellites.
-    """
-    i = np.asarray(iono_corr_m, dtype=float)
-    t = np.asarray(tropo_corr_m, dtype=float)
-    return np.diag(np.asarray(sigma_m, dtype=float) ** 2) + iono_common**2 * np.outer(i, i) + tropo_common**2 * np.outer(t, t)
 
 
 def track_states(usable, cn0, t_s, track_dbhz: float, acq_dbhz: float, reacq_s: float) -> np.ndarray:
@@ -317,7 +312,9 @@ def simulate(cfg: Gnss, almanacs: dict[str, Almanac], truth: ReceiverTruth, t0_g
     flags = (tracked * FLAG_TRACKED + masked * FLAG_AIRFRAME_MASKED + (visible & low) * FLAG_LOW_CN0
              + fault_on * FLAG_FAULT + spoofed[:, None] * FLAG_SPOOFED).astype(int)
     nan = np.where(tracked, 1.0, np.nan)
-    sigma = pseudorange_sigma_m(cfg, el_c, cn0_c, chip_rate, iono_model, tropo_model)
+    # what the receiver reports: its own error budget on its own outputs (C/N0, elevation, corrections)
+    budget = PseudorangeErrorBudget.from_config(cfg)
+    sigma = budget.sigma_m(code_sigma, el_c, is_glo[None, :], iono_model, tropo_model)
     errors = {
         "iono": iono_true, "iono_residual": iono_true - iono_model, "tropo": tropo_true,
         "tropo_residual": tropo_true - tropo_model, "multipath": mp, "code_noise": noise,
@@ -327,10 +324,9 @@ def simulate(cfg: Gnss, almanacs: dict[str, Almanac], truth: ReceiverTruth, t0_g
         t_s=t, t_gps_s=t_gps, system=system, prn=prn, channel=channel, visible=visible, tracked=tracked, flags=flags,
         pr_m=pr * nan, rate_mps=prr * nan, cn0_dbhz=cn0, el_rad=el, az_rad=az, sat_pos_m=sat_pos, sat_vel_mps=sat_vel,
         sat_clock_m=sat_clock_alm_m, sat_clock_rate_mps=C_MPS * clk_dot, iono_corr_m=iono_model, tropo_corr_m=tropo_model, sigma_pr_m=sigma,
-        sigma_rate_mps=rate_sigma, errors=errors, rx_pos_m=rx_pos, rx_vel_mps=rx_vel, clock_bias_m=bias,
+        sigma_rate_mps=rate_sigma, sigma_code_m=code_sigma, budget=budget, errors=errors, rx_pos_m=rx_pos, rx_vel_mps=rx_vel, clock_bias_m=bias,
         clock_drift_mps=drift, isb_m=cfg.glonass_isb_m, js_db=js, spoof_offset_enu_m=off_enu, spoofed=spoofed,
-        datum=datum, iono_common=iono.MODEL_ERROR.split(cfg.iono_residual)[0],
-        tropo_common=tropo.MODEL_ERROR.split(cfg.tropo_residual)[0],
+        datum=datum,
     )
 
 

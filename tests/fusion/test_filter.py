@@ -36,9 +36,19 @@ def _fly(scenario, tmp_path, seed=None, duration_s=None):
     return ctx
 
 
+def _matched(gnss):
+    """``gnss`` with the receiver's error budget (its sigma_pr_m, the SPP / RAIM weights) equal to
+    the simulated errors: the filter is compared with SPP at its best (the datasheet defaults
+    are pessimistic, see benchmarks/gnss_errors.py). The filter has its own assumptions ([filter])."""
+    from oins.sensors.gnss.error_budget import simulation_matched_keys
+
+    return gnss.model_copy(update=simulation_matched_keys(gnss))
+
+
 def _demo(demo_scenario, **filter_kw):
     return demo_scenario.model_copy(update={"filter": FilterConfig(**filter_kw), "terrain": None, "camera": None,
-                                            "radar_altimeter": None, "vision": None})
+                                            "radar_altimeter": None, "vision": None,
+                                            "gnss": _matched(demo_scenario.gnss)})
 
 
 # --- measurement models ------------------------------------------------------------------
