@@ -68,12 +68,20 @@ def test_fix_converges_from_the_earth_centre_and_weights_matter():
 
 
 def test_chi_square_false_alarm_rate_is_sized():
-    """White errors drawn from the stated covariance (iono/tropo common parts included): alarm rate ~ pfa."""
+    """White errors drawn from the stated covariance (iono/tropo common parts included): the
+    linearised global statistic is chi-square(m - n) and RAIM's decision (global test at pfa/2 or
+    the largest w over its Bonferroni bound) fires with a rate in [pfa/2, pfa].
+
+    The draws are independent: each count is Binomial(n_draws, p); the bounds are its
+    1e-5 / 1 - 1e-5 quantiles at the rates that bracket p, so the test fails with probability
+    < 1e-4 (all checks together) when the RAIM is right."""
+    from scipy.stats import binom, norm
+
+    from oins.sensors.gnss.error_budget import pseudorange_covariance
+
     sats, el = _sky(14, seed=5)
     sys = np.array([1] * 8 + [2] * 6)
     iono_m = 10.0 / np.sin(el) ** 0.5
-    from oins.sensors.gnss.receiver import pseudorange_covariance
-
     R = pseudorange_covariance(np.full(14, 1.5), iono_m, 2.0 / np.sin(el), 0.23, 0.09)
     L = np.linalg.cholesky(R)
     rng = np.random.default_rng(9)
@@ -84,15 +92,23 @@ def test_chi_square_false_alarm_rate_is_sized():
     W = np.linalg.inv(R)
     P = np.linalg.inv(H.T @ W @ H)
     M = W - W @ H @ P @ H.T @ W
-    e = rng.standard_normal((200000, 14)) @ L.T
+    n = 200000
+    e = rng.standard_normal((n, 14)) @ L.T
     T = np.einsum("ki,ij,kj->k", e, M, e)
+    # standardised residuals: W r = M e, cov(M e) = M R M = M
+    w = np.abs(e @ M) / np.sqrt(np.diag(M))
+    q = 1e-5
     for pfa in (1e-2, 1e-3):
-        rate = np.mean(T > chi2.ppf(1 - pfa, 14 - 5))
-        assert rate == pytest.approx(pfa, rel=0.3)
-    assert np.mean(T > chi2.ppf(1 - 1e-4, 9)) <= 1e-3
-    # the full solver agrees with the linearised statistic
+        k = int(np.sum(T > chi2.ppf(1 - pfa, 14 - 5)))
+        assert binom.ppf(q, n, pfa) <= k <= binom.isf(q, n, pfa), (pfa, k)
+        alarm = (T > chi2.ppf(1 - pfa / 2, 14 - 5)) | (w.max(axis=1) > norm.isf(pfa / (4 * 14)))
+        k = int(alarm.sum())
+        assert binom.ppf(q, n, pfa / 2) <= k <= binom.isf(q, n, pfa), (pfa, k)
+    # the full solver agrees with the linearised statistics
     pr = np.linalg.norm(sats - RX, axis=1) + e[0]
-    assert spp.solve_epoch(sats, pr, R, sys).test_statistic == pytest.approx(T[0], rel=1e-6)
+    f = spp.solve_epoch(sats, pr, R, sys)
+    assert f.test_statistic == pytest.approx(T[0], rel=1e-6)
+    np.testing.assert_allclose(spp.w_test(H, f.residuals_m, R, P), w[0], rtol=1e-5)
 
 
 def test_raim_detects_and_excludes_a_step():
@@ -108,36 +124,141 @@ def test_raim_detects_and_excludes_a_step():
         spp.solve_epoch(sats, pr, np.ones(12), sys, pfa=0.0)
 
 
-def test_raim_monte_carlo_on_seed_male(gnss_seed_male_run):
-    """Seed-male geometry and the simulator's nominal (correlated) errors; a 30 m step on one satellite.
+# --- RAIM on simulated receiver measurements, over seeds -----------------------------------
 
-    Per epoch (every 60 s, >= 6 satellites), satellites drawn with a fixed seed among all tracked
-    ones (5 deg and up) get the step in turn. Required: detection >= 99 %, the faulty one excluded in >= 95 % of the detections,
-    false alarms <= 1e-3 per epoch on the nominal epochs.
+#: false-alarm budget of the tests below, per epoch (the scenarios' default raim_pfa)
+PFA = 1e-3
+N_SEEDS, N_EPOCHS, EPOCH_STEP_S = 40, 50, 72.0
+
+
+@pytest.fixture(scope="module")
+def receiver_runs():
+    """``N_SEEDS`` receiver runs (nominal simulated errors, the receiver's error budget matched
+    to them), each ``N_EPOCHS`` epochs ``EPOCH_STEP_S`` apart, static at 4000 m; run ``s`` starts
+    ``s`` x 90 min after 2018-09-13 00:00 UTC, so that the seeds span day and night ionospheres
+    and the sky turns. Returns [(measurements, SPP track)]."""
+    import datetime as dt
+
+    from oins.sensors.gnss import timescale
+    from oins.sensors.gnss.almanac import default_almanacs
+    from oins.sensors.gnss.config import Gnss
+    from oins.sensors.gnss.error_budget import simulation_matched_keys
+    from oins.sensors.gnss.receiver import ReceiverTruth, simulate
+    from oins.sensors.gnss.stage import rng_streams
+
+    cfg = Gnss()
+    cfg = cfg.model_copy(update=simulation_matched_keys(cfg))
+    t = np.arange(N_EPOCHS) * EPOCH_STEP_S
+    lat, lon = math.radians(45.0), math.radians(45.0)
+    truth = ReceiverTruth(t, np.full(len(t), lat), np.full(len(t), lon), np.full(len(t), 4000.0),
+                          np.zeros((len(t), 3)), np.broadcast_to(np.eye(3), (len(t), 3, 3)).copy(), earth.WGS84)
+    t0 = timescale.utc_to_gps_seconds(dt.datetime(2018, 9, 13, tzinfo=dt.timezone.utc))
+    alm = default_almanacs()
+    out = []
+    for s in range(1, N_SEEDS + 1):
+        meas = simulate(cfg, alm, truth, t0 + 5400.0 * s, rng_streams(s))
+        out.append((meas, spp.spp_track(meas, PFA, True, earth.WGS84)))
+    return out
+
+
+def test_raim_false_alarms_over_seeds(receiver_runs):
+    """False alarms of RAIM on nominal simulated measurements, its covariance right.
+
+    Per epoch the alarm probability is <= PFA; the epochs of one run are correlated (the
+    signal-in-space error is constant over a run, the iono / tropo model errors drift over
+    30-60 min), the runs are independent. By the union bound a run of n epochs alarms at all
+    with probability <= n PFA, so the number of runs with an alarm is at most
+    Binomial(N_SEEDS, n PFA) in distribution, whatever the correlation; the bound is its
+    1 - 1e-3 quantile: the test fails with probability < 1e-3 when RAIM is right.
     """
-    sc, _, meas, _ = gnss_seed_male_run
-    pfa = sc.gnss.raim_pfa
-    prc = meas.pr_corrected_m
-    rng = np.random.default_rng(2024)
-    n_nom = fa = det = right = trials = 0
-    for k in range(len(meas.t_s)):
-        cols = np.flatnonzero(meas.tracked[k])
-        if len(cols) < 6:
-            continue
-        R = meas.covariance(k, cols)
-        f = spp.solve_epoch(meas.sat_pos_m[k, cols], prc[k, cols], R, meas.system[cols], None, True, pfa)
-        n_nom += 1
-        fa += f.fault_detected
-        if k % 6:
-            continue
-        for i in rng.choice(len(cols), size=min(4, len(cols)), replace=False):
-            pr = prc[k, cols].copy()
-            pr[i] += 30.0
-            g = spp.solve_epoch(meas.sat_pos_m[k, cols], pr, R, meas.system[cols], f.pos_m, True, pfa)
-            trials += 1
-            det += g.fault_detected
-            right += g.fault_detected and g.excluded[:1] == [int(i)]
-    assert n_nom > 600 and trials > 400
-    assert det / trials >= 0.99, f"detected {det}/{trials}"
-    assert right / det >= 0.95
-    assert fa / n_nom <= 1e-3
+    from scipy.stats import binom
+
+    n_epochs = sum(int(tk.valid.sum()) for _, tk in receiver_runs)
+    per_run = [int(tk.fault_detected.sum()) for _, tk in receiver_runs]
+    runs_alarmed = sum(k > 0 for k in per_run)
+    bound = binom.isf(1e-3, N_SEEDS, N_EPOCHS * PFA)
+    print(f"RAIM false alarms: {sum(per_run)} in {n_epochs} epochs ({N_SEEDS} seeds), {runs_alarmed} runs alarmed "
+          f"(bound {bound:.0f})")
+    assert n_epochs == N_SEEDS * N_EPOCHS  # every epoch fixed (>= 14 satellites)
+    assert runs_alarmed <= bound
+
+
+def test_raim_detects_and_identifies_a_standardised_step(receiver_runs):
+    """A step on one satellite, sized so that its w statistic has mean ``z_thr + 5`` (z_thr the
+    w-test's Bonferroni bound): missed with probability <= Phi(-5) = 2.9e-7 each.
+
+    Every tracked satellite in turn, at 3 epochs of 10 runs. The union bound over the trials
+    gives the probability that any is missed (< 1e-3, asserted below). Identification (the
+    faulty one excluded) is asserted on the trials where the union bound on a larger |w_j|,
+    sum_j Phi(-d sqrt((1 - rho_ij) / 2)) + Phi(-d sqrt((1 + rho_ij) / 2)) (rho_ij the
+    correlation of w_i and w_j), is below 1e-7; they must be most of the trials.
+    """
+    from scipy.stats import norm
+
+    margin = 5.0
+    miss_bound = ident_bound = 0.0
+    trials = detected = ident_trials = ident_right = 0
+    for meas, tk in receiver_runs[:10]:
+        prc = meas.pr_corrected_m
+        for k in (0, N_EPOCHS // 2, N_EPOCHS - 1):
+            cols = np.flatnonzero(meas.tracked[k])
+            m = len(cols)
+            sats, sysk = meas.sat_pos_m[k, cols], meas.system[cols]
+            R = meas.covariance(k, cols)
+            W = np.linalg.inv(R)
+            x = tk.pos_m[k]
+            rho = np.linalg.norm(sats - x, axis=1)
+            H = np.hstack([-(sats - x) / rho[:, None], (sysk[:, None] == np.unique(sysk)).astype(float)])
+            P = np.linalg.inv(H.T @ W @ H)
+            Q = W @ (R - H @ P @ H.T) @ W  # covariance of W r
+            sens = np.sqrt(np.diag(Q))
+            corr = Q / np.outer(sens, sens)
+            d = norm.isf(PFA / (4 * m)) + margin
+            for i in range(m):
+                pr = prc[k, cols].copy()
+                pr[i] += d / sens[i]
+                f = spp.solve_epoch(sats, pr, R, sysk, x, True, PFA)
+                trials += 1
+                detected += f.fault_detected
+                miss_bound += norm.cdf(-margin)
+                r = np.delete(corr[i], i)
+                b = float(np.sum(norm.cdf(-d * np.sqrt((1 - r) / 2)) + norm.cdf(-d * np.sqrt((1 + r) / 2))))
+                if b < 1e-7:
+                    ident_trials += 1
+                    ident_bound += b
+                    ident_right += f.excluded[:1] == [i]
+    print(f"standardised step: {detected}/{trials} detected; faulty one excluded in {ident_right}/{ident_trials}")
+    assert miss_bound + ident_bound < 1e-3
+    assert detected == trials
+    assert ident_trials >= 0.5 * trials and ident_right == ident_trials
+
+
+def test_spp_weights_are_the_receivers_not_the_simulations():
+    """The receiver's reported sigmas and the SPP covariance depend on the spp_* keys (its own
+    datasheet budget), not on the simulated error parameters."""
+    import datetime as dt
+
+    from oins.sensors.gnss import timescale
+    from oins.sensors.gnss.almanac import default_almanacs
+    from oins.sensors.gnss.config import Gnss
+    from oins.sensors.gnss.receiver import ReceiverTruth, simulate
+    from oins.sensors.gnss.stage import rng_streams
+
+    n = 5
+    truth = ReceiverTruth(np.arange(n) * 1.0, np.full(n, 0.78), np.full(n, 0.79), np.full(n, 4000.0), np.zeros((n, 3)),
+                          np.broadcast_to(np.eye(3), (n, 3, 3)).copy(), earth.WGS84)
+    t0 = timescale.utc_to_gps_seconds(dt.datetime(2018, 9, 13, 8, tzinfo=dt.timezone.utc))
+    alm = default_almanacs()
+    a = simulate(Gnss(), alm, truth, t0, rng_streams(1))
+    b = simulate(Gnss(iono_residual=0.6, tropo_residual=0.3, multipath_zenith_m=1.0, multipath_low_m=4.0,
+                      sis_sigma_m=3.0), alm, truth, t0, rng_streams(1))
+    c = simulate(Gnss(spp_iono_residual_fraction=0.25, spp_sis_sigma_gps_m=0.5), alm, truth, t0, rng_streams(1))
+    cols = np.flatnonzero(a.tracked[2])
+    assert np.abs(a.pr_m[2, cols] - b.pr_m[2, cols]).max() > 1.0  # the errors differ ...
+    np.testing.assert_array_equal(a.sigma_pr_m, b.sigma_pr_m)  # ... the receiver's assumptions do not
+    np.testing.assert_array_equal(a.covariance(2, cols), b.covariance(2, cols))
+    assert (a.iono_common, a.tropo_common) == (b.iono_common, b.tropo_common)
+    np.testing.assert_array_equal(a.pr_m, c.pr_m, strict=False)
+    assert not np.allclose(a.sigma_pr_m[2, cols], c.sigma_pr_m[2, cols])
+    # another budget on the same receiver outputs is the receiver's report with that budget
+    np.testing.assert_allclose(a.covariance(2, cols, c.budget), c.covariance(2, cols), rtol=1e-12)
