@@ -31,20 +31,28 @@ def _check(F, T):
     return F
 
 
+def _not_converged(F, T: float, max_order: int):
+    return ValidationError("F * T", f"a step whose series converges within {max_order} terms (|F T| of order 1 "
+                           "or less; use the 'expm' method)", f"max |F T| = {np.abs(F).max() * T:.3g}")
+
+
 def phi_series(F, T: float, tol: float = 1e-16, max_order: int = 30) -> np.ndarray:
     """Transition matrix by the series of seed eq 38, summed until a term is below ``tol``
-    relative to the first-order sum ``I + F T`` (largest entries)."""
+    relative to the first-order sum ``I + F T`` (largest entries, at least 1). Raises
+    :class:`ValidationError` when ``max_order`` terms do not get there (``|F T|`` too large)."""
     F = _check(F, T)
     A = F * T
     out = np.eye(len(F)) + A
     term = A.copy()
-    ref = np.abs(out).max()
+    ref = max(1.0, np.abs(out).max())  # (I + F T may vanish: the identity's scale is the floor)
     for i in range(2, max_order + 1):
         term = term @ A
         term *= 1.0 / i
         out += term
         if np.abs(term).max() <= tol * ref:
-            break
+            return out
+    if np.abs(term).max() > tol * ref:
+        raise _not_converged(F, T, max_order)
     return out
 
 
@@ -75,6 +83,7 @@ def qd_series(F, GQG, T: float, tol: float = 1e-16, max_order: int = 30) -> np.n
     """``Qd`` by the series ``sum_k T^(k+1)/(k+1)! A_k`` (module docstring).
 
     ``A_k`` stays symmetric, so ``A_k = X + X^T`` with ``X = F A_(k-1)`` (one product a term).
+    Raises :class:`ValidationError` when ``max_order`` terms do not converge.
     """
     F = _check(F, T)
     A = np.array(GQG, float)
@@ -89,13 +98,14 @@ def qd_series(F, GQG, T: float, tol: float = 1e-16, max_order: int = 30) -> np.n
         term = coef * A
         out += term
         if np.abs(term).max() <= tol * ref:
-            break
+            return out
         ref = np.abs(out).max()
-    return out
+    raise _not_converged(F, T, max_order)
 
 
 def gamma_series(F, G, T: float, tol: float = 1e-16, max_order: int = 30) -> np.ndarray:
-    """Noise-input matrix ``Gamma = int_0^T Phi(s) ds G`` by its series."""
+    """Noise-input matrix ``Gamma = int_0^T Phi(s) ds G`` by its series (raises
+    :class:`ValidationError` when ``max_order`` terms do not converge)."""
     F = _check(F, T)
     n = len(F)
     term = np.eye(n) * T
@@ -104,8 +114,8 @@ def gamma_series(F, G, T: float, tol: float = 1e-16, max_order: int = 30) -> np.
         term = term @ F * (T / (i + 1))
         S += term
         if np.max(np.abs(term)) <= tol * np.max(np.abs(S)):
-            break
-    return S @ np.asarray(G, float)
+            return S @ np.asarray(G, float)
+    raise _not_converged(F, T, max_order)
 
 
 def discretize(F, GQG, T: float, method: str = "series"):

@@ -93,3 +93,81 @@ def test_bad_arguments():
         discretize(np.zeros((2, 2)), np.zeros((2, 2)), 1.0, "euler")
     with pytest.raises(ValidationError):
         CovariancePropagator(-np.eye(2))
+
+
+# --- filterpy as the oracle ------------------------------------------------------------------
+
+def _stable_system(n, k, seed):
+    """A random stable (n, n) F (eigenvalues' real parts <= -0.05) and G G^T of a random (n, k) G."""
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(n, n))
+    F = A - (np.max(np.linalg.eigvals(A).real) + 0.05 + rng.uniform(0.0, 0.5)) * np.eye(n)
+    G = rng.normal(size=(n, k)) * rng.uniform(0.1, 2.0)
+    return F, G
+
+
+@pytest.mark.parametrize("n,k,seed", [(1, 1, 0), (2, 1, 1), (3, 2, 2), (5, 3, 3), (8, 8, 4)])
+@pytest.mark.parametrize("FT", [0.01, 0.3, 1.0, 5.0])
+def test_discretization_matches_filterpy_van_loan(n, k, seed, FT):
+    """filterpy.common.van_loan_discretization (x' = F x + G u, u unit white noise) against every
+    method of oins.fusion.discretize on small random stable systems, the step T such that
+    ||F T||_2 = FT (the series of eq 38 where they apply, ||F T|| <= 1: the filter's steps are
+    ||F T|| ~ 1e-2)."""
+    from filterpy.common import van_loan_discretization
+    from filterpy.kalman import KalmanFilter
+
+    F, G = _stable_system(n, k, seed)
+    T = FT / np.linalg.norm(F, 2)
+    GQG = G @ G.T
+    phi_ref, Q_ref = van_loan_discretization(F, G, T)
+    series = FT <= 1.0
+    phis = [phi_expm(F, T), qd_van_loan(F, GQG, T)[0], discretize(F, GQG, T, "expm")[0]]
+    Qs = [qd_van_loan(F, GQG, T)[1], discretize(F, GQG, T, "expm")[1]]
+    if series:
+        phis += [phi_series(F, T), discretize(F, GQG, T, "series")[0]]
+        Qs += [qd_series(F, GQG, T), discretize(F, GQG, T, "series")[1]]
+    for phi in phis:
+        np.testing.assert_allclose(phi, phi_ref, rtol=0, atol=1e-12 * np.abs(phi_ref).max())
+    for Q in Qs:  # (filterpy's Q is not symmetrized: compare with its symmetric part)
+        np.testing.assert_allclose(Q, 0.5 * (Q_ref + Q_ref.T), rtol=0, atol=1e-12 * np.abs(Q_ref).max())
+    # one covariance step is filterpy's predict with that Phi and Qd
+    P0 = np.atleast_2d(np.cov(np.random.default_rng(seed + 100).normal(size=(n, 3 * n + 2))))
+    for method in ("series", "expm") if series else ("expm",):
+        kf = KalmanFilter(dim_x=n, dim_z=1)
+        kf.P = P0.copy()
+        kf.predict(F=phi_ref, Q=Q_ref)
+        prop = CovariancePropagator(P0, method)
+        prop.step(F, GQG, T)
+        np.testing.assert_allclose(prop.P, kf.P, rtol=0, atol=1e-12 * np.abs(kf.P).max())
+
+
+def test_series_refuse_a_step_they_cannot_sum():
+    """||F T|| = 50: 30 terms of the series are nowhere near converged; they raise instead of
+    returning a wrong Phi (the expm method is then the one to use)."""
+    F, G = _stable_system(3, 2, 7)
+    T = 50.0 / np.linalg.norm(F, 2)
+    for f in (lambda: phi_series(F, T), lambda: qd_series(F, G @ G.T, T), lambda: gamma_series(F, G, T),
+              lambda: discretize(F, G @ G.T, T, "series")):
+        with pytest.raises(ValidationError, match="series converges"):
+            f()
+    assert np.all(np.isfinite(discretize(F, G @ G.T, T, "expm")[1]))
+
+
+@pytest.mark.parametrize("T", [0.1, 1.0, 7.0])
+def test_kinematic_chains_match_filterpy_closed_forms(T):
+    """Continuous white noise on the last derivative of a 2-, 3-, 4-state kinematic chain:
+    filterpy's Q_continuous_white_noise closed forms; the piecewise-constant noise of the
+    2-state chain: Gamma Gamma^T = Q_discrete_white_noise (Gamma from gamma_series)."""
+    from filterpy.common import Q_continuous_white_noise, Q_discrete_white_noise
+
+    q = 0.37
+    for dim in (2, 3, 4):
+        F = np.diag(np.ones(dim - 1), 1)
+        GQG = np.zeros((dim, dim))
+        GQG[-1, -1] = q
+        ref = Q_continuous_white_noise(dim, T, q)
+        np.testing.assert_allclose(qd_series(F, GQG, T), ref, rtol=1e-12, atol=1e-14 * np.abs(ref).max())
+        np.testing.assert_allclose(qd_van_loan(F, GQG, T)[1], ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())
+    F2 = np.array([[0.0, 1.0], [0.0, 0.0]])
+    Gamma = gamma_series(F2, np.array([[0.0], [1.0]]), T)
+    np.testing.assert_allclose(Gamma @ Gamma.T * q, Q_discrete_white_noise(2, T, q), rtol=1e-13)
