@@ -61,6 +61,13 @@ def _setup(seed, gate_probability):
     return filt, act, models
 
 
+def _stacked(filt, models):
+    """(residual, H, R) of all the models' rows on the filter's nominal state."""
+    blocks = [m(filt.nominal) for m in models]
+    return (np.concatenate([b[0] for b in blocks]), np.vstack([b[1] for b in blocks]),
+            linalg.block_diag(*[b[2] for b in blocks]))
+
+
 def _close(a, b, rel=1e-9):
     """Equal up to ``rel`` times the largest entry (the states are normalized by their prior sigmas)."""
     np.testing.assert_allclose(a, b, rtol=0, atol=rel * np.abs(b).max())
@@ -81,10 +88,7 @@ def test_joseph_update_matches_filterpy(seed):
     """Gate off (false-alarm probability 1e-300: thresholds infinite): the update alone."""
     filt, act, models = _setup(seed, 1e-300)
     P_prior = filt.P.copy()
-    blocks = [m(filt.nominal) for m in models]
-    y = np.concatenate([b[0] for b in blocks])
-    H = np.vstack([b[1] for b in blocks])
-    R = linalg.block_diag(*[b[2] for b in blocks])
+    y, H, R = _stacked(filt, models)
     dx, info = filt.update(models)
     kf = _filterpy_update(P_prior[np.ix_(act, act)], y, H[:, act], R)
     assert not info.rejected and info.dof == len(y)
@@ -105,10 +109,7 @@ def test_gated_update_is_filterpys_on_the_rows_kept():
     filt, act, models = _setup(3, 1e-3)
     models[0].z[2] -= 500.0
     P_prior = filt.P.copy()
-    blocks = [m(filt.nominal) for m in models]
-    y = np.concatenate([b[0] for b in blocks])
-    H = np.vstack([b[1] for b in blocks])
-    R = linalg.block_diag(*[b[2] for b in blocks])
+    y, H, R = _stacked(filt, models)
     dx, info = filt.update(models)
     assert [(k, i) for k, i, _ in info.rejected] == [("pr", 2)]
     keep = np.delete(np.arange(len(y)), 2)
