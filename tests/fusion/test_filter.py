@@ -23,15 +23,21 @@ from oins.rotations import C_nb_from_euler, quat_from_dcm
 PIPE = ("truth", "baro", "inertial", "gnss", "filter")
 
 
-def _fly(scenario, tmp_path, seed=None, duration_s=None):
-    """Run the stages the filter needs; returns the context (metrics and products)."""
+def _fly(scenario, tmp_path, seed=None, duration_s=None, truth_of=None):
+    """Run the stages the filter needs; returns the context (metrics and products).
+
+    ``truth_of``: an earlier context of the same route and duration whose truth is reused
+    (the truth depends on neither the seed nor the sensors)."""
     from oins.scenarios.runner import STAGES, RunContext
 
     ctx = RunContext(scenario=scenario, seed=scenario.seed if seed is None else seed, out_dir=tmp_path,
                      duration_s=duration_s)
     tmp_path.mkdir(parents=True, exist_ok=True)
+    if truth_of is not None:
+        ctx.truth = truth_of.truth
+        ctx.products["truth_fine"] = truth_of.products["truth_fine"]
     for name, stage in STAGES:
-        if name in PIPE:
+        if name in PIPE and not (name == "truth" and truth_of is not None):
             stage(ctx)
     return ctx
 
@@ -209,34 +215,83 @@ def test_pseudorange_step_is_rejected_by_the_gate(demo_scenario, nominal_runs, t
     assert np.max(err["horizontal_m"][k]) < np.max(base_err["horizontal_m"][:181]) + 1.0
 
 
-def test_filter_coasts_through_total_jamming(demo_scenario, tmp_path):
+#: Seeds of the jamming-coast statistics (the demo's own and nine others), and the run length:
+#: the jammer of the built-in gnss-jamming scenario switched on after the demo's turn (about
+#: 140-160 s), total loss from about 182 s. The turn separates the accelerometer biases from
+#: the tilts and the heading error, so the INS the filter coasts on is calibrated. (Jammed from
+#: 60 s, before the turn, the outage starts with the turn and the filter's error grows about
+#: 0.35 times the free one.)
+COAST_SEEDS = (7, 1, 2, 3, 4, 5, 6, 8, 9, 10)
+COAST_DURATION_S = 260.0
+#: bound on the median over COAST_SEEDS of (filter's horizontal error at the end of the coast) /
+#: (free-inertial drift over the coast), see test_coast_beats_free_inertial_in_the_median
+COAST_MEDIAN_RATIO = 0.25
+
+
+@pytest.fixture(scope="module")
+def coast_runs(demo_scenario, tmp_path_factory):
+    """Per seed of COAST_SEEDS: the filter's horizontal error (E, N) and its covariance at the
+    end of the total outage, the 1-sigma at its start and end, the outage, and the free-inertial
+    horizontal drift over the same interval."""
     from oins.sensors.gnss.config import GnssJammingFault
 
-    # the jammer of the built-in gnss-jamming scenario, switched on after the demo's turn (about
-    # 140-160 s): the turn separates the accelerometer biases from the tilts and the heading error,
-    # so the INS the filter coasts on is calibrated. (Jammed from 60 s, before the turn, the
-    # outage starts with the turn and the filter's error grows about 0.35 times the free one.)
     jam = GnssJammingFault(kind="gnss_jamming", start_s=170.0, end_s=300.0, ramp_end_s=190.0, js_start_db=10.0,
                            js_end_db=50.0)
     sc = _demo(demo_scenario).model_copy(update={"faults": [jam]})
-    ctx = _fly(sc, tmp_path)
-    res = ctx.products["filter"]
-    out = np.flatnonzero(res.n_used[:, 0] == 0)
-    assert out.size >= 30  # a total outage of at least 30 s
-    a, b = out[0] - 1, out[-1]
-    err = errors_against_truth(res.solution, ctx.truth, stride=100)["horizontal_m"]
-    free = ctx.products["free_inertial"]
-    ferr = errors_against_truth(free, ctx.truth, stride=1)["horizontal_m"]
-    fa, fb = (int(np.argmin(np.abs(free.t_s - res.solution.t_s[i]))) for i in (a, b))
-    growth, free_growth = err[b] - err[a], ferr[fb] - ferr[fa]
-    assert free_growth > 50.0
-    assert growth < 0.1 * free_growth, (growth, free_growth)
-    # the 1-sigma follows the coasting (grows during the outage) and covers the error
-    s = np.hypot(res.sigma[:, em.IE], res.sigma[:, em.IN])
-    print(f"coast: error {err[a]:.2f} -> {err[b]:.2f} m, sigma {s[a]:.2f} -> {s[b]:.2f} m, free growth {free_growth:.1f} m")
-    assert s[b] > 2.0 * s[a]
-    assert err[b] < 3.0 * s[b]
-    assert err[b] < 25.0
+    first = None
+    runs = []
+    for seed in COAST_SEEDS:
+        ctx = _fly(sc, tmp_path_factory.mktemp(f"coast{seed}"), seed=seed, duration_s=COAST_DURATION_S,
+                   truth_of=first)
+        first = first or ctx
+        res = ctx.products["filter"]
+        out = np.flatnonzero(res.n_used[:, 0] == 0)
+        a, b = out[0] - 1, out[-1]
+        err = errors_against_truth(res.solution, ctx.truth, stride=100)
+        free = ctx.products["free_inertial"]
+        ferr = errors_against_truth(free, ctx.truth, stride=1)
+        fa, fb = (int(np.argmin(np.abs(free.t_s - res.solution.t_s[i]))) for i in (a, b))
+        s = np.hypot(res.sigma[:, em.IE], res.sigma[:, em.IN])
+        runs.append(dict(
+            outage_s=float(res.solution.t_s[b] - res.solution.t_s[a]), all_out=bool(np.all(res.n_used[a + 1:b + 1, 0] == 0)),
+            e_h=np.array([err["east_m"][b], err["north_m"][b]]), P_h=res.P_nees[b][:2, :2].copy(), sigma_a=s[a],
+            sigma_b=s[b], free_drift=float(np.hypot(ferr["east_m"][fb] - ferr["east_m"][fa],
+                                                    ferr["north_m"][fb] - ferr["north_m"][fa]))))
+    return runs
+
+
+def test_coast_error_is_consistent_with_the_filter_sigma(coast_runs):
+    """At the end of the coast the horizontal errors, normalized by the filter's own covariance,
+    are chi-square(2) each if the filter is consistent; the seeds are independent, so their sum
+    is chi-square(2 N). Two-sided bounds at 5e-4 each: the test fails with probability 1e-3 when
+    the filter is right (optimistic: sum too large; pessimistic: too small)."""
+    nees = np.array([r["e_h"] @ np.linalg.solve(r["P_h"], r["e_h"]) for r in coast_runs])
+    n = len(nees)
+    lo, hi = stats.chi2.ppf([5e-4, 1 - 5e-4], 2 * n)
+    errs = [float(np.hypot(*r["e_h"])) for r in coast_runs]
+    print(f"coast: outage {coast_runs[0]['outage_s']:.0f} s, horizontal error at its end {np.round(errs, 1)} m, "
+          f"1-sigma {coast_runs[0]['sigma_a']:.2f} -> {coast_runs[0]['sigma_b']:.2f} m, NEES {np.round(nees, 2)}, "
+          f"sum {nees.sum():.1f} in [{lo:.1f}, {hi:.1f}]")
+    for r in coast_runs:
+        assert r["all_out"] and r["outage_s"] >= 30.0  # a total outage of at least 30 s
+        assert r["sigma_b"] > 2.0 * r["sigma_a"]  # the 1-sigma follows the coasting
+    assert lo < nees.sum() < hi
+
+
+def test_coast_beats_free_inertial_in_the_median(coast_runs):
+    """Median over the seeds of (filter's horizontal error at the end of the coast) / (horizontal
+    drift of the free-inertial solution over the same interval) below COAST_MEDIAN_RATIO.
+
+    The bound comes from 40 pilot seeds (201-240, ``benchmarks/filter_coast.py``): ratio median
+    0.039, 90 % 0.083, max 0.217, none above 0.25. The median of N = 10 seeds exceeds the bound
+    only if at least 5 of them do; for a per-seed probability p of exceeding it that has
+    probability binom.sf(4, 10, p), 1.1e-4 at p = 0.056, the 90 % upper confidence bound on p
+    from 0 of 40.
+    """
+    ratio = np.array([float(np.hypot(*r["e_h"])) / r["free_drift"] for r in coast_runs])
+    drift = np.array([r["free_drift"] for r in coast_runs])
+    print(f"coast: free-inertial drift {np.round(drift, 0)} m, ratio {np.round(ratio, 3)}, median {np.median(ratio):.3f}")
+    assert np.median(ratio) < COAST_MEDIAN_RATIO
 
 
 def test_filter_section_is_validated(demo_scenario):
