@@ -24,13 +24,12 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from oins.fusion import error_model as em
 from oins.fusion.filter_config import FilterConfig
-from oins.fusion.strapdown import errors_against_truth
 from oins.scenarios.runner import STAGES, RunContext
 from oins.scenarios.schema import load_scenario
 from oins.sensors.gnss.config import GnssJammingFault
 from oins.sensors.gnss.error_budget import simulation_matched_keys
+from oins.testing import outage_figures
 
 RATIO_BOUND = 0.25  #: COAST_MEDIAN_RATIO of tests/fusion/test_filter.py
 
@@ -41,22 +40,6 @@ def seeds_arg(text: str) -> list[int]:
         a, b = (int(x) for x in text.split("-"))
         return list(range(a, b + 1))
     return [int(x) for x in text.split(",")]
-
-
-def coast_figures(ctx) -> dict:
-    """Outage, filter error / covariance / sigma at its end and free-inertial drift of one run."""
-    res = ctx.products["filter"]
-    out = np.flatnonzero(res.n_used[:, 0] == 0)
-    a, b = out[0] - 1, out[-1]
-    e = errors_against_truth(res.solution, ctx.truth, stride=100)
-    free = ctx.products["free_inertial"]
-    fe = errors_against_truth(free, ctx.truth, stride=1)
-    ia, ib = (int(np.argmin(np.abs(free.t_s - res.solution.t_s[i]))) for i in (a, b))
-    e_h = np.array([e["east_m"][b], e["north_m"][b]])
-    drift = float(np.hypot(fe["east_m"][ib] - fe["east_m"][ia], fe["north_m"][ib] - fe["north_m"][ia]))
-    return dict(t_a=float(res.solution.t_s[a]), t_b=float(res.solution.t_s[b]), err=float(np.hypot(*e_h)),
-                sigma=float(np.hypot(res.sigma[b, em.IE], res.sigma[b, em.IN])),
-                nees=float(e_h @ np.linalg.solve(res.P_nees[b][:2, :2], e_h)), drift=drift)
 
 
 def main() -> None:
@@ -83,10 +66,12 @@ def main() -> None:
             for name, stage in STAGES:
                 if name in ("baro", "inertial", "gnss", "filter"):
                     stage(ctx)
-            f = coast_figures(ctx)
+            f = outage_figures(ctx)
+            e = f["err_en_m"]
+            f.update(err=float(np.hypot(*e)), nees=float(e @ np.linalg.solve(f["P_en_m2"], e)), drift=f["free_drift_m"])
             rows.append(f)
-            print(f"seed {seed:4d}: outage {f['t_a']:.0f}-{f['t_b']:.0f} s, error {f['err']:6.2f} m (1-sigma "
-                  f"{f['sigma']:5.2f} m), NEES {f['nees']:5.2f}, free-inertial drift {f['drift']:6.1f} m, "
+            print(f"seed {seed:4d}: outage {f['t_start_s']:.0f}-{f['t_end_s']:.0f} s, error {f['err']:6.2f} m "
+                  f"(1-sigma {f['sigma_end_m']:5.2f} m), NEES {f['nees']:5.2f}, free-inertial drift {f['drift']:6.1f} m, "
                   f"ratio {f['err'] / f['drift']:.3f}", flush=True)
         wall = (time.perf_counter() - t0) / len(a.seeds)
     nees = np.array([r["nees"] for r in rows])

@@ -1,4 +1,5 @@
-"""Test helpers for users' own CI (and ours): synthetic images, rendered segments, front-end scores.
+"""Test helpers for users' own CI (and ours): synthetic images, rendered segments, front-end scores,
+the filter's figures over a GNSS outage.
 
 Rendered segments::
 
@@ -16,6 +17,8 @@ pytest fixtures (add ``pytest_plugins = ["oins.testing"]`` to your ``conftest.py
     3 s of the built-in ``demo`` scenario rendered at 2 Hz (session scope).
 
 Synthetic helpers: :func:`make_texture`, :func:`warp_homography`, :func:`apply_homography`.
+Filter runs: :func:`outage_figures` (error, covariance and free-inertial drift over a total
+GNSS outage, for statistics over seeds).
 """
 
 from __future__ import annotations
@@ -158,6 +161,36 @@ def score_frontend(segment: Segment, frontend=None, config=None) -> dict:
     res = run_frontend(segment.frames, fe, segment.camera, segment.caster, sigma_px=cfg.sigma_px,
                        predict=cfg.predict)
     return res.metrics
+
+
+def outage_figures(ctx) -> dict:
+    """The filter's figures over the (first to last) epochs without pseudorange rows of a run.
+
+    ``ctx``: a :class:`oins.scenarios.runner.RunContext` after the inertial, gnss and filter
+    stages. Returns ``t_start_s``, ``t_end_s`` (the last epoch before the outage and its last
+    epoch), ``total`` (no pseudorange row in between), ``err_en_m`` (2,) and ``P_en_m2`` (2, 2)
+    the filter's horizontal error (east, north) and its covariance at the end, ``sigma_start_m``
+    and ``sigma_end_m`` its horizontal 1-sigma at both ends, ``free_drift_m`` the horizontal
+    drift of the free-inertial error over the same interval.
+    """
+    from oins.fusion import error_model as em
+    from oins.fusion.strapdown import errors_against_truth
+
+    res = ctx.products["filter"]
+    out = np.flatnonzero(res.n_used[:, 0] == 0)
+    a, b = out[0] - 1, out[-1]
+    t = res.solution.t_s
+    err = errors_against_truth(res.solution, ctx.truth, stride=int(round((t[1] - t[0]) / (ctx.truth.t_s[1] -
+                                                                                           ctx.truth.t_s[0]))))
+    free = ctx.products["free_inertial"]
+    ferr = errors_against_truth(free, ctx.truth, stride=1)
+    ia, ib = (int(np.argmin(np.abs(free.t_s - t[i]))) for i in (a, b))
+    s = np.hypot(res.sigma[:, em.IE], res.sigma[:, em.IN])
+    return dict(t_start_s=float(t[a]), t_end_s=float(t[b]), total=bool(np.all(res.n_used[a + 1:b + 1, 0] == 0)),
+                err_en_m=np.array([err["east_m"][b], err["north_m"][b]]), P_en_m2=res.P_nees[b][:2, :2].copy(),
+                sigma_start_m=float(s[a]), sigma_end_m=float(s[b]),
+                free_drift_m=float(np.hypot(ferr["east_m"][ib] - ferr["east_m"][ia],
+                                            ferr["north_m"][ib] - ferr["north_m"][ia])))
 
 
 if pytest is not None:

@@ -230,10 +230,11 @@ COAST_MEDIAN_RATIO = 0.25
 
 @pytest.fixture(scope="module")
 def coast_runs(demo_scenario, tmp_path_factory):
-    """Per seed of COAST_SEEDS: the filter's horizontal error (E, N) and its covariance at the
-    end of the total outage, the 1-sigma at its start and end, the outage, and the free-inertial
-    horizontal drift over the same interval."""
+    """Per seed of COAST_SEEDS: :func:`oins.testing.outage_figures` (the filter's horizontal
+    error and covariance at the end of the outage, its 1-sigma at both ends, the free-inertial
+    drift over it)."""
     from oins.sensors.gnss.config import GnssJammingFault
+    from oins.testing import outage_figures
 
     jam = GnssJammingFault(kind="gnss_jamming", start_s=170.0, end_s=300.0, ramp_end_s=190.0, js_start_db=10.0,
                            js_end_db=50.0)
@@ -244,19 +245,7 @@ def coast_runs(demo_scenario, tmp_path_factory):
         ctx = _fly(sc, tmp_path_factory.mktemp(f"coast{seed}"), seed=seed, duration_s=COAST_DURATION_S,
                    truth_of=first)
         first = first or ctx
-        res = ctx.products["filter"]
-        out = np.flatnonzero(res.n_used[:, 0] == 0)
-        a, b = out[0] - 1, out[-1]
-        err = errors_against_truth(res.solution, ctx.truth, stride=100)
-        free = ctx.products["free_inertial"]
-        ferr = errors_against_truth(free, ctx.truth, stride=1)
-        fa, fb = (int(np.argmin(np.abs(free.t_s - res.solution.t_s[i]))) for i in (a, b))
-        s = np.hypot(res.sigma[:, em.IE], res.sigma[:, em.IN])
-        runs.append(dict(
-            outage_s=float(res.solution.t_s[b] - res.solution.t_s[a]), all_out=bool(np.all(res.n_used[a + 1:b + 1, 0] == 0)),
-            e_h=np.array([err["east_m"][b], err["north_m"][b]]), P_h=res.P_nees[b][:2, :2].copy(), sigma_a=s[a],
-            sigma_b=s[b], free_drift=float(np.hypot(ferr["east_m"][fb] - ferr["east_m"][fa],
-                                                    ferr["north_m"][fb] - ferr["north_m"][fa]))))
+        runs.append(outage_figures(ctx))
     return runs
 
 
@@ -265,16 +254,16 @@ def test_coast_error_is_consistent_with_the_filter_sigma(coast_runs):
     are chi-square(2) each if the filter is consistent; the seeds are independent, so their sum
     is chi-square(2 N). Two-sided bounds at 5e-4 each: the test fails with probability 1e-3 when
     the filter is right (optimistic: sum too large; pessimistic: too small)."""
-    nees = np.array([r["e_h"] @ np.linalg.solve(r["P_h"], r["e_h"]) for r in coast_runs])
+    nees = np.array([r["err_en_m"] @ np.linalg.solve(r["P_en_m2"], r["err_en_m"]) for r in coast_runs])
     n = len(nees)
     lo, hi = stats.chi2.ppf([5e-4, 1 - 5e-4], 2 * n)
-    errs = [float(np.hypot(*r["e_h"])) for r in coast_runs]
-    print(f"coast: outage {coast_runs[0]['outage_s']:.0f} s, horizontal error at its end {np.round(errs, 1)} m, "
-          f"1-sigma {coast_runs[0]['sigma_a']:.2f} -> {coast_runs[0]['sigma_b']:.2f} m, NEES {np.round(nees, 2)}, "
-          f"sum {nees.sum():.1f} in [{lo:.1f}, {hi:.1f}]")
+    r0 = coast_runs[0]
+    print(f"coast: outage {r0['t_end_s'] - r0['t_start_s']:.0f} s, horizontal error at its end "
+          f"{np.round([np.hypot(*r['err_en_m']) for r in coast_runs], 1)} m, 1-sigma {r0['sigma_start_m']:.2f} -> "
+          f"{r0['sigma_end_m']:.2f} m, NEES {np.round(nees, 2)}, sum {nees.sum():.1f} in [{lo:.1f}, {hi:.1f}]")
     for r in coast_runs:
-        assert r["all_out"] and r["outage_s"] >= 30.0  # a total outage of at least 30 s
-        assert r["sigma_b"] > 2.0 * r["sigma_a"]  # the 1-sigma follows the coasting
+        assert r["total"] and r["t_end_s"] - r["t_start_s"] >= 30.0  # a total outage of at least 30 s
+        assert r["sigma_end_m"] > 2.0 * r["sigma_start_m"]  # the 1-sigma follows the coasting
     assert lo < nees.sum() < hi
 
 
@@ -288,8 +277,8 @@ def test_coast_beats_free_inertial_in_the_median(coast_runs):
     probability binom.sf(4, 10, p), 1.1e-4 at p = 0.056, the 90 % upper confidence bound on p
     from 0 of 40.
     """
-    ratio = np.array([float(np.hypot(*r["e_h"])) / r["free_drift"] for r in coast_runs])
-    drift = np.array([r["free_drift"] for r in coast_runs])
+    drift = np.array([r["free_drift_m"] for r in coast_runs])
+    ratio = np.array([np.hypot(*r["err_en_m"]) for r in coast_runs]) / drift
     print(f"coast: free-inertial drift {np.round(drift, 0)} m, ratio {np.round(ratio, 3)}, median {np.median(ratio):.3f}")
     assert np.median(ratio) < COAST_MEDIAN_RATIO
 
