@@ -37,8 +37,11 @@ def _setup(seed, gate_probability):
     L = rng.normal(size=(n, n)) * np.exp(rng.uniform(-6, 3, n))[:, None]
     P0 = np.zeros((N_X + S_SATS, N_X + S_SATS))
     P0[np.ix_(act, act)] = L @ L.T + np.diag(np.exp(rng.uniform(-10, 2, n)))
-    filt = ErrorStateFilter(nom, P0, np.eye(12) * 1e-8, (1e-2, 1e-4), 1e-6, 1e-2, gate_probability)
-    filt.active[cols] = True
+    filt = ErrorStateFilter(nom, np.diag(np.diag(P0)), np.eye(12) * 1e-8, (1e-2, 1e-4), 1e-6, 1e-2, gate_probability)
+    for c in cols:  # start the satellites' states, then give the filter the correlated prior
+        filt.reset_satellite(c, 1.0)
+    assert np.array_equal(np.flatnonzero(filt.active), act)
+    filt.P = P0.copy()
     r, _, _ = nom.ecef()
     up = r / np.linalg.norm(r)
     d = rng.normal(size=(len(cols), 3)) + 1.5 * up
