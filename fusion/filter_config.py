@@ -29,13 +29,13 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
+
+from oins.schema_types import Section
 
 
-class FilterConfig(BaseModel):
+class FilterConfig(Section):
     """``[filter]``: measurement rows, gating, initial sigmas, tuning."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     pseudorange: bool = True
     pseudorange_rate: bool = True

@@ -34,13 +34,13 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
+
+from oins.schema_types import Section
 
 
-class CameraConfig(BaseModel):
+class CameraConfig(Section):
     """``[camera]``: pinhole camera, mount and image effects."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     width_px: int = Field(default=640, ge=16, le=8192)
     height_px: int = Field(default=480, ge=16, le=8192)

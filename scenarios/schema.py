@@ -18,18 +18,16 @@ from typing import Literal, Sequence
 
 import pydantic
 from geographiclib.geodesic import Geodesic
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import Field, PrivateAttr, field_validator, model_validator
 
 from oins import earth
 from oins.errors import ScenarioError
+from oins.schema_types import Section as _Strict
+from oins.schema_types import describe_error
 
 KMH_TO_MPS = 1000.0 / 3600.0
 #: Routes keep clear of the poles, where latitude/longitude/heading kinematics are singular.
 MAX_ROUTE_LAT_DEG = 85.0
-
-
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
 
 class Waypoint(_Strict):
@@ -94,6 +92,17 @@ class Route(_Strict):
                                  f"needs a flight-path angle of {need:.1f} deg, above max_pitch_deg = "
                                  f"{self.max_pitch_deg:g}")
         return self
+
+    @field_validator("start_time_utc", mode="before")
+    @classmethod
+    def _iso_text(cls, v):
+        # a TOML date-time arrives as a datetime; its ISO text (a JSON dump, an override) is accepted too
+        if isinstance(v, str):
+            try:
+                return dt.datetime.fromisoformat(v)
+            except ValueError:
+                raise ValueError(f"expected a date-time such as 2018-09-13T08:00:00Z, got {v!r}") from None
+        return v
 
     @field_validator("start_time_utc")
     @classmethod
@@ -168,59 +177,27 @@ class Scenario(_Strict):
     radar_altimeter: RadarAltimeterConfig | None = None
     filter: FilterConfig | None = None
     height_map: HeightMapConfig | None = None  #: the onboard map (default settings when absent)
+    #: where the scenario came from (file path or built-in name), for messages of later checks
+    _source: str = PrivateAttr(default="<scenario>")
 
 
-def _format_loc(loc: tuple) -> str:
-    out = ""
-    for part in loc:
-        if isinstance(part, int):
-            out += f"[{part}]"
-        else:
-            out += ("." if out else "") + str(part)
-    return out
-
-
-def _data_key(data, loc: tuple) -> str:
-    """The dotted key of an error location in the raw data: pydantic's ``loc`` without the parts
-    the data does not have (the tag of a discriminated union, ``faults[0].gnss_jamming.end_s``
-    -> ``faults[0].end_s``; a missing key -> its table)."""
-    cur, parts = data, []
-    for part in loc:
-        if isinstance(cur, list) and isinstance(part, int) and -len(cur) <= part < len(cur):
-            parts.append(part)
-            cur = cur[part]
-        elif isinstance(cur, dict) and part in cur:
-            parts.append(part)
-            cur = cur[part]
-    return _format_loc(tuple(parts))
-
-
-def _key_label(key: str, overrides: dict[str, str] | None, data_key: str | None = None) -> str:
+def _key_label(key: str, overrides: dict[str, str] | None) -> str:
     """``key 'imu.grade'``, prefixed by the ``--set`` that touched it (``--set imu.grade=navy: key ...``)."""
     for okey, text in (overrides or {}).items():
-        for k in {key, data_key if data_key is not None else key}:
-            if k == okey or any(k.startswith(okey + c) or okey.startswith(k + c) for c in ".["):
-                return f"--set {text}: key '{key}'"
+        if key == okey or any(key.startswith(okey + c) or okey.startswith(key + c) for c in ".["):
+            return f"--set {text}: key '{key}'"
     return f"key '{key}'"
 
 
 def _format_error(source: str, err: pydantic.ValidationError, overrides: dict[str, str] | None = None,
                   data=None) -> str:
-    first = err.errors()[0]
-    key = _format_loc(first["loc"]) or "(top level)"
-    msg = first["msg"]
-    if first["type"] == "extra_forbidden":
-        msg = "unknown key"
-    elif first["type"] == "missing":
-        msg = "required key is missing"
-    data_key = _data_key(data, first["loc"]) if overrides and data is not None else None
-    text = f"{source}: {_key_label(key, overrides, data_key)}: {msg}"
-    if first["type"] not in ("missing",) and "input" in first and not isinstance(first["input"], dict):
-        text += f" (got {first['input']!r})"
-    more = len(err.errors()) - 1
-    if more:
-        text += f" [and {more} more problem{'s' if more > 1 else ''}]"
-    return text
+    """``source: key 'a.b': expected ...`` (:func:`oins.schema_types.describe_error`, whose key is
+    the data's own: no union tags), the key labelled by the ``--set`` that touched it."""
+    text = describe_error(err, data)
+    if overrides and text.startswith("key '"):
+        key = text[5:text.index("'", 5)]
+        text = _key_label(key, overrides) + text[len(f"key '{key}'"):]
+    return f"{source}: {text}"
 
 
 def parse_scenario(data: dict, source: str = "<scenario>", overrides: dict[str, str] | None = None) -> Scenario:
@@ -230,6 +207,7 @@ def parse_scenario(data: dict, source: str = "<scenario>", overrides: dict[str, 
         sc = Scenario.model_validate(data)
     except pydantic.ValidationError as exc:
         raise ScenarioError(_format_error(source, exc, overrides, data)) from None
+    sc._source = source
     _check_across_sections(sc, source, overrides)
     return sc
 

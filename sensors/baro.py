@@ -22,9 +22,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from oins.errors import ValidationError
+from oins.schema_types import Section
 from oins.sensors.gauss_markov import gauss_markov
 
 #: ISA sea-level temperature, K; lapse rate, K/m; sea-level pressure, Pa.
@@ -42,10 +43,8 @@ TROPOPAUSE_M = 11000.0
 BARO_COLUMNS = ("t_s", "pressure_pa", "h_baro_m", "h_true_m")
 
 
-class BaroConfig(BaseModel):
+class BaroConfig(Section):
     """``[baro]``: barometric altimeter and the day's atmosphere."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     rate_hz: float = Field(default=25.0, gt=0.0, le=1000.0)
     noise_pa: float = Field(default=1.5, ge=0.0, le=1000.0)  #: white noise, 1 sigma

@@ -22,17 +22,16 @@ import math
 from typing import Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import Field, field_validator
 
+from oins.schema_types import Section
 from oins.sensors import imu
 
 Vec3 = tuple[float, float, float]
 
 
-class ImuSection(BaseModel):
+class ImuSection(Section):
     """``[imu]``: IMU grade, per-axis overrides, rate, initial alignment errors."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     grade: Literal["ideal", "navigation", "tactical", "mems"] = "tactical"
     rate_hz: float | None = Field(default=None, gt=0.0, le=2000.0)

@@ -15,18 +15,17 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from oins import earth
 from oins.rotations import C_nb_from_euler
+from oins.schema_types import Section
 
 RADALT_COLUMNS = ("t_s", "range_m", "true_range_m", "valid")
 
 
-class RadarAltimeterConfig(BaseModel):
+class RadarAltimeterConfig(Section):
     """``[radar_altimeter]``: a long-range radar altimeter under the fuselage."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     rate_hz: float = Field(default=10.0, gt=0.0, le=200.0)
     beam_half_angle_deg: float = Field(default=20.0, gt=0.0, le=60.0)

@@ -20,7 +20,9 @@ Keys (all optional)::
     snow_line_m = 0.0            # heights above it are snow-covered (0 = no snow)
     origin_lat_deg, origin_lon_deg   # centre of the terrain plane (default: the first waypoint, rounded to 0.1 deg)
     dem_path = "..."             # GeoTIFF, SRTM .hgt or ESRI ASCII grid (source = "dem"); relative paths
-                                 # are taken from the current directory
+                                 # are taken from the current directory; it must lie under the route
+    dem_crs = "EPSG:32638"       # coordinate system of a DEM that carries none (an ASCII grid without
+                                 # .prj, a GeoTIFF without CRS); default: the file's, else lon/lat degrees
     orthophoto_path = "..."      # optional GeoTIFF draped as texture where it covers the ground
     max_tiles = 64               # tiles kept in memory (least recently used are evicted)
 """
@@ -29,13 +31,13 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
+
+from oins.schema_types import Section
 
 
-class TerrainConfig(BaseModel):
+class TerrainConfig(Section):
     """``[terrain]``: procedural or DEM terrain with its land-cover texture."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     source: Literal["procedural", "dem"] = "procedural"
     seed: int | None = Field(default=None, ge=0)
@@ -53,6 +55,7 @@ class TerrainConfig(BaseModel):
     origin_lat_deg: float | None = Field(default=None, ge=-89.0, le=89.0)
     origin_lon_deg: float | None = Field(default=None, ge=-180.0, le=180.0)
     dem_path: str | None = None
+    dem_crs: str | None = None
     orthophoto_path: str | None = None
     max_tiles: int = Field(default=64, ge=4, le=4096)
 
@@ -67,6 +70,14 @@ class TerrainConfig(BaseModel):
                 raise ValueError("tile_size_m / texel_m must be an integer in 8..8192")
         if self.source == "dem" and not self.dem_path:
             raise ValueError("source = 'dem' needs dem_path")
+        if self.dem_crs is not None:
+            import pyproj
+
+            try:
+                pyproj.CRS.from_user_input(self.dem_crs)
+            except pyproj.exceptions.CRSError:
+                raise ValueError(f"dem_crs = {self.dem_crs!r} is not a coordinate system pyproj knows "
+                                 "(e.g. \"EPSG:32638\" or a WKT / PROJ string)") from None
         if (self.origin_lat_deg is None) != (self.origin_lon_deg is None):
             raise ValueError("give both origin_lat_deg and origin_lon_deg, or neither")
         return self

@@ -21,16 +21,16 @@ from __future__ import annotations
 from collections import OrderedDict
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
+
+from oins.schema_types import Section
 
 #: Grid nodes per side of one cached block.
 BLOCK = 64
 
 
-class HeightMapConfig(BaseModel):
+class HeightMapConfig(Section):
     """``[height_map]``: the onboard map the simulator gives the aircraft."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     spacing_m: float = Field(default=90.0, gt=1.0, le=5000.0)
     error_sigma_m: float = Field(default=5.0, ge=0.0, le=1000.0)

@@ -29,13 +29,13 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
+
+from oins.schema_types import Section
 
 
-class VisionConfig(BaseModel):
+class VisionConfig(Section):
     """``[vision]``: Harris front end, matching and tracking parameters."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
 
     frame_rate_hz: float | None = Field(default=None, gt=0.0, le=100.0)
     harris_k: float = Field(default=0.04, ge=0.04, le=0.15)
