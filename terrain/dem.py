@@ -107,8 +107,9 @@ def bilinear_nan(grid: np.ndarray, col, row) -> np.ndarray:
 # --- readers -------------------------------------------------------------------------------------------
 
 
-def read_geotiff(path) -> DemGrid:
-    """A single-band GeoTIFF DEM (rasterio); its nodata value becomes NaN."""
+def read_geotiff(path, crs=None) -> DemGrid:
+    """A single-band GeoTIFF DEM (rasterio); its nodata value becomes NaN. ``crs`` is used only
+    when the file has none."""
     import rasterio
 
     try:
@@ -117,12 +118,32 @@ def read_geotiff(path) -> DemGrid:
             if ds.nodata is not None:
                 data[data == ds.nodata] = np.nan
             t = ds.transform
-            if ds.crs is None:
-                raise DataFormatError(str(path), None, "GeoTIFF has no CRS")
-            crs = pyproj.CRS.from_user_input(ds.crs.to_wkt())
-    except rasterio.errors.RasterioIOError as exc:
+            if ds.crs is not None:
+                crs = pyproj.CRS.from_user_input(ds.crs.to_wkt())
+            elif crs is None:
+                raise DataFormatError(str(path), None, "GeoTIFF has no CRS (give [terrain] dem_crs, e.g. \"EPSG:32638\")")
+            else:
+                crs = pyproj.CRS.from_user_input(crs)
+    except (rasterio.errors.RasterioError, pyproj.exceptions.CRSError) as exc:
         raise DataFormatError(str(path), None, f"cannot read GeoTIFF: {exc}") from None
+    _check_heights(path, data)
     return DemGrid(data, np.array([t.c, t.a, t.b, t.f, t.d, t.e], dtype=np.float64), crs, str(path))
+
+
+#: Heights outside this range are not terrain (a wrong band, unscaled units or garbage), m.
+HEIGHT_RANGE_M = (-11000.0, 9000.0)
+
+
+def _check_heights(path, data: np.ndarray) -> None:
+    finite = data[np.isfinite(data)]
+    if np.isinf(data).any():
+        raise DataFormatError(str(path), None, "infinite heights")
+    if finite.size == 0:
+        raise DataFormatError(str(path), None, "no valid height (every cell is void / nodata)")
+    lo, hi = float(finite.min()), float(finite.max())
+    if lo < HEIGHT_RANGE_M[0] or hi > HEIGHT_RANGE_M[1]:
+        raise DataFormatError(str(path), None, f"heights {lo:g}..{hi:g} m outside {HEIGHT_RANGE_M[0]:g}.."
+                              f"{HEIGHT_RANGE_M[1]:g} m: not a DEM in metres (nodata value not set?)")
 
 
 _HGT_NAME = re.compile(r"^([NS])(\d{1,2})([EW])(\d{1,3})", re.IGNORECASE)
@@ -140,12 +161,17 @@ def read_hgt(path) -> DemGrid:
         raise DataFormatError(str(path), None, "SRTM file name must start like N34W119 (south-west corner)")
     lat0 = int(m.group(2)) * (1 if m.group(1).upper() == "N" else -1)
     lon0 = int(m.group(4)) * (1 if m.group(3).upper() == "E" else -1)
-    raw = path.read_bytes()
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise DataFormatError(str(path), None, f"cannot read: {exc.strerror or exc}") from None
     n = int(round(math.sqrt(len(raw) / 2)))
     if n < 2 or n * n * 2 != len(raw):
-        raise DataFormatError(str(path), None, f"{len(raw)} bytes is not a square grid of int16")
+        raise DataFormatError(str(path), None, f"{len(raw)} bytes is not a square grid of int16 samples "
+                              "(SRTM tiles are 1201 x 1201 = 2884802 bytes, 3\", or 3601 x 3601 = 25934402 bytes, 1\")")
     data = np.frombuffer(raw, dtype=">i2").reshape(n, n).astype(np.float64)
     data[data == -32768] = np.nan
+    _check_heights(path, data)
     step = 1.0 / (n - 1)
     transform = np.array([lon0 - 0.5 * step, step, 0.0, lat0 + 1 + 0.5 * step, 0.0, -step])
     return DemGrid(data, transform, pyproj.CRS.from_epsg(4326), str(path))
@@ -154,12 +180,15 @@ def read_hgt(path) -> DemGrid:
 def read_ascii_grid(path, crs=None) -> DemGrid:
     """An ESRI ASCII grid (``.asc``): header ``ncols nrows xllcorner|xllcenter yllcorner|yllcenter
     cellsize [NODATA_value]``, then ``nrows`` rows north to south. CRS from a ``.prj`` next to
-    the file, else ``crs``, else WGS-84 longitude/latitude."""
+    the file, else ``crs``, else WGS-84 longitude/latitude -- refused when the corner
+    coordinates cannot be degrees (a projected grid without its ``.prj``)."""
     path = Path(path)
     try:
         lines = path.read_text(encoding="ascii", errors="strict").splitlines()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise DataFormatError(str(path), None, f"cannot read: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise DataFormatError(str(path), None, f"not an ASCII grid (byte {exc.start} is not ASCII)") from None
+    except OSError as exc:
+        raise DataFormatError(str(path), None, f"cannot read: {exc.strerror or exc}") from None
     header: dict[str, float] = {}
     k = 0
     while k < len(lines) and lines[k].strip() and lines[k].split()[0][0].isalpha():
@@ -167,14 +196,23 @@ def read_ascii_grid(path, crs=None) -> DemGrid:
         if len(parts) != 2:
             raise DataFormatError(str(path), k + 1, f"header line must be 'key value', got {lines[k]!r}")
         try:
-            header[parts[0].lower()] = float(parts[1])
+            value = float(parts[1])
         except ValueError:
             raise DataFormatError(str(path), k + 1, f"header value is not a number: {parts[1]!r}") from None
+        if not math.isfinite(value):
+            raise DataFormatError(str(path), k + 1, f"header value is not a finite number: {parts[1]!r}")
+        header[parts[0].lower()] = value
         k += 1
     for key in ("ncols", "nrows", "cellsize"):
         if key not in header:
             raise DataFormatError(str(path), k + 1, f"header lacks '{key}'")
+    for key in ("ncols", "nrows"):
+        if header[key] != int(header[key]) or header[key] < 2:
+            raise DataFormatError(str(path), None, f"header '{key}' = {header[key]:g}: expected an integer >= 2")
     ncols, nrows, cs = int(header["ncols"]), int(header["nrows"]), header["cellsize"]
+    if not cs > 0:
+        raise DataFormatError(str(path), None, f"header 'cellsize' = {cs:g}: expected > 0")
+
     def corner(axis: str) -> float:  # lower-left corner, given as corner or as cell centre
         if f"{axis}llcorner" in header:
             return header[f"{axis}llcorner"]
@@ -193,32 +231,56 @@ def read_ascii_grid(path, crs=None) -> DemGrid:
             raise DataFormatError(str(path), j, "non-numeric value in the grid") from None
         if len(vals) != ncols:
             raise DataFormatError(str(path), j, f"expected {ncols} values, got {len(vals)}")
+        if not all(math.isfinite(v) for v in vals):
+            raise DataFormatError(str(path), j, "NaN or infinite value in the grid (voids take NODATA_value)")
         rows.append(vals)
+        if len(rows) > nrows:
+            raise DataFormatError(str(path), j, f"more than nrows = {nrows} rows")
     if len(rows) != nrows:
-        raise DataFormatError(str(path), None, f"expected {nrows} rows, got {len(rows)}")
+        raise DataFormatError(str(path), None, f"expected {nrows} rows, got {len(rows)} (truncated?)")
     data = np.array(rows, dtype=np.float64)
     if "nodata_value" in header:
         data[data == header["nodata_value"]] = np.nan
+    _check_heights(path, data)
     prj = path.with_suffix(".prj")
-    if prj.exists():
-        crs = pyproj.CRS.from_wkt(prj.read_text())
-    crs = pyproj.CRS.from_user_input(crs) if crs is not None else pyproj.CRS.from_epsg(4326)
+    try:
+        if prj.exists():
+            crs = pyproj.CRS.from_wkt(prj.read_text(encoding="utf-8", errors="replace"))
+        crs = pyproj.CRS.from_user_input(crs) if crs is not None else None
+    except pyproj.exceptions.CRSError as exc:
+        raise DataFormatError(str(prj if prj.exists() else path), None, f"not a coordinate system: {exc}") from None
+    if crs is None:
+        x1, y1 = x0 + ncols * cs, y0 + nrows * cs
+        if not (-180.0 <= x0 and x1 <= 360.0 and -90.0 <= y0 and y1 <= 90.0):
+            raise DataFormatError(str(path), None, f"corner coordinates ({x0:g}, {y0:g}) to ({x1:g}, {y1:g}) are not "
+                                  "longitude/latitude degrees and there is no .prj next to the file: give the grid's "
+                                  "coordinate system as [terrain] dem_crs (e.g. \"EPSG:32638\") or a .prj file")
+        crs = pyproj.CRS.from_epsg(4326)
     transform = np.array([x0, cs, 0.0, y0 + nrows * cs, 0.0, -cs])
     return DemGrid(data, transform, crs, str(path))
 
 
-def load_dem(path) -> DemGrid:
-    """Read a DEM by its suffix: ``.tif``/``.tiff`` (GeoTIFF), ``.hgt`` (SRTM), ``.asc`` (ESRI ASCII)."""
+#: DEM file suffixes and their readers' names (for messages).
+DEM_SUFFIXES = {".tif": "GeoTIFF", ".tiff": "GeoTIFF", ".hgt": "SRTM", ".asc": "ESRI ASCII grid",
+                ".grd": "ESRI ASCII grid", ".txt": "ESRI ASCII grid"}
+
+
+def load_dem(path, crs=None) -> DemGrid:
+    """Read a DEM by its suffix: ``.tif``/``.tiff`` (GeoTIFF), ``.hgt`` (SRTM), ``.asc`` (ESRI ASCII).
+
+    ``crs`` (anything :func:`pyproj.CRS.from_user_input` takes) is the coordinate system of
+    a file that does not carry one (a GeoTIFF without CRS, an ASCII grid without ``.prj``).
+    """
     p = Path(path)
     if not p.is_file():
         raise InputError(f"{p}: DEM file not found")
     suffix = p.suffix.lower()
     if suffix in (".tif", ".tiff"):
-        return read_geotiff(p)
+        return read_geotiff(p, crs)
     if suffix == ".hgt":
         return read_hgt(p)
     if suffix in (".asc", ".grd", ".txt"):
-        return read_ascii_grid(p)
+        return read_ascii_grid(p, crs)
     raise InputError(f"{p}: unknown DEM format {suffix!r} (use .tif, .hgt or .asc)")
 
 
@@ -256,6 +318,8 @@ def load_orthophoto(path) -> Orthophoto:
         raise InputError(f"{p}: orthophoto file not found")
     try:
         with rasterio.open(p) as ds:
+            if ds.crs is None:
+                raise DataFormatError(str(p), None, "orthophoto GeoTIFF has no CRS")
             if ds.count < 3:
                 raise DataFormatError(str(p), None, f"orthophoto needs 3 bands, has {ds.count}")
             rgb = np.moveaxis(ds.read([1, 2, 3]), 0, -1)
@@ -264,7 +328,7 @@ def load_orthophoto(path) -> Orthophoto:
                 valid[(rgb == ds.nodata).all(axis=2)] = np.nan
             t = ds.transform
             crs = pyproj.CRS.from_user_input(ds.crs.to_wkt())
-    except rasterio.errors.RasterioIOError as exc:
+    except (rasterio.errors.RasterioError, pyproj.exceptions.CRSError) as exc:
         raise DataFormatError(str(p), None, f"cannot read GeoTIFF: {exc}") from None
     rgb8 = np.clip(rgb, 0, 255).astype(np.uint8)
     return Orthophoto(rgb8, DemGrid(valid, np.array([t.c, t.a, t.b, t.f, t.d, t.e]), crs, str(p)))

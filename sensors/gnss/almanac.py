@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import datetime as dt
 import math
+import re
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -124,9 +125,12 @@ def _floats(path, lineno: int, text: str, n: int, what: str) -> list[float]:
     if len(parts) != n:
         raise DataFormatError(path, lineno, f"expected {n} numbers ({what}), found {len(parts)}: {text.strip()!r}")
     try:
-        return [float(p) for p in parts]
+        vals = [float(p) for p in parts]
     except ValueError:
         raise DataFormatError(path, lineno, f"not a number in {what}: {text.strip()!r}") from None
+    if not all(math.isfinite(v) for v in vals):
+        raise DataFormatError(path, lineno, f"NaN or infinity in {what}: {text.strip()!r}")
+    return vals
 
 
 def _int(path, lineno: int, text: str, what: str) -> int:
@@ -134,7 +138,7 @@ def _int(path, lineno: int, text: str, what: str) -> int:
         v = float(text)
     except ValueError:
         raise DataFormatError(path, lineno, f"expected an integer {what}, found {text.strip()!r}") from None
-    if v != int(v):
+    if not math.isfinite(v) or v != int(v):
         raise DataFormatError(path, lineno, f"expected an integer {what}, found {text.strip()!r}")
     return int(v)
 
@@ -142,7 +146,7 @@ def _int(path, lineno: int, text: str, what: str) -> int:
 def _date(path, lineno: int, d: float, m: float, y: float) -> dt.date:
     try:
         return dt.date(int(y), int(m), int(d))
-    except ValueError:
+    except (ValueError, OverflowError):
         raise DataFormatError(path, lineno, f"invalid date {d:g}.{m:g}.{y:g}") from None
 
 
@@ -194,6 +198,8 @@ _YUMA_KEYS = {
     "orbital inclination(rad)": "i0", "rate of right ascen(r/s)": "omega_dot", "sqrt(a) (m 1/2)": "sqrt_a", "right ascen at week(rad)": "omega0", "argument of perigee(rad)": "w",
     "mean anom(rad)": "m0", "af0(s)": "af0", "af1(s/s)": "af1", "week": "week",
 }
+#: Words of a GLONASS almanac (slots, frequency channels, draconic period, Moscow time) in a key: value file.
+_GLONASS_WORDS = re.compile(r"glonass|\bslot\b|frequency channel|draconic|\btau|lambda|moscow", re.IGNORECASE)
 _YUMA_FIELDS = ("prn", "health", "ecc", "toa", "i0", "omega_dot", "sqrt_a", "omega0", "w", "m0", "af0", "af1", "week")
 
 
@@ -209,6 +215,8 @@ def parse_yuma(path, reference: dt.date | dt.datetime | None = None) -> Almanac:
         if missing:
             raise DataFormatError(path, start, f"YUMA block lacks {', '.join(missing)}")
         v = {k: val for k, (val, _) in block.items()}
+        _check_range(path, block["prn"][1], "ID (PRN)", v["prn"], 1, 63)
+        _check_range(path, block["week"][1], "week", v["week"], 0, 9999)
         _check_range(path, block["ecc"][1], "eccentricity", v["ecc"], 0.0, 0.1)
         _check_range(path, block["sqrt_a"][1], "SQRT(A)", v["sqrt_a"], 4000.0, 6000.0)
         _check_range(path, block["toa"][1], "time of applicability", v["toa"], 0.0, timescale.SECONDS_PER_WEEK)
@@ -235,11 +243,22 @@ def parse_yuma(path, reference: dt.date | dt.datetime | None = None) -> Almanac:
             raise DataFormatError(path, lineno, f"expected 'key: value', found {line!r}")
         field = _YUMA_KEYS.get(" ".join(key.lower().split()))
         if field is None:
-            raise DataFormatError(path, lineno, f"unknown YUMA key {key.strip()!r}")
+            if _GLONASS_WORDS.search("\n".join(lines)):
+                raise DataFormatError(path, lineno, f"key {key.strip()!r}: this looks like a GLONASS almanac in a "
+                                      "YUMA-like 'key: value' layout; YUMA and SEM are GPS-only formats and GLONASS "
+                                      "almanacs are read in the IAC .agl format (3 lines per slot, ICD GLONASS 5.1 "
+                                      "section 4.5 parameters; see oins.sensors.gnss.almanac)")
+            raise DataFormatError(path, lineno, f"unknown YUMA key {key.strip()!r} (expected one of: "
+                                  f"{', '.join(sorted({k.split('(')[0].strip() for k in _YUMA_KEYS}))})")
         try:
-            block[field] = (float(value), lineno)
+            val = float(value)
         except ValueError:
             raise DataFormatError(path, lineno, f"not a number for {key.strip()!r}: {value.strip()!r}") from None
+        if not math.isfinite(val):
+            raise DataFormatError(path, lineno, f"NaN or infinity for {key.strip()!r}: {value.strip()!r}")
+        if field in block:
+            raise DataFormatError(path, lineno, f"{key.strip()!r} given twice in the block of line {start}")
+        block[field] = (val, lineno)
     if block is not None:
         close(block, start)
     return _finish(GPS, records, path, "yuma")
@@ -256,9 +275,13 @@ def parse_sem(path, reference: dt.date | dt.datetime | None = None) -> Almanac:
     ln, text = lines[0]
     head = text.split()
     n = _int(path, ln, head[0] if head else "", "number of records")
+    _check_range(path, ln, "number of records", n, 1, 63)
     ln, text = lines[1]
     week_raw, toa = _floats(path, ln, text, 2, "week and time of applicability")
-    week = _week(_int(path, ln, str(week_raw), "week"), reference)
+    week_int = _int(path, ln, str(week_raw), "week")
+    _check_range(path, ln, "week", week_int, 0, 9999)
+    _check_range(path, ln, "time of applicability", toa, 0.0, timescale.SECONDS_PER_WEEK)
+    week = _week(week_int, reference)
     body = lines[2:]
     if len(body) != 8 * n:
         where = body[min(len(body), 8 * n) - 1][0] if body else ln
@@ -307,6 +330,7 @@ def parse_agp(path, reference: dt.date | dt.datetime | None = None) -> Almanac:
         om0, inc, w, ecc, sqa, m0 = _floats(path, l2, t2, 6, "Omega0 i omega e sqrtA M0")
         _date(path, l1, d, m, y)
         _check_range(path, l1, "PRN", prn, 1, 63)
+        _check_range(path, l1, "week", week, 0, 9999)
         _check_range(path, l1, "toa", toa, 0.0, timescale.SECONDS_PER_WEEK)
         _check_range(path, l2, "eccentricity", ecc, 0.0, 0.1)
         _check_range(path, l2, "sqrtA", sqa, 4000.0, 6000.0)
