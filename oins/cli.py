@@ -8,13 +8,16 @@ from __future__ import annotations
 
 import argparse
 import logging
+import signal
 import sys
+import threading
 from pathlib import Path
 from typing import Callable, Sequence
 
 from oins import __version__
 from oins.cliargs import add_set_option
 from oins.cliargs import nonneg_int as _nonneg_int
+from oins.cliargs import out_path as _out_path
 from oins.cliargs import positive_float as _positive_float
 from oins.cliargs import tqdm_progress as _tqdm_progress
 from oins.errors import OinsError
@@ -38,10 +41,14 @@ def _cmd_trajectory(args) -> int:
     from oins.scenarios.schema import load_scenario
     from oins.scenarios.trajectory import TRUTH_COLUMNS, generate, output_stride
 
+    from oins.scenarios.preflight import check_scenario
+
     sc = load_scenario(args.scenario, args.set)
     spec = sc.route.spec()
-    tr = generate(spec, duration_s=args.duration, progress=_tqdm_progress("trajectory"))
     every = 1 if args.rate is None else output_stride(args.rate, spec.time_step_s, "--rate")
+    check_scenario(sc, "trajectory", args.duration)  # before any work
+    io.check_output(args.out, "--out", "file")
+    tr = generate(spec, duration_s=args.duration, progress=_tqdm_progress("trajectory"))
     io.write_csv(args.out, TRUTH_COLUMNS, tr.table(every))
     print(f"wrote {args.out}: {len(tr.t_s[::every])} rows, {tr.t_s[-1]:.1f} s, {tr.distance_m() / 1000:.3f} km")
     return 0
@@ -71,8 +78,15 @@ def _cmd_fly(args) -> int:
 
 
 #: Sub-command registry: name -> (help, add-arguments function, handler). Subsystems add theirs.
+class _Parser(argparse.ArgumentParser):
+    """Bad options give one line on stderr (and exit status 2), like every other bad input."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="oins", description="Optical-inertial navigation simulator")
+    p = _Parser(prog="oins", description="Optical-inertial navigation simulator")
     p.add_argument("--version", action="version", version=f"oins {__version__}")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
@@ -82,7 +96,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("trajectory", help="write the truth trajectory of a scenario")
     s.add_argument("scenario", help="built-in scenario name or path to a TOML file")
-    s.add_argument("--out", required=True, type=Path, help="output CSV")
+    s.add_argument("--out", required=True, type=_out_path, help="output CSV")
     s.add_argument("--rate", type=_positive_float, default=None, help="output rate, Hz (default: every step)")
     s.add_argument("--duration", type=_positive_float, default=None, help="stop after S seconds")
     add_set_option(s)
@@ -90,7 +104,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("fly", help="run the whole pipeline on a scenario")
     s.add_argument("scenario", help="built-in scenario name or path to a TOML file")
-    s.add_argument("--out", required=True, type=Path, help="output folder")
+    s.add_argument("--out", required=True, type=_out_path, help="output folder")
     s.add_argument("--seed", type=_nonneg_int, default=None, help="random seed (default: the scenario's)")
     s.add_argument("--duration", type=_positive_float, default=None,
                    help="stop after S seconds (capped by the scenario's [route] duration_s)")
@@ -139,6 +153,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    previous = signal.signal(signal.SIGTERM, _terminate) if threading.current_thread() is threading.main_thread() \
+        else None
     try:
         return args.func(args)
     except OinsError as exc:
@@ -147,9 +163,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as exc:
         print(f"oins: error: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
         return 2
+    except Terminated:
+        print("oins: terminated (SIGTERM)", file=sys.stderr)
+        return 128 + signal.SIGTERM
     except KeyboardInterrupt:
         print("oins: interrupted", file=sys.stderr)
         return 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised like Ctrl-C so that a run stops the same way (its manifest says interrupted)."""
+
+
+def _terminate(signum, frame):
+    raise Terminated()
 
 
 if __name__ == "__main__":

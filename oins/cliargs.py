@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
+from pathlib import Path
 from typing import Callable
 
 
@@ -17,12 +19,22 @@ def number(kind: type = float, minimum: float | None = None, strict: bool = Fals
             v = kind(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"expected {word}, got {text!r}") from None
+        if not math.isfinite(v):  # inf overflows every later int(); nan passes no comparison
+            raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
         if minimum is not None and not (v > minimum if strict else v >= minimum):
             raise argparse.ArgumentTypeError(f"expected {word}{bound}, got {text!r}")
         return v
 
     parse.__name__ = f"{kind.__name__}{bound.replace(' ', '')}"
     return parse
+
+
+def out_path(text: str) -> Path:
+    """An argparse ``type=`` for an output path: refuses an empty one (``Path("")`` is the
+    current folder, so ``--out ""`` would write there)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"expected a path, got {text!r}")
+    return Path(text)
 
 
 positive_float = number(float, 0.0, strict=True)

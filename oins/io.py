@@ -1,20 +1,44 @@
-"""File output helpers: atomic writes, CSV with named columns, JSON.
+"""File output helpers: atomic writes, CSV with named columns, JSON, output-path checks.
 
 Every writer goes to a temporary file in the destination folder and renames it into
-place, so that an interrupted run never leaves a half-written file.
+place, so that an interrupted run never leaves a half-written file. A failed write names
+the user's path (not the temporary one). Inside :func:`recording`, every file written is
+reported to a callback as soon as it is in place (the run manifest of ``oins fly``).
+:func:`check_output` refuses an output path before any work is done.
 """
 
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import errno
 import json
 import os
+import shutil
 import tempfile
 from pathlib import Path
-from typing import Iterator, Sequence
+from typing import Callable, Iterator, Sequence
 
 import numpy as np
+
+#: Called with the path of every file put in place by :func:`atomic_path` (see :func:`recording`).
+_RECORDER: contextvars.ContextVar[Callable[[Path], None] | None] = contextvars.ContextVar("oins_io_recorder",
+                                                                                         default=None)
+
+
+@contextlib.contextmanager
+def recording(callback: Callable[[Path], None]) -> Iterator[None]:
+    """Within the block, ``callback(path)`` is called after each file written by this module."""
+    token = _RECORDER.set(callback)
+    try:
+        yield
+    finally:
+        _RECORDER.reset(token)
+
+
+def _named(exc: OSError, path: Path) -> OSError:
+    """The same error, naming ``path`` (the user's file) instead of a temporary one."""
+    return OSError(exc.errno, exc.strerror or str(exc), str(path))
 
 
 @contextlib.contextmanager
@@ -27,21 +51,27 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     except OSError as exc:  # name the user's path, not the temporary one
-        raise OSError(exc.errno, exc.strerror, str(path)) from None
+        raise _named(exc, path) from None
     os.close(fd)
     tmp_path = Path(tmp)
     umask = os.umask(0)
     os.umask(umask)
     os.chmod(tmp_path, 0o666 & ~umask)  # mkstemp makes 0600; an output file follows the umask
     try:
-        yield tmp_path
+        try:
+            yield tmp_path
+        except OSError as exc:  # e.g. "No space left on device" while writing: say which file
+            raise _named(exc, path) from None
         try:
             os.replace(tmp_path, path)
         except OSError as exc:
-            raise OSError(exc.errno, exc.strerror, str(path)) from None
+            raise _named(exc, path) from None
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
+    callback = _RECORDER.get()
+    if callback is not None:
+        callback(path)
 
 
 def write_text_atomic(path: str | os.PathLike, text: str) -> None:
@@ -74,16 +104,68 @@ def write_csv(path: str | os.PathLike, columns: Sequence[str], data: np.ndarray,
 
 def read_csv(path: str | os.PathLike) -> tuple[list[str], np.ndarray]:
     """Read a numeric CSV written by :func:`write_csv`: (column names, array (rows, cols))."""
-    with open(path, encoding="utf-8") as fh:
-        header = fh.readline().strip().split(",")
-    try:
-        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    except ValueError as exc:  # ragged or non-numeric rows (a truncated or foreign file)
-        from oins.errors import DataFormatError
+    import warnings
 
+    from oins.errors import DataFormatError
+
+    try:
+        with open(path, encoding="utf-8") as fh:
+            header = fh.readline().strip().split(",")
+    except UnicodeDecodeError as exc:
+        raise DataFormatError(path, 1, f"not UTF-8 text (byte {exc.start}): not a CSV of oins") from None
+    try:
+        with warnings.catch_warnings():  # "input contained no data": an empty table is returned, and judged by the caller
+            warnings.simplefilter("ignore", UserWarning)
+            data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    except (ValueError, UnicodeDecodeError) as exc:  # ragged or non-numeric rows (a truncated or foreign file)
         raise DataFormatError(path, None, f"malformed CSV: {str(exc).split(';')[0]}") from None
     if data.size and data.shape[1] != len(header):
-        from oins.errors import DataFormatError
-
         raise DataFormatError(path, 1, f"{len(header)} column names for {data.shape[1]} columns of data")
     return header, data
+
+
+def _existing_ancestor(path: Path) -> Path:
+    p = path.absolute()
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def check_output(path: str | os.PathLike, what: str = "--out", kind: str = "file", need_bytes: float = 0.0) -> None:
+    """Refuse an output path before any work: raises :class:`oins.errors.InputError`.
+
+    Parameters
+    ----------
+    path : the file or folder the command will write
+    what : the option or key that gave it (named in the message)
+    kind : ``"file"`` or ``"folder"``
+    need_bytes : the output's estimated size; refused when the file system has less free
+
+    Checks: a folder that is an existing file (or a file that is an existing folder) is
+    refused; the nearest existing folder above must accept a new file (tried with a
+    temporary file, removed at once: permissions, read-only or pseudo file systems such
+    as ``/proc``); and ``need_bytes`` must be free there.
+    """
+    from oins.errors import InputError
+
+    p = Path(path)
+    if not str(path).strip():
+        raise InputError(f"{what}: expected a path, got {str(path)!r}")
+    if kind == "folder" and p.exists() and not p.is_dir():
+        raise InputError(f"{what} {p}: is a file, expected a folder")
+    if kind == "file" and p.is_dir():
+        raise InputError(f"{what} {p}: is a folder, expected a file path")
+    base = _existing_ancestor(p if kind == "folder" else p.parent)
+    if not base.is_dir():
+        raise InputError(f"{what} {p}: {base} is a file, so no folder can be made there")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".oins-probe-", dir=base)
+    except OSError as exc:
+        raise InputError(f"{what} {p}: cannot write into {base}: {exc.strerror or exc}") from None
+    os.close(fd)
+    os.unlink(probe)
+    if need_bytes > 0:
+        free = shutil.disk_usage(base).free
+        if free < need_bytes:
+            raise InputError(f"{what} {p}: {free / 1e6:.1f} MB free on the file system of {base}, "
+                             f"the outputs need about {need_bytes / 1e6:.1f} MB")

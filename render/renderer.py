@@ -32,6 +32,9 @@ from oins.render.pose import camera_pose
 
 log = logging.getLogger(__name__)
 
+#: Largest canvas side tried at all, px (OpenGL 4.5's minimum GL_MAX_RENDERBUFFER_SIZE; the
+#: context's own, possibly smaller, limit is checked once it exists).
+GL_SIZE_CEILING_PX = 16384
 #: OpenCV camera axes -> OpenGL camera axes (x right, y up, z backwards).
 G_CV_TO_GL = np.diag([1.0, -1.0, -1.0])
 
@@ -80,6 +83,20 @@ def _import_pyrender(backend: str = "osmesa"):
     return pyrender
 
 
+def gl_max_size_px(offscreen) -> int | None:
+    """The largest framebuffer side, px, the context of a pyrender ``OffscreenRenderer`` can
+    draw (min of ``GL_MAX_VIEWPORT_DIMS`` and ``GL_MAX_RENDERBUFFER_SIZE``; None if unknown)."""
+    try:
+        from OpenGL.GL import GL_MAX_RENDERBUFFER_SIZE, GL_MAX_VIEWPORT_DIMS, glGetIntegerv
+
+        offscreen._platform.make_current()
+        dims = np.atleast_1d(glGetIntegerv(GL_MAX_VIEWPORT_DIMS))
+        rb = int(np.atleast_1d(glGetIntegerv(GL_MAX_RENDERBUFFER_SIZE))[0])
+        return int(min(int(dims.min()), rb))
+    except Exception:  # noqa: BLE001 - a platform without the query: the schema's limit stays the only one
+        return None
+
+
 def tile_mesh(pyrender, tile):
     """A pyrender Mesh of a tile (float32 positions in the tile frame, flat textured material)."""
     from pyrender.constants import GLTF
@@ -121,6 +138,12 @@ class TileRenderer:
         cam = pr.IntrinsicsCamera(fx=K_r[0, 0], fy=K_r[1, 1], cx=K_r[0, 2] + 0.5, cy=K_r[1, 2] + 0.5,
                                   znear=znear_m, zfar=zfar_m)
         self.scene.add(cam, pose=np.eye(4))
+        if max(cw, ch) > GL_SIZE_CEILING_PX:  # refuse before allocating such a framebuffer
+            from oins.errors import InputError
+
+            raise InputError(f"[camera] width_px x height_px = {camera.width_px} x {camera.height_px} needs a "
+                             f"{cw} x {ch} canvas (distortion widens it), above {GL_SIZE_CEILING_PX} px: "
+                             "use a smaller image or less distortion")
         try:
             self.gl = pr.OffscreenRenderer(cw, ch)
         except Exception as exc:  # the GL platform failing is an environment problem, say so plainly
@@ -128,6 +151,14 @@ class TileRenderer:
                             "install libosmesa6 and set PYOPENGL_PLATFORM=osmesa") from exc
         # delete the GL context before interpreter shutdown (pyrender's __del__ would run too late)
         self._finalizer = weakref.finalize(self, _delete_gl, self.gl)
+        limit = gl_max_size_px(self.gl)
+        if limit is not None and max(cw, ch) > limit:
+            self.close()
+            from oins.errors import InputError
+
+            raise InputError(f"[camera] width_px x height_px = {camera.width_px} x {camera.height_px} needs a "
+                             f"{cw} x {ch} canvas, above this OpenGL's limit of {limit} px ({backend}): "
+                             "use a smaller image")
         self._nodes: dict = {}  # tile index -> node, in least-recently-used order
         self._remap = self._distortion_maps() if camera.distorted else None
         self.flags = pr.RenderFlags.FLAT

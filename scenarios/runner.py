@@ -8,6 +8,7 @@ left on the context, writes its files into ``ctx.out_dir`` (atomically, via
 
 from __future__ import annotations
 
+import math
 import time
 import zlib
 from dataclasses import dataclass, field
@@ -17,7 +18,7 @@ from typing import Any, Callable
 import numpy as np
 
 from oins import io
-from oins.errors import ValidationError
+from oins.errors import OinsError, ValidationError
 from oins.scenarios.schema import Scenario
 from oins.render.stage import stage_render, stage_render_summary
 from oins.scenarios.inertial import stage_inertial
@@ -106,13 +107,24 @@ def fly(
     ``frame_cache``: a folder or :class:`oins.render.cache.FrameCache` for rendered frames (None:
     render every frame). ``overrides``: the ``--set`` texts the scenario was loaded with, recorded
     in ``metrics["overrides"]``. ``duration_s`` is capped by ``[route] duration_s``.
+
+    Every input is checked first (:func:`oins.scenarios.preflight.check_scenario`, the output
+    folder by :func:`oins.io.check_output`): bad input raises before anything is written.
+    What the run writes is recorded as it is written in ``manifest.json``
+    (:mod:`oins.scenarios.manifest`); a rerun into the folder removes only those files.
     """
-    if duration_s is not None and not duration_s > 0:
-        raise ValidationError("--duration", "a positive number of seconds", duration_s)
-    if not truth_rate_hz > 0:
-        raise ValidationError("truth_rate_hz", "> 0", truth_rate_hz)
+    from oins.scenarios.manifest import RunManifest, remove_previous_outputs
+    from oins.scenarios.preflight import check_scenario
+
+    if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0):
+        raise ValidationError("--duration", "a finite number of seconds > 0", duration_s)
+    if not (math.isfinite(truth_rate_hz) and truth_rate_hz > 0):
+        raise ValidationError("truth_rate_hz", "a finite number > 0", truth_rate_hz)
     output_stride(truth_rate_hz, scenario.route.time_step_s, "--truth-rate")  # fail before any work
     duration_s = scenario.route.run_duration_s(duration_s)
+    est = check_scenario(scenario, "fly", duration_s)
+    out = Path(out_dir)
+    io.check_output(out, "--out", "folder", need_bytes=est.output_bytes)
     if frame_cache is not None:
         from oins.render.cache import FrameCache
 
@@ -121,22 +133,45 @@ def fly(
     ctx = RunContext(
         scenario=scenario,
         seed=scenario.seed if seed is None else seed,
-        out_dir=Path(out_dir),
+        out_dir=out,
         duration_s=duration_s,
         truth_rate_hz=truth_rate_hz,
         progress=progress or _no_progress,
         frame_cache=frame_cache,
     )
+    created = [d for d in [out, *out.parents] if not d.exists()]
     ctx.out_dir.mkdir(parents=True, exist_ok=True)
-    # a rerun into the same folder first removes what the previous run wrote (listed in its
-    # metrics.json), so no stale file of another scenario stays beside the new ones; metrics.json
-    # is written last and marks a finished run
-    _remove_previous_outputs(ctx.out_dir)
-    (ctx.out_dir / "metrics.json").unlink(missing_ok=True)
-    started = time.time() - 1.0
+    # a rerun into the same folder first removes what the previous run wrote (its manifest), so
+    # no stale file of another scenario stays beside the new ones; metrics.json marks a finished run
+    remove_previous_outputs(ctx.out_dir)
     ctx.metrics.update({"scenario": scenario.name, "seed": ctx.seed})
     if overrides:
         ctx.metrics["overrides"] = list(overrides)
+    manifest = RunManifest(ctx.out_dir, scenario.name, ctx.seed)
+    try:
+        with io.recording(manifest.add):
+            manifest.write()
+            _run_stages(ctx, manifest)
+    except (OinsError, OSError):
+        # refused on its input or its output (a disk that filled up): leave nothing behind
+        manifest.discard()
+        for d in created:
+            try:
+                d.rmdir()
+            except OSError:
+                break
+        raise
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: keep what is done, say so
+        manifest.finish("interrupted")
+        raise
+    except BaseException as exc:
+        manifest.finish("failed", f"{type(exc).__name__}: {exc}")
+        raise
+    manifest.finish("complete")
+    return ctx.metrics
+
+
+def _run_stages(ctx: RunContext, manifest) -> None:
     t0 = time.perf_counter()
     stage_s = {}
     for name, stage in STAGES:
@@ -150,27 +185,5 @@ def fly(
         "realtime_factor": ctx.metrics.get("duration_s", 0.0) / wall if wall > 0 else float("inf"),
         "stages_s": stage_s,
     })
-    ctx.metrics["files"] = sorted(
-        {p.relative_to(ctx.out_dir).as_posix() for p in ctx.out_dir.rglob("*")
-         if p.is_file() and p.stat().st_mtime >= started} | {"metrics.json"})
+    ctx.metrics["files"] = sorted(set(manifest.names()) | {"metrics.json", "manifest.json"})
     io.write_json(ctx.out_dir / "metrics.json", ctx.metrics)
-    return ctx.metrics
-
-
-def _remove_previous_outputs(out_dir: Path) -> None:
-    """Delete the files a previous run listed in ``out_dir/metrics.json`` (and folders left empty)."""
-    import json
-
-    try:
-        files = json.loads((out_dir / "metrics.json").read_text(encoding="utf-8")).get("files", [])
-    except (OSError, ValueError, AttributeError):
-        return
-    root = out_dir.resolve()
-    for rel in files if isinstance(files, list) else []:
-        p = (out_dir / str(rel)).resolve()
-        if root in p.parents and p.is_file():
-            p.unlink()
-            for d in p.parents:
-                if d == root or any(d.iterdir()):
-                    break
-                d.rmdir()

@@ -284,8 +284,8 @@ def generate(
     V = spec.speed_mps
     legs = build_legs(spec)
     total_len = sum(leg.length_m for leg in legs)
-    if duration_s is not None and duration_s <= 0:
-        raise ValidationError("duration_s", "> 0", duration_s)
+    if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0):
+        raise ValidationError("duration_s", "a finite number > 0", duration_s)
     if spec.duration_s is not None:
         duration_s = spec.duration_s if duration_s is None else min(duration_s, spec.duration_s)
     t_max = duration_s if duration_s is not None else 10.0 * total_len / V + 3600.0

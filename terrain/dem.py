@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import re
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -113,11 +114,16 @@ def read_geotiff(path, crs=None) -> DemGrid:
     import rasterio
 
     try:
-        with rasterio.open(path) as ds:
+        with warnings.catch_warnings():  # NotGeoreferencedWarning: refused below, in one line
+            warnings.simplefilter("ignore", rasterio.errors.NotGeoreferencedWarning)
+            ds = rasterio.open(path)
+        with ds:
             data = ds.read(1).astype(np.float64)
             if ds.nodata is not None:
                 data[data == ds.nodata] = np.nan
             t = ds.transform
+            if t.is_identity and not ds.gcps[0]:
+                raise DataFormatError(str(path), None, "GeoTIFF has no geotransform (pixel -> coordinates)")
             if ds.crs is not None:
                 crs = pyproj.CRS.from_user_input(ds.crs.to_wkt())
             elif crs is None:
@@ -317,11 +323,16 @@ def load_orthophoto(path) -> Orthophoto:
     if not p.is_file():
         raise InputError(f"{p}: orthophoto file not found")
     try:
-        with rasterio.open(p) as ds:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", rasterio.errors.NotGeoreferencedWarning)
+            ds = rasterio.open(p)
+        with ds:
             if ds.crs is None:
                 raise DataFormatError(str(p), None, "orthophoto GeoTIFF has no CRS")
             if ds.count < 3:
                 raise DataFormatError(str(p), None, f"orthophoto needs 3 bands, has {ds.count}")
+            if ds.transform.is_identity and not ds.gcps[0]:
+                raise DataFormatError(str(p), None, "orthophoto GeoTIFF has no geotransform (pixel -> coordinates)")
             rgb = np.moveaxis(ds.read([1, 2, 3]), 0, -1)
             valid = np.ones(rgb.shape[:2])
             if ds.nodata is not None:

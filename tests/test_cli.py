@@ -49,7 +49,7 @@ def test_same_seed_same_outputs(tmp_path):
     files = sorted(p.relative_to(tmp_path / "a") for p in (tmp_path / "a").rglob("*") if p.is_file())
     assert files == sorted(p.relative_to(tmp_path / "b") for p in (tmp_path / "b").rglob("*") if p.is_file())
     for f in files:
-        if f.name != "metrics.json":
+        if f.name not in ("metrics.json", "manifest.json"):  # wall times; file modification times
             assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes(), f
     ma = json.loads((tmp_path / "a" / "metrics.json").read_text())
     mb = json.loads((tmp_path / "b" / "metrics.json").read_text())
@@ -84,19 +84,20 @@ def test_bad_option_exit_2(capsys):
     assert e.value.code == 2
 
 
-def test_failed_rerun_leaves_no_stale_report(tmp_path):
-    # the previous run's metrics.json must not sit beside a failed rerun's new truth.csv
+def test_failed_rerun_leaves_the_previous_run_alone(tmp_path):
+    # a rerun refused on its input writes nothing and deletes nothing: the previous run's files
+    # stay as they were, a consistent set (the refusal happens before any work)
     route = ("name = \"t\"\n[route]\nground_speed_kmh = 110.0\nwaypoints = [\n"
              "  { lat_deg = 45.0, lon_deg = 45.0, h_m = 4000.0 },\n  { lat_deg = 45.1, lon_deg = 45.1, h_m = 4000.0 },\n]\n")
     good, bad = tmp_path / "good.toml", tmp_path / "bad.toml"
     good.write_text(route)
     (tmp_path / "junk.alm").write_text("not an almanac\n")
-    bad.write_text(route + f"[gnss]\nalmanac = \"{tmp_path / 'junk.alm'}\"\n")  # fails in the gnss stage
+    bad.write_text(route + f"[gnss]\nalmanac = \"{tmp_path / 'junk.alm'}\"\n")
     out = tmp_path / "run"
     assert main(["fly", str(good), "--out", str(out), "--duration", "2"]) == 0
-    assert (out / "metrics.json").is_file()
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
     assert main(["fly", str(bad), "--out", str(out), "--duration", "2"]) == 2
-    assert not (out / "metrics.json").exists()
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
 
 
 def test_rerun_into_the_same_folder_leaves_no_stale_files(tmp_path):

@@ -13,6 +13,7 @@ from oins import io
 from oins.cliargs import add_set_option
 from oins.cliargs import nonneg_int as _nonneg_int
 from oins.cliargs import number as _number
+from oins.cliargs import out_path as _out_path
 from oins.cliargs import positive_float as _positive_float
 from oins.cliargs import tqdm_progress as _progress
 
@@ -36,7 +37,7 @@ def _cmd_dataset(args) -> int:
 def register_dataset(sub) -> None:
     s = sub.add_parser("dataset", help="render a scenario into an EuRoC/ASL dataset with exact ground truth")
     s.add_argument("scenario", help="built-in scenario name or path to a TOML file")
-    s.add_argument("--out", required=True, type=Path, help="dataset folder (rerun to resume)")
+    s.add_argument("--out", required=True, type=_out_path, help="dataset folder (rerun to resume)")
     s.add_argument("--duration", type=_positive_float, default=None, help="stop after S seconds")
     s.add_argument("--frames", type=_nonneg_int, default=None, help="at most N frames (0 = all)")
     s.add_argument("--seed", type=_nonneg_int, default=None, help="run seed (default: the scenario's)")
@@ -104,12 +105,13 @@ def _cmd_detectors(args) -> int:
     from oins.vision.dataset import Dataset
     from oins.vision.evaluation import evaluate_dataset
 
-    ds = Dataset(args.dataset)
+    ds = Dataset(args.dataset)  # opens every file the evaluation will read
     names = det.parse_list(args.detectors)
+    out = Path(args.out)
+    io.check_output(out, "--out", "folder")
     report = evaluate_dataset(ds, names, n_max=args.max_keypoints, eps_px=args.eps, progress=_progress("detectors"))
     report["dataset"] = str(args.dataset)
     print(format_table(report))
-    out = Path(args.out)
     io.write_json(out / "detectors.json", report)
     write_plot(report, out / "detectors.png")
     print(f"report: {out / 'detectors.json'}, {out / 'detectors.png'}")
@@ -122,7 +124,7 @@ def register_detectors(sub) -> None:
     s = sub.add_parser("detectors", help="evaluate keypoint detectors on a dataset made by `oins dataset`")
     s.add_argument("dataset", type=Path, help="dataset folder")
     s.add_argument("--detectors", default=",".join(DETECTORS), help=f"comma-separated (default {','.join(DETECTORS)})")
-    s.add_argument("--out", type=Path, default=Path("report"), help="report folder (default ./report)")
+    s.add_argument("--out", type=_out_path, default=Path("report"), help="report folder (default ./report)")
     s.add_argument("--max-keypoints", type=_number(int, 1), default=500, help="keypoints per image (default 500)")
     s.add_argument("--eps", type=_positive_float, default=3.0, help="correctness threshold, px (default 3)")
     s.set_defaults(func=_cmd_detectors)
@@ -132,12 +134,16 @@ def register_detectors(sub) -> None:
 
 
 def _cmd_regress(args) -> int:
+    from oins.scenarios.preflight import check_scenario
     from oins.scenarios.schema import load_scenario
     from oins.vision import regress
 
     sc = load_scenario(args.scenario)
     overrides = regress.parse_overrides(args.set)
+    regress.vision_config(sc, overrides)  # a bad --set is refused before any work
     if args.action == "record":
+        check_scenario(sc, "regress", args.duration or 10.0)
+        io.check_output(args.baseline, "--baseline", "file")
         content = regress.record(sc, args.baseline, duration_s=args.duration or 10.0, overrides=overrides,
                                  seed=args.seed)
         print(f"recorded {args.baseline}: " + json.dumps(content["scores"]))
@@ -151,7 +157,7 @@ def register_regress(sub) -> None:
     s = sub.add_parser("regress", help="vision regression test: record a baseline of front-end scores, or check one")
     s.add_argument("action", choices=("record", "check"))
     s.add_argument("scenario", help="built-in scenario name or path to a TOML file")
-    s.add_argument("--baseline", required=True, type=Path, help="baseline JSON file")
+    s.add_argument("--baseline", required=True, type=_out_path, help="baseline JSON file")
     s.add_argument("--duration", type=_positive_float, default=None,
                    help="seconds rendered (record: default 10; check: the baseline's)")
     s.add_argument("--seed", type=_nonneg_int, default=None, help="run seed (default: the scenario's / the baseline's)")

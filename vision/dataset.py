@@ -28,6 +28,7 @@ of a killed run are removed on restart.
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import json
 import logging
@@ -169,8 +170,12 @@ def generate_dataset(scenario, out_dir, duration_s: float | None = None, seed: i
     from oins.terrain.raycast import TerrainRaycaster
     from oins.vision.frontend import frame_times
 
+    from oins.scenarios.preflight import check_scenario
+
     root = Path(out_dir)
     mav = root / "mav0"
+    check_scenario(scenario, "dataset", duration_s)  # every input and the output before any work
+    io.check_output(root, "--out", "folder")
     root.mkdir(parents=True, exist_ok=True)
     _clean_stale(root)
     spec = scenario.route.spec()
@@ -316,10 +321,27 @@ def _write_imu_and_truth(mav: Path, truth, start) -> None:
 # -- reading -----------------------------------------------------------------------------------
 
 
+@contextlib.contextmanager
+def _quiet_opencv():
+    """OpenCV's own error lines (libtiff, libpng) off: a bad file is reported once, by us."""
+    try:
+        import cv2.utils.logging as cvlog
+    except ImportError:  # an OpenCV without the logging module
+        yield
+        return
+    level = cvlog.getLogLevel()
+    cvlog.setLogLevel(cvlog.LOG_LEVEL_SILENT)
+    try:
+        yield
+    finally:
+        cvlog.setLogLevel(level)
+
+
+
 class Dataset:
     """A dataset written by :func:`generate_dataset` (read side, for ``oins detectors``)."""
 
-    def __init__(self, root):
+    def __init__(self, root, check: bool = True):
         self.root = Path(root)
         meta = self.root / "dataset.json"
         if not meta.is_file():
@@ -328,6 +350,8 @@ class Dataset:
             self.info = json.loads(meta.read_text(encoding="utf-8"))
         except json.JSONDecodeError as exc:
             raise DataFormatError(meta, exc.lineno, f"malformed JSON: {exc.msg}") from None
+        except UnicodeDecodeError as exc:
+            raise DataFormatError(meta, None, f"not UTF-8 text (byte {exc.start}): not a dataset.json") from None
         if not isinstance(self.info, dict):
             raise DataFormatError(meta, None, f"expected a JSON object, got {type(self.info).__name__}")
         if self.info.get("format") != FORMAT:
@@ -335,16 +359,22 @@ class Dataset:
         try:
             self.K = np.array(self.info["K"], float).reshape(3, 3)
             pairs = self.info["pairs"]
-            if not all({"frame1", "frame2", "correspondences"} <= set(q) for q in pairs):
+            if not all(isinstance(q, dict) and {"frame1", "frame2", "correspondences"} <= set(q)
+                       and all(isinstance(q[k], str) for k in ("frame1", "frame2", "correspondences"))
+                       for q in pairs):
+                raise ValueError
+            if not np.isfinite(self.K).all():
                 raise ValueError
         except (KeyError, TypeError, ValueError):
-            raise DataFormatError(meta, None, "expected keys 'K' (3x3) and 'pairs' (frame1, frame2, "
+            raise DataFormatError(meta, None, "expected keys 'K' (3x3, finite) and 'pairs' (frame1, frame2, "
                                   "correspondences), as written by oins dataset") from None
         from oins.rotations import dcm_from_quat
 
         path = self.root / "mav0" / "cam0" / "poses.csv"
         self._poses = {}
-        with open(path, encoding="utf-8") as fh:
+        if not path.is_file():
+            raise DataFormatError(path, None, "missing (the camera poses of the frames)")
+        with open(path, encoding="utf-8", errors="replace") as fh:
             header = fh.readline().strip().split(",")
             if tuple(header) != POSE_COLUMNS:
                 raise DataFormatError(path, 1, f"columns {header}, expected {list(POSE_COLUMNS)}")
@@ -352,33 +382,69 @@ class Dataset:
                 if not line.strip():
                     continue
                 f = line.strip().split(",")
+                if len(f) != len(POSE_COLUMNS):
+                    raise DataFormatError(path, line_no, f"expected {len(POSE_COLUMNS)} values, found {len(f)} "
+                                          "(truncated file?)")
                 try:
                     vals = np.array(f[1:], float)
                 except ValueError:
                     raise DataFormatError(path, line_no, "non-numeric value") from None
+                if not np.isfinite(vals).all() or abs(np.linalg.norm(vals[4:8]) - 1.0) > 1e-6:
+                    raise DataFormatError(path, line_no, "expected finite values and a unit quaternion")
                 # the ns timestamp stays text: it has more digits than a float keeps
                 self._poses[f"{f[0]}.png"] = (vals[1:4], dcm_from_quat(vals[4:8]))
+        for q in pairs:
+            for k in ("frame1", "frame2"):
+                if q[k] not in self._poses:
+                    raise DataFormatError(path, None, f"no pose of frame {q[k]} (named by a pair in dataset.json; "
+                                          "truncated file?)")
+        if check:
+            self.check_files()
+
+    def check_files(self) -> None:
+        """Open every frame, depth map and correspondence file the pairs name (before any
+        evaluation): a missing, truncated or foreign file raises :class:`DataFormatError`."""
+        size = (self.info.get("height_px"), self.info.get("width_px"))
+        frames = sorted({q[k] for q in self.pairs for k in ("frame1", "frame2")})
+        for name in frames:
+            for depth, img in ((False, self.image(name)), (True, self.depth(name))):
+                if None not in size and img.shape[:2] != size:
+                    raise DataFormatError(self._frame_path(name, depth), None,
+                                          f"{img.shape[1]}x{img.shape[0]}, dataset.json says {size[1]}x{size[0]}")
+        for q in self.pairs:
+            rows = self.correspondences(q)
+            if rows.ndim != 2 or rows.shape[1] != len(CORR_COLUMNS):
+                raise DataFormatError(self.root / "mav0" / "correspondences" / q["correspondences"], None,
+                                      f"expected {len(CORR_COLUMNS)} columns")
+
+    def _frame_path(self, name: str, depth: bool) -> Path:
+        cam = self.root / "mav0" / "cam0"
+        return cam / "depth" / (name[:-4] + ".tiff") if depth else cam / "data" / name
 
     @property
     def pairs(self) -> list[dict]:
         return list(self.info["pairs"])
 
     def image(self, name: str, gray: bool = True) -> np.ndarray:
-        path = self.root / "mav0" / "cam0" / "data" / name
+        path = self._frame_path(name, depth=False)
         if not path.is_file():  # (cv2.imread would print a warning of its own)
             raise DataFormatError(path, None, "missing image")
-        img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE if gray else cv2.IMREAD_COLOR)
+        with _quiet_opencv():
+            img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE if gray else cv2.IMREAD_COLOR)
         if img is None:
             raise DataFormatError(path, None, "cannot read image")
         return img if gray else img[:, :, ::-1]
 
     def depth(self, name: str) -> np.ndarray:
-        path = self.root / "mav0" / "cam0" / "depth" / (name[:-4] + ".tiff")
+        path = self._frame_path(name, depth=True)
         if not path.is_file():
             raise DataFormatError(path, None, "missing depth map")
-        d = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        with _quiet_opencv():
+            d = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
         if d is None:
-            raise DataFormatError(path, None, "cannot read depth map")
+            raise DataFormatError(path, None, "cannot read depth map (truncated or not a TIFF)")
+        if d.ndim != 2 or d.dtype != np.float32:
+            raise DataFormatError(path, None, f"expected a one-band float32 depth map, got {d.dtype} {d.shape}")
         return d
 
     def pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:

@@ -113,6 +113,7 @@ def vision_config(scenario, overrides: dict | None = None):
     import pydantic
 
     from oins.errors import ScenarioError
+    from oins.schema_types import describe_error
     from oins.vision.config import VisionConfig
 
     base = (getattr(scenario, "vision", None) or VisionConfig()).model_dump()
@@ -120,8 +121,7 @@ def vision_config(scenario, overrides: dict | None = None):
     try:
         return VisionConfig.model_validate(base)
     except pydantic.ValidationError as exc:
-        e = exc.errors()[0]
-        raise ScenarioError(f"[vision] override '{'.'.join(map(str, e['loc']))}': {e['msg']}") from None
+        raise ScenarioError(f"[vision] override: {describe_error(exc, base, prefix='vision.')}") from None
 
 
 def run_scores(scenario, duration_s: float, overrides: dict | None = None, seed: int | None = None) -> dict:
@@ -187,6 +187,8 @@ def load_baseline(path) -> dict:
 def check(scenario, baseline_path, overrides: dict | None = None, duration_s: float | None = None,
           seed: int | None = None) -> tuple[bool, str, list[ScoreCheck]]:
     """Rerun with the baseline's settings (+ ``overrides``); ``(all ok, report text, checks)``."""
+    from oins.scenarios.preflight import check_scenario
+
     base = load_baseline(baseline_path)
     # scores of another scenario, segment length or seed are not comparable: a false pass or regression
     if base.get("scenario") is not None and base["scenario"] != scenario.name:
@@ -200,6 +202,8 @@ def check(scenario, baseline_path, overrides: dict | None = None, duration_s: fl
     ov = dict(base.get("overrides") or {})
     ov.update(overrides or {})
     dur = float(base["duration_s"] if duration_s is None else duration_s)
+    vision_config(scenario, ov)  # the baseline's overrides too, before any work
+    check_scenario(scenario, "regress", dur)
     metrics = run_scores(scenario, dur, ov, base.get("seed") if seed is None else seed)
     checks = compare(base["scores"], metrics)
     head = f"scenario '{scenario.name}', {dur:g} s, baseline {baseline_path}"
