@@ -79,3 +79,40 @@ def gnss_seed_male_run():
     truth = generate(spec)
     meas, track = simulate_scenario(sc, truth, rng_streams(sc.seed), epoch_step_s=10.0)
     return sc, truth, meas, track
+
+
+@pytest.fixture(scope="session")
+def make_tiny_dataset():
+    """``make(root)``: see :func:`_make_tiny_dataset`."""
+    return _make_tiny_dataset
+
+
+def _make_tiny_dataset(root):
+    """Write a minimal valid ``oins dataset`` folder (2 frames of 32 x 24 px, 1 pair) without
+    rendering; returns ``{relative path: bytes}`` of its files (for tests of the reader)."""
+    import json
+    from pathlib import Path
+
+    import cv2
+    import numpy as np
+
+    from oins import io
+    from oins.vision.dataset import CORR_COLUMNS, FORMAT, POSE_COLUMNS
+
+    root = Path(root)
+    names = ["1000.png", "2000.png"]
+    info = {"format": FORMAT, "frames": 2, "width_px": 32, "height_px": 24,
+            "K": [[30.0, 0, 15.5], [0, 30.0, 11.5], [0, 0, 1]],
+            "pairs": [{"frame1": names[0], "frame2": names[1], "correspondences": "1000_2000.csv"}]}
+    cam = root / "mav0" / "cam0"
+    (cam / "data").mkdir(parents=True)
+    (cam / "depth").mkdir()
+    (root / "mav0" / "correspondences").mkdir()
+    for k, n in enumerate(names):
+        cv2.imwrite(str(cam / "data" / n), np.full((24, 32, 3), 50 * k, np.uint8))
+        cv2.imwrite(str(cam / "depth" / (n[:-4] + ".tiff")), np.full((24, 32), 4000.0 + k, np.float32))
+    rows = [f"{n[:-4]},{k:.1f},1,2,3,1,0,0,0,45,45,4000,0,0,0" for k, n in enumerate(names)]
+    (cam / "poses.csv").write_text(",".join(POSE_COLUMNS) + "\n" + "\n".join(rows) + "\n")
+    io.write_csv(root / "mav0" / "correspondences" / "1000_2000.csv", CORR_COLUMNS, np.ones((3, len(CORR_COLUMNS))))
+    (root / "dataset.json").write_text(json.dumps(info))
+    return {p.relative_to(root).as_posix(): p.read_bytes() for p in root.rglob("*") if p.is_file()}
