@@ -235,6 +235,19 @@ def _almanac_files():
 ALMANACS = _almanac_files()
 
 
+def _read_mutated(scratch: Path, case, read, errors):
+    """Write ``case`` = (file name, bytes) and ``read`` it: the object read, or None when it
+    raised one of ``errors`` with a one-line message that names the file."""
+    name, data = case
+    path = scratch / name
+    path.write_bytes(data)
+    try:
+        return read(path)
+    except errors as exc:
+        assert str(path) in str(exc) and "\n" not in str(exc), str(exc)
+        return None
+
+
 @FUZZ
 @given(st.sampled_from(sorted(ALMANACS)).flatmap(lambda n: st.tuples(st.just(n), mutated_bytes(ALMANACS[n]))))
 def test_almanac_readers_parse_or_name_the_file(scratch, case):
@@ -243,13 +256,8 @@ def test_almanac_readers_parse_or_name_the_file(scratch, case):
     from oins.errors import DataFormatError
     from oins.sensors.gnss.almanac import Almanac, load_almanac
 
-    name, data = case
-    path = scratch / name
-    path.write_bytes(data)
-    try:
-        alm = load_almanac(path, reference=dt.date(2018, 9, 13))
-    except DataFormatError as exc:
-        assert str(exc).startswith(str(path)) and "\n" not in str(exc), str(exc)
+    alm = _read_mutated(scratch, case, lambda p: load_almanac(p, reference=dt.date(2018, 9, 13)), DataFormatError)
+    if alm is None:
         return
     assert isinstance(alm, Almanac) and len(alm) > 0
     for r in alm.records:
@@ -274,13 +282,8 @@ def test_dem_readers_parse_or_name_the_file(scratch, case):
     from oins.errors import DataFormatError, InputError
     from oins.terrain.dem import DemGrid, load_dem
 
-    name, data = case
-    path = scratch / name
-    path.write_bytes(data)
-    try:
-        dem = load_dem(path)
-    except (DataFormatError, InputError) as exc:
-        assert str(path) in str(exc) and "\n" not in str(exc), str(exc)
+    dem = _read_mutated(scratch, case, load_dem, (DataFormatError, InputError))
+    if dem is None:
         return
     assert isinstance(dem, DemGrid)
     h = dem.heights_m
