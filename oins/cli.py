@@ -38,10 +38,9 @@ def _cmd_scenarios(args) -> int:
 
 def _cmd_trajectory(args) -> int:
     from oins import io
+    from oins.scenarios.preflight import check_scenario
     from oins.scenarios.schema import load_scenario
     from oins.scenarios.trajectory import TRUTH_COLUMNS, generate, output_stride
-
-    from oins.scenarios.preflight import check_scenario
 
     sc = load_scenario(args.scenario, args.set)
     spec = sc.route.spec()
@@ -77,7 +76,6 @@ def _cmd_fly(args) -> int:
     return 0
 
 
-#: Sub-command registry: name -> (help, add-arguments function, handler). Subsystems add theirs.
 class _Parser(argparse.ArgumentParser):
     """Bad options give one line on stderr (and exit status 2), like every other bad input."""
 
@@ -85,6 +83,7 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
+#: Sub-command registry: name -> (help, add-arguments function, handler). Subsystems add theirs.
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="oins", description="Optical-inertial navigation simulator")
     p.add_argument("--version", action="version", version=f"oins {__version__}")
