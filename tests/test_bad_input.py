@@ -352,6 +352,13 @@ def test_sigterm_leaves_a_manifest_saying_interrupted(tmp_path):
     m = json.loads((out / "manifest.json").read_text())
     assert m["status"] == "interrupted"
     assert set(m["files"]) <= {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()}
+    # a later run of another scenario into the folder removes the interrupted run's files
+    other = tmp_path / "other.toml"
+    other.write_text(LIGHT.split("\n[imu]")[0] + "\n")
+    assert main(["fly", str(other), "--out", str(out), "--duration", "2"]) == 0
+    on_disk = {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()}
+    assert on_disk == set(json.loads((out / "metrics.json").read_text())["files"]) == {
+        "truth.csv", "metrics.json", "manifest.json"}
 
 
 def test_disk_full_mid_run_names_the_file_and_leaves_nothing(tmp_path):
