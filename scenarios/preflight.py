@@ -110,8 +110,11 @@ def route_length_m(scenario) -> float:
 
 
 def flight_time_s(scenario, duration_s: float | None = None) -> float:
-    """Time flown: the route at its ground speed, or ``duration_s`` when shorter, s."""
+    """Time flown: the route at its ground speed, or ``duration_s`` (capped by ``[route]
+    duration_s``) when shorter, s."""
     t = route_length_m(scenario) / scenario.route.speed_mps
+    run = getattr(scenario.route, "run_duration_s", None)
+    duration_s = run(duration_s) if run is not None else duration_s
     return t if duration_s is None else min(t, float(duration_s))
 
 
@@ -259,7 +262,7 @@ def _route_track_deg(scenario, duration_s: float | None, spacing_m: float = 500.
     """(N, 2) lon, lat (deg) of the route's ground track flown within ``duration_s``."""
     ell = earth.get_ellipsoid(scenario.route.ellipsoid)
     geod = Geodesic(ell.a_m, ell.f)
-    left = route_length_m(scenario) if duration_s is None else duration_s * scenario.route.speed_mps
+    left = flight_time_s(scenario, duration_s) * scenario.route.speed_mps
     out = []
     w = scenario.route.waypoints
     for a, b in zip(w[:-1], w[1:]):

@@ -345,11 +345,12 @@ def load_scenario(name_or_path: str | Path, overrides: Sequence[str] = ()) -> Sc
             text = path.read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as exc:
             raise ScenarioError(f"{source}: cannot read: {exc}") from None
-    return parse_scenario_text(text, source)
+    return parse_scenario_text(text, source, overrides)
 
 
-def parse_scenario_text(text: str, source: str = "<scenario>") -> Scenario:
-    """Parse and validate the TOML text of a scenario; errors name ``source`` and the key."""
+def parse_scenario_text(text: str, source: str = "<scenario>", overrides: Sequence[str] = ()) -> Scenario:
+    """Parse and validate the TOML text of a scenario (with ``--set`` ``overrides``, see
+    :func:`load_scenario`); errors name ``source`` and the key."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
