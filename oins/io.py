@@ -76,6 +76,8 @@ def read_csv(path: str | os.PathLike) -> tuple[list[str], np.ndarray]:
     """Read a numeric CSV written by :func:`write_csv`: (column names, array (rows, cols))."""
     with open(path, encoding="utf-8") as fh:
         header = fh.readline().strip().split(",")
+        if not fh.read(1):  # a header and no rows (a run without rejections)
+            return header, np.zeros((0, len(header)))
     try:
         data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
     except ValueError as exc:  # ragged or non-numeric rows (a truncated or foreign file)
@@ -87,3 +89,133 @@ def read_csv(path: str | os.PathLike) -> tuple[list[str], np.ndarray]:
 
         raise DataFormatError(path, 1, f"{len(header)} column names for {data.shape[1]} columns of data")
     return header, data
+
+
+# --- log tables (Parquet) -------------------------------------------------------------
+
+#: File formats of the big logs written by :func:`write_table` (the sensor logs the stages
+#: record: IMU increments, GNSS epochs, baro, radar altimeter, front-end measurements). Parquet
+#: keeps every value exactly (float64 / int64), which a replay of the estimator needs; ``oins
+#: export RUN_DIR --csv`` writes CSV copies that read back to the same bits.
+LOG_FORMATS: tuple[str, ...] = ("parquet",)
+_SUFFIX = {"parquet": ".parquet", "csv": ".csv"}
+#: Parquet column compression (zstd on byte-stream-split floats: 2-4x smaller than CSV, exact).
+PARQUET_COMPRESSION = "zstd"
+
+
+def write_table(path_stem: str | os.PathLike, columns: Sequence[str], data: np.ndarray,
+                formats: Sequence[str] | None = None, fmt: str | Sequence[str] = "%.17g") -> list[Path]:
+    """Write a log table (rows, len(columns)) in each of ``formats`` (default :data:`LOG_FORMATS`).
+
+    Parameters
+    ----------
+    path_stem : path without suffix, e.g. ``run/imu``; ``.parquet`` / ``.csv`` is appended
+    columns : column names
+    data : (rows, len(columns)) numbers
+    formats : ``"parquet"`` and/or ``"csv"``
+    fmt : CSV number format(s) (as :func:`write_csv`). In Parquet a column whose format is
+        ``"%d"`` is stored as int64 when all its values are integers; every other column is
+        float64 with the exact values of ``data`` (no rounding to ``fmt``).
+
+    Returns the paths written. Each file is written atomically.
+    """
+    formats = LOG_FORMATS if formats is None else tuple(formats)
+    bad = [f for f in formats if f not in _SUFFIX]
+    if bad or not formats:
+        raise ValueError(f"write_table({path_stem}): formats must be among {sorted(_SUFFIX)}, got {formats!r}")
+    data = np.asarray(data)
+    if data.ndim != 2 or data.shape[1] != len(columns):
+        raise ValueError(f"write_table({path_stem}): data shape {data.shape} does not match {len(columns)} columns")
+    stem = Path(path_stem)
+    written = []
+    for f in formats:
+        path = stem.with_name(stem.name + _SUFFIX[f])
+        if f == "csv":
+            write_csv(path, columns, data, fmt=fmt)
+        else:
+            _write_parquet(path, columns, data, fmt)
+        written.append(path)
+    return written
+
+
+def _write_parquet(path: Path, columns: Sequence[str], data: np.ndarray, fmt) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    fmts = [fmt] * len(columns) if isinstance(fmt, str) else list(fmt)
+    if len(fmts) != len(columns):
+        raise ValueError(f"write_table({path}): {len(fmts)} formats for {len(columns)} columns")
+    arrays, floats = [], []
+    for j, (name, f) in enumerate(zip(columns, fmts)):
+        col = np.asarray(data[:, j], dtype=float)
+        if f.strip() == "%d" and np.all(np.isfinite(col)) and np.all(col == np.rint(col)) \
+                and np.all(np.abs(col) < 2.0**53):
+            arrays.append(pa.array(col.astype(np.int64)))
+        else:
+            arrays.append(pa.array(col))
+            floats.append(name)
+    table = pa.Table.from_arrays(arrays, names=list(columns))
+    with atomic_path(path) as tmp:
+        pq.write_table(table, tmp, compression=PARQUET_COMPRESSION, use_byte_stream_split=floats or False,
+                       use_dictionary=False, write_statistics=False)
+
+
+def table_path(path_stem: str | os.PathLike) -> Path | None:
+    """The log table written for ``path_stem`` (``.parquet`` first, else ``.csv``), or None."""
+    stem = Path(path_stem)
+    if stem.suffix in (".parquet", ".csv"):
+        return stem if stem.is_file() else None
+    for suffix in (".parquet", ".csv"):
+        p = stem.with_name(stem.name + suffix)
+        if p.is_file():
+            return p
+    return None
+
+
+def read_table(path: str | os.PathLike) -> tuple[list[str], np.ndarray]:
+    """Read a log table: (column names, float64 array (rows, cols)).
+
+    ``path`` is a ``.parquet`` or ``.csv`` file, or a stem (``run/imu``) resolved by
+    :func:`table_path`. Integer columns come back as floats (exact below 2**53).
+    """
+    p = table_path(path)
+    if p is None:
+        raise FileNotFoundError(errno.ENOENT, "no such log table (.parquet or .csv)", str(path))
+    if p.suffix == ".csv":
+        return read_csv(p)
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    try:
+        table = pq.read_table(p)
+    except (pa.ArrowInvalid, OSError) as exc:
+        from oins.errors import DataFormatError
+
+        raise DataFormatError(p, None, f"not a readable Parquet file: {exc}") from None
+    cols = list(table.column_names)
+    if not cols:
+        return cols, np.zeros((0, 0))
+    data = np.column_stack([np.asarray(table.column(c).to_numpy(), dtype=float) for c in cols]) if table.num_rows \
+        else np.zeros((0, len(cols)))
+    return cols, data
+
+
+def export_csv(parquet_path: str | os.PathLike, csv_path: str | os.PathLike) -> Path:
+    """Write a Parquet log table as CSV (header row, ``,`` separated) atomically.
+
+    Floats are written in the shortest form that reads back to the same float64 (NaN as
+    ``nan``), integers as integers, so :func:`read_csv` of the result equals
+    :func:`read_table` of the Parquet file bit for bit.
+    """
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(parquet_path)
+    csv_path = Path(csv_path)
+    with atomic_path(csv_path) as tmp:
+        with open(tmp, "wb") as fh:
+            fh.write((",".join(table.column_names) + "\n").encode())
+            if table.num_rows:
+                pacsv.write_csv(table, fh, write_options=pacsv.WriteOptions(include_header=False,
+                                                                           quoting_style="none"))
+    return csv_path

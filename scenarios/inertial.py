@@ -1,6 +1,6 @@
 """Pipeline stage ``inertial`` (after ``truth``): IMU increments and the free-inertial solution.
 
-Writes ``imu.csv`` (:data:`oins.sensors.imu.IMU_COLUMNS`, every IMU interval) and
+Writes ``imu.parquet`` (:data:`oins.sensors.imu.IMU_COLUMNS`, every IMU interval) and
 ``free_inertial.csv`` (:data:`oins.fusion.strapdown.NAV_COLUMNS` plus the east, north and
 up errors against the truth, at the truth-table rate), and adds ``metrics["free_inertial"]``.
 Leaves ``ctx.products["imu"]`` (:class:`oins.sensors.imu.ImuData`), ``["imu_errors"]``
@@ -53,7 +53,7 @@ def stage_inertial(ctx) -> None:
     rng = ctx.rng("imu")
     errors = cfg.errors(rng)
     data = imu_model.simulate(fine, errors, rng, oversample=m, decimation=dec)
-    io.write_csv(ctx.out_dir / "imu.csv", imu_model.IMU_COLUMNS, data.table(), fmt="%.12g")
+    io.write_table(ctx.out_dir / "imu", imu_model.IMU_COLUMNS, data.table(), fmt="%.12g")
     ctx.products["imu"] = data
     ctx.products["imu_errors"] = errors
 

@@ -356,7 +356,7 @@ def camera_aiding(ctx, height_map):
 
 def stage_navigation(ctx) -> None:
     """Stage ``filter``: the tightly coupled filter with the camera and radar-altimeter rows,
-    in one loop with the front end; ``nav.csv``, ``features.csv``, ``metrics["filter"]``,
+    in one loop with the front end; ``nav.csv``, ``features.parquet``, ``metrics["filter"]``,
     ``metrics["vision"]``."""
     from oins.fusion.filter_stage import run_scenario_filter, write_outputs
     from oins.fusion.radalt_model import RadarAltimeterAiding
@@ -390,7 +390,7 @@ def stage_navigation(ctx) -> None:
 
         vres = scorer.result(prediction="filter (closed loop)", frame_rate_hz=float(1.0 / np.median(np.diff(cam.times_s)))
                              if len(cam.times_s) > 1 else 0.0)
-        write_features(ctx.out_dir / "features.csv", vres)
+        write_features(ctx.out_dir / "features", vres)
         figures = dict(vres.metrics)
         ctx.metrics.setdefault("timing", {})["vision_ms_per_frame"] = figures.pop("ms_per_frame")
         ctx.metrics["vision"] = figures

@@ -116,7 +116,7 @@ def simulate(t_s, h_true_m, cfg: BaroConfig, rng: np.random.Generator) -> BaroDa
 
 def stage_baro(ctx) -> None:
     """Pipeline stage ``baro``: runs when the scenario has ``[baro]`` or its IMU's vertical
-    channel is baro-damped; writes ``baro.csv``, adds ``metrics["baro"]`` and leaves
+    channel is baro-damped; writes ``baro.parquet``, adds ``metrics["baro"]`` and leaves
     ``ctx.products["baro"]`` (:class:`BaroData`) for the inertial stage."""
     cfg = ctx.scenario.baro
     imu = ctx.scenario.imu
@@ -126,7 +126,7 @@ def stage_baro(ctx) -> None:
     data = simulate(ctx.truth.t_s, ctx.truth.h_m, cfg, ctx.rng("baro"))
     from oins import io
 
-    io.write_csv(ctx.out_dir / "baro.csv", BARO_COLUMNS, data.table(), fmt="%.12g")
+    io.write_table(ctx.out_dir / "baro", BARO_COLUMNS, data.table(), fmt="%.12g")
     err = data.h_baro_m - data.h_true_m
     ctx.products["baro"] = data
     ctx.metrics["baro"] = {

@@ -46,7 +46,7 @@ MG = 1e-3 * G0_MPS2
 PPM = 1e-6
 MRAD = 1e-3
 
-#: Column names of ``imu.csv``.
+#: Column names of the ``imu`` log (``imu.parquet``).
 IMU_COLUMNS = (
     "t_s", "dt_s",
     "dtheta_x_rad", "dtheta_y_rad", "dtheta_z_rad",

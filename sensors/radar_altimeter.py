@@ -136,7 +136,7 @@ class RadarAltimeter:
 
 def stage_radar_altimeter(ctx) -> None:
     """Pipeline stage ``radar_altimeter`` (after ``render``, whose terrain it shares): runs when
-    the scenario has ``[radar_altimeter]``; writes ``radalt.csv`` and ``metrics["radar_altimeter"]``."""
+    the scenario has ``[radar_altimeter]``; writes ``radalt.parquet`` and ``metrics["radar_altimeter"]``."""
     cfg = ctx.scenario.radar_altimeter
     if cfg is None:
         return
@@ -150,7 +150,7 @@ def stage_radar_altimeter(ctx) -> None:
     data = RadarAltimeter(terrain, cfg).simulate(ctx.truth, ctx.rng("radar_altimeter"))
     from oins import io
 
-    io.write_csv(ctx.out_dir / "radalt.csv", RADALT_COLUMNS, data.table(), fmt="%.12g")
+    io.write_table(ctx.out_dir / "radalt", RADALT_COLUMNS, data.table(), fmt="%.12g")
     ctx.products["radar_altimeter"] = data
     err = (data.range_m - data.true_range_m)[data.valid]
     ctx.metrics["radar_altimeter"] = {

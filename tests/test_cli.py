@@ -103,13 +103,13 @@ def test_rerun_into_the_same_folder_leaves_no_stale_files(tmp_path):
     out = tmp_path / "run"
     assert main(["fly", "demo", "--out", str(out), "--duration", "2"]) == 0
     first = json.loads((out / "metrics.json").read_text())["files"]
-    assert {"truth.csv", "imu.csv", "features.csv", "metrics.json"} <= set(first)
+    assert {"truth.csv", "imu.parquet", "features.parquet", "metrics.json", "report.html"} <= set(first)
     (out / "notes.txt").write_text("mine")  # not written by oins: must survive
     assert main(["fly", "gnss-jamming", "--out", str(out), "--duration", "2"]) == 0
     second = json.loads((out / "metrics.json").read_text())["files"]
     on_disk = {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()}
     assert on_disk == set(second) | {"notes.txt"}
-    assert "features.csv" not in on_disk and not (out / "frames").exists()
+    assert "features.parquet" not in on_disk and not (out / "frames").exists()
 
 
 @pytest.mark.parametrize("rate", ["3", "1000"])
@@ -126,7 +126,7 @@ def test_a_shorter_run_is_the_start_of_a_longer_one(tmp_path):
     for d in ("4", "8"):
         assert main(["fly", "demo", "--out", str(tmp_path / d), "--duration", d]) == 0
     files = sorted(p.name for p in (tmp_path / "4").glob("*.csv"))
-    assert {"imu.csv", "gnss.csv", "baro.csv", "radalt.csv", "nav.csv", "features.csv"} <= set(files)
+    assert {"nav.csv"} <= set(files)
     for name in files:
         rows = []
         for d in ("4", "8"):
@@ -134,3 +134,11 @@ def test_a_shorter_run_is_the_start_of_a_longer_one(tmp_path):
             t = lines[0].split(",").index("t_s")
             rows.append([ln for ln in lines[1:] if float(ln.split(",")[t]) <= 3.0])
         assert rows[0] == rows[1], name
+    logs = sorted(p.name for p in (tmp_path / "4").glob("*.parquet"))
+    assert {"imu.parquet", "gnss.parquet", "baro.parquet", "radalt.parquet", "features.parquet"} <= set(logs)
+    for name in logs:
+        rows = []
+        for d in ("4", "8"):
+            cols, data = io.read_table(tmp_path / d / name)
+            rows.append(data[data[:, cols.index("t_s")] <= 3.0])
+        assert np.array_equal(rows[0], rows[1], equal_nan=True), name

@@ -8,7 +8,7 @@ matching        mutual nearest neighbour + ratio test, prediction windows, RANSA
 tracks          Tracker: persistent IDs, birth, death, re-identification
 geometry        projection, N-view triangulation, height-map intersection, resection (+ covariances)
 frontend        the front end on rendered frames, scored against ray-cast truth
-stage           the ``vision`` stage of ``oins fly`` (features.csv, metrics["vision"])
+stage           the ``vision`` stage of ``oins fly`` (features.parquet, metrics["vision"])
 config          the scenario's ``[vision]`` section
 evaluation      repeatability, localization error, matching score, MMA against exact correspondences
 detectors       registry of detectors for ``oins detectors``

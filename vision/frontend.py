@@ -34,7 +34,7 @@ from oins.vision.geometry import project
 
 log = logging.getLogger(__name__)
 
-#: Columns of ``features.csv``.
+#: Columns of the ``features`` log (``features.parquet``).
 FEATURE_COLUMNS = (
     "t_s", "frame", "track_id", "u_px", "v_px", "sigma_px", "n_obs",
     "true_x_e_m", "true_y_e_m", "true_z_e_m", "true_hit", "match_err_px", "track_err_px",

@@ -1,4 +1,4 @@
-"""The ``vision`` stage of ``oins fly``: render, track, write ``features.csv``, score.
+"""The ``vision`` stage of ``oins fly``: render, track, write ``features.parquet``, score.
 
 Runs only when the scenario has a ``[camera]`` section (``[vision]`` tunes it). The search
 windows are predicted from the free-inertial solution (``ctx.products["free_inertial"]``)
@@ -11,20 +11,27 @@ its ``table`` has the rows of :data:`oins.vision.frontend.FEATURE_COLUMNS`
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from oins import io
 from oins.vision.frontend import FEATURE_COLUMNS, run_scenario_frontend
 
-#: ``features.csv`` number formats, one per column of FEATURE_COLUMNS.
+#: ``features`` number formats (CSV; ``%d`` columns are int64 in Parquet), one per column of FEATURE_COLUMNS.
 FEATURE_FORMATS = ("%.6f", "%d", "%d", "%.4f", "%.4f", "%.4g", "%d", "%.4f", "%.4f", "%.4f", "%d", "%.4f", "%.4f")
 
 
-def write_features(path, result) -> None:
-    """Write a front-end result's measurements as CSV (atomically)."""
-    io.write_csv(path, FEATURE_COLUMNS, result.table, fmt=FEATURE_FORMATS)
+def write_features(path, result, formats=None) -> None:
+    """Write a front-end result's measurements (atomically) as the ``features`` log
+    (:func:`oins.io.write_table`: ``path`` without suffix, ``.parquet`` by default; a
+    ``.csv`` / ``.parquet`` suffix picks that format)."""
+    path = Path(path)
+    if path.suffix in (".csv", ".parquet"):
+        formats, path = (path.suffix[1:],), path.with_suffix("")
+    io.write_table(path, FEATURE_COLUMNS, result.table, formats=formats, fmt=FEATURE_FORMATS)
 
 
 def stage_vision(ctx) -> None:
-    """Front end on rendered frames; ``features.csv`` and ``metrics["vision"]``."""
+    """Front end on rendered frames; ``features.parquet`` and ``metrics["vision"]``."""
     sc = ctx.scenario
     if getattr(sc, "camera", None) is None or ctx.truth is None or "vision" in ctx.products:
         return
@@ -33,7 +40,7 @@ def stage_vision(ctx) -> None:
     nav = ctx.products.get("free_inertial")
     res = run_scenario_frontend(sc, ctx.truth, renderer=renderer, seed=ctx.seed, progress=ctx.progress("vision"),
                                 nav=nav)
-    write_features(ctx.out_dir / "features.csv", res)
+    write_features(ctx.out_dir / "features", res)
     figures = dict(res.metrics)
     # wall time is not a result: it goes with the run's timings, so metrics stay reproducible
     ctx.metrics.setdefault("timing", {})["vision_ms_per_frame"] = figures.pop("ms_per_frame")

@@ -11,7 +11,7 @@ Modules (one per physical model):
 - :mod:`.signal` -- C/N0, jamming, tracking threshold, code / rate noise.
 - :mod:`.faults` -- wave-structure errors, steps, jamming, spoofing.
 - :mod:`.receiver` -- visibility, pseudorange and pseudorange rate generation.
-- :mod:`.stage` -- the ``gnss`` stage of ``oins fly`` (``gnss.csv``, metrics).
+- :mod:`.stage` -- the ``gnss`` stage of ``oins fly`` (``gnss.parquet``, metrics).
 
 Units: SI (m, s, rad), C/N0 in dB-Hz. ECEF positions are in the scenario's datum
 (WGS-84 or PZ-90.11); GLONASS orbits are computed in PZ-90.11 and GPS in WGS-84 and

@@ -2,7 +2,7 @@
 
 Writes into the run folder:
 
-- ``gnss.csv``: one row per epoch and satellite above the elevation mask, columns
+- ``gnss.parquet`` (:func:`oins.io.write_table`): one row per epoch and satellite above the elevation mask, columns
   :data:`GNSS_COLUMNS` (``system`` 1 = GPS, 2 = GLONASS; ``flags`` bits of
   :mod:`oins.sensors.gnss.receiver`: 1 tracked, 2 airframe-masked, 4 C/N0 below the
   tracking threshold, 8 wave/step fault active, 16 spoofed; ``pr_m``/``pr_rate_mps`` are
@@ -143,7 +143,7 @@ def stage_gnss(ctx) -> None:
     ctx.products["gnss"] = meas
     ctx.products["spp"] = track
 
-    io.write_csv(ctx.out_dir / "gnss.csv", GNSS_COLUMNS, gnss_table(meas), fmt=_GNSS_FMT)
+    io.write_table(ctx.out_dir / "gnss", GNSS_COLUMNS, gnss_table(meas), fmt=_GNSS_FMT)
     io.write_csv(ctx.out_dir / "gnss_truth.csv", TRUTH_COLUMNS, np.column_stack([
         meas.t_s, meas.rx_pos_m, meas.rx_vel_mps, meas.clock_bias_m, meas.clock_drift_mps,
         np.full(len(meas.t_s), meas.isb_m), np.where(np.isfinite(meas.js_db), meas.js_db, np.nan),

@@ -56,7 +56,7 @@ def test_runs_with_other_seeds_render_each_frame_once(cheap_toml, tmp_path):
     assert runs[0]["render"]["terrain_seed"] == runs[1]["render"]["terrain_seed"] == 4  # the file's seed
     # same frames, so the same vision figures (no IMU here: the prediction uses the true poses)
     assert runs[0]["vision"] == runs[1]["vision"]
-    assert (tmp_path / "run5" / "features.csv").read_bytes() == (tmp_path / "run6" / "features.csv").read_bytes()
+    assert (tmp_path / "run5" / "features.parquet").read_bytes() == (tmp_path / "run6" / "features.parquet").read_bytes()
     assert not list(cache.rglob("*.tmp"))
 
 

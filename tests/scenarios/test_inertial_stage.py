@@ -1,10 +1,11 @@
-"""The ``inertial`` stage of ``oins fly``: imu.csv, free_inertial.csv, metrics, reproducibility."""
+"""The ``inertial`` stage of ``oins fly``: imu.parquet, free_inertial.csv, metrics, reproducibility."""
 
 import json
 
 import numpy as np
 import pytest
 
+from oins import io
 from oins.scenarios import runner
 from oins.scenarios.runner import STAGES, fly
 from oins.sensors.imu import IMU_COLUMNS
@@ -26,13 +27,13 @@ def test_fly_demo_writes_imu_and_free_inertial(tmp_path, demo_scenario):
     assert fi["horizontal_error_max_m"] >= fi["horizontal_error_final_m"] > 0
     on_disk = json.loads((tmp_path / "a" / "metrics.json").read_text())
     assert on_disk["free_inertial"] == fi
-    text = (tmp_path / "a" / "imu.csv").read_text().splitlines()
-    assert text[0] == ",".join(IMU_COLUMNS) and len(text) == 6001
+    cols, imu = io.read_table(tmp_path / "a" / "imu.parquet")
+    assert tuple(cols) == IMU_COLUMNS and len(imu) == 6000
     fin = (tmp_path / "a" / "free_inertial.csv").read_text().splitlines()
     assert fin[0].startswith("t_s,lat_deg,lon_deg") and len(fin) == 602
     # same scenario + seed -> identical files; another seed -> other IMU errors
     fly(demo_scenario, tmp_path / "b", duration_s=60.0)
-    assert (tmp_path / "a" / "imu.csv").read_bytes() == (tmp_path / "b" / "imu.csv").read_bytes()
+    assert (tmp_path / "a" / "imu.parquet").read_bytes() == (tmp_path / "b" / "imu.parquet").read_bytes()
     m3 = fly(demo_scenario, tmp_path / "c", duration_s=60.0, seed=99)
     assert m3["free_inertial"]["horizontal_error_final_m"] != fi["horizontal_error_final_m"]
 
@@ -41,7 +42,7 @@ def test_no_imu_section_skips_the_stage(tmp_path, demo_scenario):
     sc = demo_scenario.model_copy(update={"imu": None})
     m = fly(sc, tmp_path, duration_s=5.0)
     assert "free_inertial" not in m
-    assert not (tmp_path / "imu.csv").exists()
+    assert not (tmp_path / "imu.parquet").exists()
 
 
 def test_ideal_grade_free_inertial_is_the_truth(tmp_path, demo_scenario):

@@ -82,7 +82,7 @@ def test_baro_damped_inertial_stage(tmp_path):
     assert up[-1] == pytest.approx(1.222 * b["height_error_mean_m"], rel=0.1)
     # reproducible
     fly(sc, tmp_path / "b", duration_s=200.0)
-    assert (tmp_path / "a" / "baro.csv").read_bytes() == (tmp_path / "b" / "baro.csv").read_bytes()
+    assert (tmp_path / "a" / "baro.parquet").read_bytes() == (tmp_path / "b" / "baro.parquet").read_bytes()
     assert json.loads((tmp_path / "b" / "metrics.json").read_text())["baro"] == b
 
 

@@ -78,4 +78,4 @@ def test_stage_writes_radalt(tmp_path):
     assert r["samples"] == 21 and r["valid_fraction"] == 1.0
     assert r["true_range_min_m"] == pytest.approx(4000.0 - 200.0, abs=0.1)
     fly(sc, tmp_path / "b", duration_s=10.0)
-    assert (tmp_path / "a" / "radalt.csv").read_bytes() == (tmp_path / "b" / "radalt.csv").read_bytes()
+    assert (tmp_path / "a" / "radalt.parquet").read_bytes() == (tmp_path / "b" / "radalt.parquet").read_bytes()

@@ -13,7 +13,7 @@ from importlib import resources
 import numpy as np
 import pytest
 
-from oins.io import read_csv
+from oins.io import read_table
 from oins.scenarios.runner import fly
 from oins.scenarios.schema import parse_scenario
 from oins.scenarios.trajectory import generate
@@ -80,14 +80,14 @@ def test_fly_writes_features_and_metrics(tmp_path):
     metrics = fly(sc, tmp_path, duration_s=2.0)
     v = metrics["vision"]
     assert v["frames"] == 3 and {"frames", "mean_tracks", "match_precision"} <= set(v)
-    cols, data = read_csv(tmp_path / "features.csv")
+    cols, data = read_table(tmp_path / "features.parquet")
     assert tuple(cols) == FEATURE_COLUMNS and len(data) > 0
     # same scenario + seed: the same bytes
     fly(sc, tmp_path / "again", duration_s=2.0)
-    assert (tmp_path / "again" / "features.csv").read_bytes() == (tmp_path / "features.csv").read_bytes()
+    assert (tmp_path / "again" / "features.parquet").read_bytes() == (tmp_path / "features.parquet").read_bytes()
     # without a [camera] section the stage does nothing
     metrics = fly(parse_scenario(_demo()), tmp_path / "nocam", duration_s=1.0)
-    assert "vision" not in metrics and not (tmp_path / "nocam" / "features.csv").exists()
+    assert "vision" not in metrics and not (tmp_path / "nocam" / "features.parquet").exists()
 
 
 def _poses(scenario_dict, times):

@@ -140,7 +140,7 @@ def test_oins_fly_writes_gnss_files(tmp_path):
                 "spp_vertical_error_95_m", "spp_minus_false_trajectory_horizontal_95_m"):
         assert g[key] is not None
     assert g["faults"] == ["gnss_spoofing", "gnss_wave"]
-    cols, data = io.read_csv(tmp_path / "gnss.csv")
+    cols, data = io.read_table(tmp_path / "gnss")
     assert tuple(cols) == GNSS_COLUMNS
     assert set(np.unique(data[:, cols.index("system")])) == {1.0, 2.0}
     assert np.all(data[:, cols.index("gps_week")] == 2018)  # week 2018 began on Sunday 9 Sep 2018
@@ -175,11 +175,11 @@ def test_old_user_almanac_warns(demo_truth_coarse, caplog):
 
 def test_gnss_csv_truth_components_close_the_pseudorange(tmp_path):
     # pr = |sat - rx| + clock bias + ISB - sat_clock + the truth_* components, to the CSV's rounding
-    # (the signal-in-space error was missing from gnss.csv: up to ~1 m per satellite unexplained)
+    # (the signal-in-space error was missing from the gnss log: up to ~1 m per satellite unexplained)
     from oins.scenarios.runner import fly
 
     fly(load_scenario("gnss-spoofing"), tmp_path, duration_s=30.0)  # the wave fault on GPS 5 from 20 s
-    cols, g = io.read_csv(tmp_path / "gnss.csv")
+    cols, g = io.read_table(tmp_path / "gnss")
     tc, t = io.read_csv(tmp_path / "gnss_truth.csv")
     c = {n: g[:, i] for i, n in enumerate(cols)}
     row = {v: i for i, v in enumerate(np.round(t[:, 0], 6))}

@@ -1,0 +1,86 @@
+"""oins.io log tables: Parquet keeps every value, CSV export reads back bit for bit."""
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from oins import io
+
+
+def _awkward(rng, n=2000):
+    """Values that break naive float printing: random doubles over many decades, specials."""
+    x = rng.standard_normal(n) * 10.0 ** rng.integers(-300, 300, n)
+    special = np.array([np.nan, np.inf, -np.inf, 0.0, -0.0, 5e-324, 2.2250738585072014e-308, 1e22, 0.1, 1 / 3,
+                        2.0**53, -(2.0**53) + 1])
+    return np.concatenate([x, special])
+
+
+def _same_bits(a, b):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return a.shape == b.shape and np.array_equal(a.view(np.int64), b.view(np.int64))
+
+
+def test_parquet_keeps_every_bit_and_ints_are_ints(tmp_path):
+    rng = np.random.default_rng(11)
+    x = _awkward(rng)
+    k = rng.integers(-(2**40), 2**40, len(x)).astype(float)
+    data = np.column_stack([x, k, np.where(np.arange(len(x)) % 7 == 0, np.nan, 3.0)])
+    paths = io.write_table(tmp_path / "log", ["x_m", "k", "maybe"], data, fmt=["%.4f", "%d", "%d"])
+    assert paths == [tmp_path / "log.parquet"]
+    cols, back = io.read_table(tmp_path / "log")
+    assert cols == ["x_m", "k", "maybe"]
+    # NaN payloads aside, every double comes back as the same bits (not rounded to %.4f)
+    assert _same_bits(np.nan_to_num(back[:, 0], nan=7.0), np.nan_to_num(x, nan=7.0))
+    assert np.array_equal(back[:, 1], k)
+    schema = pq.read_schema(tmp_path / "log.parquet")
+    assert str(schema.field("k").type) == "int64"
+    assert str(schema.field("maybe").type) == "double"  # a %d column with NaN stays float
+    assert str(schema.field("x_m").type) == "double"
+
+
+def test_csv_export_reads_back_bit_for_bit(tmp_path):
+    rng = np.random.default_rng(12)
+    data = np.column_stack([_awkward(rng), rng.integers(0, 40, 2012).astype(float), rng.uniform(0, 640, 2012)])
+    io.write_table(tmp_path / "t", ["a", "prn", "u_px"], data, fmt=["%.4f", "%d", "%.4f"])
+    io.export_csv(tmp_path / "t.parquet", tmp_path / "t.csv")
+    cols_p, p = io.read_table(tmp_path / "t.parquet")
+    cols_c, c = io.read_csv(tmp_path / "t.csv")
+    assert cols_c == cols_p
+    assert _same_bits(np.nan_to_num(c, nan=-1.0), np.nan_to_num(p, nan=-1.0))
+    assert np.array_equal(np.isnan(c), np.isnan(p))
+    first = (tmp_path / "t.csv").read_text().splitlines()[:2]
+    assert first[0] == "a,prn,u_px" and "." not in first[1].split(",")[1]  # integers printed as integers
+
+
+def test_csv_format_is_the_old_writer_and_bad_formats_refused(tmp_path):
+    data = np.array([[0.5, 1.0], [1.25, 2.0]])
+    io.write_table(tmp_path / "a", ["t_s", "n"], data, formats=("csv",), fmt=["%.2f", "%d"])
+    io.write_csv(tmp_path / "b.csv", ["t_s", "n"], data, fmt=["%.2f", "%d"])
+    assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
+    assert not (tmp_path / "a.parquet").exists()
+    with pytest.raises(ValueError, match="formats"):
+        io.write_table(tmp_path / "c", ["t_s"], data[:, :1], formats=("hdf5",))
+    with pytest.raises(ValueError, match="columns"):
+        io.write_table(tmp_path / "c", ["t_s"], data)
+
+
+def test_same_table_same_bytes(tmp_path):
+    data = np.random.default_rng(3).standard_normal((500, 4))
+    for d in ("x", "y"):
+        io.write_table(tmp_path / d, list("abcd"), data)
+    assert (tmp_path / "x.parquet").read_bytes() == (tmp_path / "y.parquet").read_bytes()
+
+
+def test_empty_table_and_unreadable_file(tmp_path):
+    io.write_table(tmp_path / "e", ["t_s", "x"], np.zeros((0, 2)))
+    cols, d = io.read_table(tmp_path / "e.parquet")
+    assert cols == ["t_s", "x"] and d.shape == (0, 2)
+    io.export_csv(tmp_path / "e.parquet", tmp_path / "e.csv")
+    assert io.read_csv(tmp_path / "e.csv")[1].shape == (0, 2)
+    (tmp_path / "bad.parquet").write_bytes(b"PAR1 not really")
+    from oins.errors import DataFormatError
+
+    with pytest.raises(DataFormatError, match="bad.parquet"):
+        io.read_table(tmp_path / "bad.parquet")
+    with pytest.raises(FileNotFoundError):
+        io.read_table(tmp_path / "missing")
