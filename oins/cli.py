@@ -52,21 +52,29 @@ def _cmd_fly(args) -> int:
     from oins.scenarios.runner import fly
     from oins.scenarios.schema import load_scenario
 
+    from oins.scenarios.runfiles import summary_table
+
     sc = load_scenario(args.scenario, args.set)
+    recorded = None
+    if args.trajectory is not None:  # read and smoothed before anything is written
+        from oins.scenarios.recorded import load_recorded
+
+        recorded = load_recorded(args.trajectory, sc, args.trajectory_columns)
     cache_dir = resolve_cache_dir(args.frame_cache, disabled=args.no_frame_cache)
     cache = None
     if cache_dir is not None and sc.camera is not None:
         option = "--frame-cache" if args.frame_cache is not None else "frame cache (OINS_FRAME_CACHE or the default)"
         cache = FrameCache(cache_dir, option=option)
     metrics = fly(sc, args.out, seed=args.seed, duration_s=args.duration, progress=_tqdm_progress,
-                  truth_rate_hz=args.truth_rate, frame_cache=cache, overrides=args.set)
+                  truth_rate_hz=args.truth_rate, frame_cache=cache, overrides=args.set, trajectory=recorded)
     out = Path(args.out)
     print(f"flew '{sc.name}' (seed {metrics['seed']}): {metrics['duration_s']:.1f} s, "
           f"{metrics['distance_m'] / 1000:.2f} km in {metrics['timing']['wall_s']:.1f} s wall")
     fc = metrics.get("timing", {}).get("frame_cache")
     if fc and fc.get("dir"):
         print(f"frame cache {fc['dir']}: {fc['hits']} hits, {fc['misses']} rendered")
-    print(f"report: {out / 'metrics.json'}")
+    print(summary_table(metrics))
+    print(f"report: {out / 'report.html'} (figures: {out / 'metrics.json'})")
     return 0
 
 
@@ -101,6 +109,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="folder of cached rendered frames shared by runs (default: $OINS_FRAME_CACHE, "
                         "else $XDG_CACHE_HOME/oins/frames or ~/.cache/oins/frames)")
     g.add_argument("--no-frame-cache", action="store_true", help="render every frame, read and write no cache")
+    s.add_argument("--trajectory", type=Path, default=None,
+                   help="fly a recorded trajectory (CSV: time, lat, lon, h, roll, pitch, heading) instead of "
+                        "the route's waypoints")
+    s.add_argument("--trajectory-columns", default=None, metavar="KEY=COLUMN[:UNIT],...",
+                   help="name the --trajectory columns (keys t, lat, lon, h, roll, pitch, heading; units s, ms, "
+                        "deg, rad, m, ft), e.g. t=GPS_TIME:s,h=ALT:ft")
     s.set_defaults(func=_cmd_fly)
 
     for register in EXTRA_COMMANDS:
@@ -129,6 +143,16 @@ def _register_vision(sub) -> None:  # issue 6: `oins dataset`, `oins detectors`,
 
 
 EXTRA_COMMANDS.append(_register_vision)
+
+
+def _register_outputs(sub) -> None:  # issue 11: `oins report`, `oins export`, `oins campaign`
+    from oins.scenarios.commands import REGISTER
+
+    for register in REGISTER:
+        register(sub)
+
+
+EXTRA_COMMANDS.append(_register_outputs)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

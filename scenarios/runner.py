@@ -27,6 +27,7 @@ from oins.sensors.gnss.stage import stage_gnss
 from oins.scenarios.navigation import stage_navigation
 from oins.sensors.radar_altimeter import stage_radar_altimeter
 from oins.vision.stage import stage_vision
+from oins.scenarios.outputs import stage_outputs
 
 ProgressFactory = Callable[[str], Callable[[float], None]]
 
@@ -67,7 +68,12 @@ def stage_truth(ctx: RunContext) -> None:
     """
     spec = ctx.scenario.route.spec()
     m = ctx.scenario.imu.oversample if ctx.scenario.imu is not None else 1
-    fine = generate(spec, duration_s=ctx.duration_s, progress=ctx.progress("trajectory"), oversample=m)
+    recorded = ctx.products.get("recorded_trajectory")
+    if recorded is not None:  # a flight-test track instead of the waypoints (oins fly --trajectory)
+        fine = recorded.sample(spec, duration_s=ctx.duration_s, oversample=m)
+        ctx.metrics["trajectory"] = recorded.describe()
+    else:
+        fine = generate(spec, duration_s=ctx.duration_s, progress=ctx.progress("trajectory"), oversample=m)
     ctx.products["truth_fine"] = fine
     ctx.truth = fine if m == 1 else fine.slice(None, None, m)
     every = output_stride(ctx.truth_rate_hz, spec.time_step_s, "--truth-rate")
@@ -88,6 +94,7 @@ STAGES: list[tuple[str, Callable[[RunContext], None]]] = [
     ("filter", stage_navigation),
     ("vision", stage_vision),  # open-loop front end, only when no filter ran the camera
     ("render_summary", stage_render_summary),  # last: the frame cache's hits and misses over the run
+    ("outputs", stage_outputs),  # after all others: TUM, GeoJSON, KML, scenario.json from what they left
 ]
 
 
@@ -100,12 +107,16 @@ def fly(
     truth_rate_hz: float = 10.0,
     frame_cache=None,
     overrides: list[str] | None = None,
+    trajectory=None,
+    report: bool = True,
 ) -> dict[str, Any]:
     """Run the whole pipeline on ``scenario``; returns the metrics also written to ``metrics.json``.
 
     ``frame_cache``: a folder or :class:`oins.render.cache.FrameCache` for rendered frames (None:
     render every frame). ``overrides``: the ``--set`` texts the scenario was loaded with, recorded
     in ``metrics["overrides"]``. ``duration_s`` is capped by ``[route] duration_s``.
+    ``trajectory``: a :class:`oins.scenarios.recorded.RecordedTrajectory` (a flight-test track)
+    flown instead of the route's waypoints. ``report``: write ``report.html`` after ``metrics.json``.
     """
     if duration_s is not None and not duration_s > 0:
         raise ValidationError("--duration", "a positive number of seconds", duration_s)
@@ -127,6 +138,8 @@ def fly(
         progress=progress or _no_progress,
         frame_cache=frame_cache,
     )
+    if trajectory is not None:
+        ctx.products["recorded_trajectory"] = trajectory
     ctx.out_dir.mkdir(parents=True, exist_ok=True)
     # a rerun into the same folder first removes what the previous run wrote (listed in its
     # metrics.json), so no stale file of another scenario stays beside the new ones; metrics.json
@@ -152,8 +165,12 @@ def fly(
     })
     ctx.metrics["files"] = sorted(
         {p.relative_to(ctx.out_dir).as_posix() for p in ctx.out_dir.rglob("*")
-         if p.is_file() and p.stat().st_mtime >= started} | {"metrics.json"})
+         if p.is_file() and p.stat().st_mtime >= started} | {"metrics.json"} | ({"report.html"} if report else set()))
     io.write_json(ctx.out_dir / "metrics.json", ctx.metrics)
+    if report:  # reads the finished run folder (the same code as `oins report RUN_DIR`)
+        from oins.scenarios.report import write_report
+
+        write_report(ctx.out_dir)
     return ctx.metrics
 
 
