@@ -354,6 +354,22 @@ def generate(
     return _kinematics(spec, t_s, arr["lat"], lon_w, arr["h"], arr["psi"], arr["theta"], arr["gam"], arr["p"], arr["q"], arr["leg"])
 
 
+def omega_nb_b_from_euler_rates(roll_rad, pitch_rad, roll_rate_radps, pitch_rate_radps, heading_rate_radps):
+    """Body rate relative to ENU, (N, 3) rad/s in body axes, from the Euler angles and their rates.
+
+    With ``C_nb = Rz(-psi) Rx(theta) Ry(gamma)``:
+    ``omega_nb_b = Ry(gamma)^T (Rx(theta)^T [0, 0, -psi'] + [theta', 0, 0]) + [0, gamma', 0]``.
+    Arrays (N,) in rad and rad/s.
+    """
+    gam, dpsi, q, p = roll_rad, heading_rate_radps, pitch_rate_radps, roll_rate_radps
+    ct, st = np.cos(pitch_rad), np.sin(pitch_rad)
+    cg, sg = np.cos(gam), np.sin(gam)
+    a_vec = np.column_stack([np.zeros_like(dpsi), -st * dpsi, -ct * dpsi])  # Rx(theta)^T @ [0,0,-dpsi]
+    a_vec[:, 0] += q
+    # Ry(gamma)^T @ a: Ry = [[cg,0,sg],[0,1,0],[-sg,0,cg]]
+    return np.column_stack([cg * a_vec[:, 0] - sg * a_vec[:, 2], a_vec[:, 1] + p, sg * a_vec[:, 0] + cg * a_vec[:, 2]])
+
+
 def _kinematics(spec: RouteSpec, t_s, lat, lon, h, psi, theta, gam, p, q, leg) -> Trajectory:
     """Velocity, specific force and angular rate from the state and its derivatives."""
     ell = spec.ellipsoid
@@ -374,13 +390,7 @@ def _kinematics(spec: RouteSpec, t_s, lat, lon, h, psi, theta, gam, p, q, leg) -
     f_n = dv_n + np.cross(2.0 * w_ie + w_en, v_n) - g_n
     C_nb = C_nb_from_euler(gam, theta, psi)
     f_b = np.einsum("kji,kj->ki", C_nb, f_n)
-    # omega_nb_b = Ry(g)^T Rx(t)^T [0, 0, -psi'] + Ry(g)^T [theta', 0, 0] + [0, gamma', 0]
-    cg, sg = np.cos(gam), np.sin(gam)
-    # Rx(t)^T [0,0,-dpsi] = [0, -st*(-dpsi)... ] computed explicitly:
-    a_vec = np.column_stack([np.zeros_like(dpsi), -st * dpsi, -ct * dpsi])  # Rx(theta)^T @ [0,0,-dpsi]
-    a_vec[:, 0] += q
-    # Ry(gamma)^T @ a: Ry = [[cg,0,sg],[0,1,0],[-sg,0,cg]]
-    w_nb_b = np.column_stack([cg * a_vec[:, 0] - sg * a_vec[:, 2], a_vec[:, 1] + p, sg * a_vec[:, 0] + cg * a_vec[:, 2]])
+    w_nb_b = omega_nb_b_from_euler_rates(gam, theta, p, q, dpsi)
     w_in_b = np.einsum("kji,kj->ki", C_nb, w_ie + w_en)
     return Trajectory(
         t_s=t_s, lat_rad=lat, lon_rad=lon, h_m=h, v_n_mps=v_n, roll_rad=gam, pitch_rad=theta,
