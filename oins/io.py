@@ -104,7 +104,8 @@ PARQUET_COMPRESSION = "zstd"
 
 
 def write_table(path_stem: str | os.PathLike, columns: Sequence[str], data: np.ndarray,
-                formats: Sequence[str] | None = None, fmt: str | Sequence[str] = "%.17g") -> list[Path]:
+                formats: Sequence[str] | None = None, fmt: str | Sequence[str] = "%.17g",
+                decimals: dict[str, int] | None = None) -> list[Path]:
     """Write a log table (rows, len(columns)) in each of ``formats`` (default :data:`LOG_FORMATS`).
 
     Parameters
@@ -116,10 +117,16 @@ def write_table(path_stem: str | os.PathLike, columns: Sequence[str], data: np.n
     fmt : CSV number format(s) (as :func:`write_csv`). In Parquet a column whose format is
         ``"%d"`` is stored as int64 when all its values are integers; every other column is
         float64 with the exact values of ``data`` (no rounding to ``fmt``).
+    decimals : columns stored rounded to that many decimals (``np.round``) in Parquet, for
+        evaluation-only columns whose last bits carry no information (2-3x smaller there);
+        never for what the estimator reads.
 
     Returns the paths written. Each file is written atomically.
     """
     formats = LOG_FORMATS if formats is None else tuple(formats)
+    unknown = set(decimals or {}) - set(columns)
+    if unknown:
+        raise ValueError(f"write_table({path_stem}): decimals for unknown columns {sorted(unknown)}")
     bad = [f for f in formats if f not in _SUFFIX]
     if bad or not formats:
         raise ValueError(f"write_table({path_stem}): formats must be among {sorted(_SUFFIX)}, got {formats!r}")
@@ -133,12 +140,12 @@ def write_table(path_stem: str | os.PathLike, columns: Sequence[str], data: np.n
         if f == "csv":
             write_csv(path, columns, data, fmt=fmt)
         else:
-            _write_parquet(path, columns, data, fmt)
+            _write_parquet(path, columns, data, fmt, decimals or {})
         written.append(path)
     return written
 
 
-def _write_parquet(path: Path, columns: Sequence[str], data: np.ndarray, fmt) -> None:
+def _write_parquet(path: Path, columns: Sequence[str], data: np.ndarray, fmt, decimals: dict[str, int]) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -151,6 +158,8 @@ def _write_parquet(path: Path, columns: Sequence[str], data: np.ndarray, fmt) ->
         if f.strip() == "%d" and np.all(np.isfinite(col)) and np.all(col == np.rint(col)) \
                 and np.all(np.abs(col) < 2.0**53):
             arrays.append(pa.array(col.astype(np.int64)))
+        elif name in decimals:  # rounded decimals compress best without byte-stream split
+            arrays.append(pa.array(np.round(col, decimals[name])))
         else:
             arrays.append(pa.array(col))
             floats.append(name)

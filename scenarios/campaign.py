@@ -38,7 +38,7 @@ import numpy as np
 
 from oins import io
 from oins.errors import InputError, ValidationError
-from oins.scenarios.runfiles import MAIN_FIGURES, RunFolder, nees_entries, pick
+from oins.scenarios.runfiles import MAIN_FIGURES, WHOLE_NEES, RunFolder, nees_entries, pick, whole_nees
 
 log = logging.getLogger(__name__)
 
@@ -56,14 +56,16 @@ def is_finished(path: Path) -> bool:
     return (Path(path) / "metrics.json").is_file()
 
 
-def fly_one(scenario, seed: int, out: str, duration_s: float | None, truth_rate_hz: float = 10.0) -> dict:
+def fly_one(scenario, seed: int, out: str, duration_s: float | None, truth_rate_hz: float = 10.0,
+            overrides: list[str] | None = None, frame_cache: str | None = None) -> dict:
     """Fly one seed of a campaign (runs in a worker process). Returns its metrics."""
     import os as _os
 
     _os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
     from oins.scenarios.runner import fly
 
-    return fly(scenario, out, seed=seed, duration_s=duration_s, truth_rate_hz=truth_rate_hz, report=False)
+    return fly(scenario, out, seed=seed, duration_s=duration_s, truth_rate_hz=truth_rate_hz, report=False,
+               overrides=overrides, frame_cache=frame_cache)
 
 
 def _spec(scenario, duration_s, truth_rate_hz) -> dict:
@@ -89,7 +91,8 @@ def check_spec(out_dir: Path, spec: dict) -> None:
 
 def run_campaign(scenario, out_dir: str | Path, seeds: Sequence[int], executor: str = "local",
                  scheduler: str | None = None, workers: int | None = None, duration_s: float | None = None,
-                 truth_rate_hz: float = 10.0, progress: Callable[[int, int], None] | None = None) -> dict:
+                 truth_rate_hz: float = 10.0, progress: Callable[[int, int], None] | None = None,
+                 overrides: Sequence[str] | None = None, frame_cache: str | Path | None = None) -> dict:
     """Fly ``scenario`` for every seed in ``seeds`` (missing runs only) and aggregate.
 
     Parameters
@@ -100,6 +103,9 @@ def run_campaign(scenario, out_dir: str | Path, seeds: Sequence[int], executor: 
     executor : ``"local"`` (a process pool of ``workers``) or ``"dask"`` (``scheduler`` address,
         or a ``LocalCluster`` of ``workers`` processes when none is given)
     progress : called ``progress(done, total)`` as runs finish
+    overrides : the ``--set`` texts ``scenario`` was loaded with (recorded in each run's metrics)
+    frame_cache : folder of cached rendered frames shared by the runs (:mod:`oins.render.cache`;
+        concurrent runs may share it), or None
 
     Returns the ``campaign.json`` contents.
     """
@@ -127,7 +133,9 @@ def run_campaign(scenario, out_dir: str | Path, seeds: Sequence[int], executor: 
     if progress:
         progress(done, len(seeds))
     if todo:
-        args = [(scenario, s, str(run_dir(out_dir, s)), duration_s, truth_rate_hz) for s in todo]
+        cache = None if frame_cache is None or scenario.camera is None else str(frame_cache)
+        args = [(scenario, s, str(run_dir(out_dir, s)), duration_s, truth_rate_hz, list(overrides or []), cache)
+                for s in todo]
         runner = _run_local if executor == "local" else _run_dask
         for _ in runner(args, workers, scheduler):
             done += 1
@@ -226,8 +234,9 @@ def aggregate(out_dir: Path, seeds: Sequence[int], name: str) -> dict:
                           "inside": bool(lo <= entry["nees_mean"] <= hi)})
         nees[nm] = entry
     anees = _anees(runs)
-    if anees is not None and "nees" in nees:
-        nees["nees"]["anees"] = anees["summary"]
+    whole = next((n for n in nees if n in WHOLE_NEES), None)
+    if anees is not None and whole is not None:
+        nees[whole]["anees"] = anees["summary"]
     summary["nees"] = nees
     return summary
 
@@ -243,7 +252,8 @@ def _anees(runs: list[RunFolder]) -> dict | None:
     t = tabs[0]["t_s"][:n]
     if any(not np.allclose(x["t_s"][:n], t) for x in tabs):
         return None
-    dof = next((d for nm, _, d in nees_entries(runs[0].metrics) if nm == "nees"), 9)
+    whole = whole_nees(runs[0].metrics)
+    dof = whole[2] if whole else 9
     values = np.mean([x["nees"][:n] for x in tabs], axis=0)
     R = len(runs)
     lo, hi = chi2.ppf([0.025, 0.975], dof * R) / R

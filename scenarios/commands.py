@@ -9,7 +9,7 @@ import argparse
 import logging
 from pathlib import Path
 
-from oins.cliargs import number, positive_float
+from oins.cliargs import add_set_option, number, positive_float
 
 log = logging.getLogger(__name__)
 _pos_int = number(int, 1)
@@ -110,6 +110,7 @@ def register_export(sub) -> None:
 
 def _cmd_campaign(args) -> int:
     from oins.cliargs import tqdm_progress
+    from oins.render.cache import resolve_cache_dir
     from oins.scenarios.campaign import run_campaign
     from oins.scenarios.runfiles import format_figure
     from oins.scenarios.schema import load_scenario
@@ -118,7 +119,7 @@ def _cmd_campaign(args) -> int:
 
     if args.runs is None and args.seeds is None:
         raise ValidationError("--runs", "--runs N or --seeds LIST")
-    sc = load_scenario(args.scenario)
+    sc = load_scenario(args.scenario, args.set)
     seeds = args.seeds if args.seeds is not None else list(range(args.runs))
     if args.seeds is not None and args.runs is not None and args.runs != len(seeds):
         raise ValidationError("--runs", f"the number of --seeds ({len(seeds)})", args.runs)
@@ -128,7 +129,8 @@ def _cmd_campaign(args) -> int:
         bar(done / total)
 
     summary = run_campaign(sc, args.out, seeds, executor=args.executor, scheduler=args.scheduler,
-                           workers=args.workers, duration_s=args.duration, progress=progress)
+                           workers=args.workers, duration_s=args.duration, progress=progress, overrides=args.set,
+                           frame_cache=resolve_cache_dir(args.frame_cache, disabled=args.no_frame_cache))
     print(f"campaign '{sc.name}': {summary['runs']} runs ({summary['timing']['runs_flown']} flown now) "
           f"in {summary['timing']['wall_s']:.1f} s")
     width = max([len(f["label"]) for f in summary["figures"].values()] + [10])
@@ -151,6 +153,7 @@ def register_campaign(sub) -> None:
                     "filter's NEES with its chi-square bounds into OUT/campaign.json and OUT/campaign.html. "
                     "Finished runs are kept: rerunning an interrupted campaign flies only the missing seeds.",
         epilog="examples:\n  oins campaign demo --runs 20 --duration 60 --out mc/demo\n"
+               "  oins campaign demo --runs 20 --set imu.grade=mems --out mc/demo-mems\n"
                "  oins campaign demo --runs 200 --executor dask --scheduler tcp://10.0.0.5:8786 --out mc/big\n"
                "(with a remote scheduler the workers must see OUT at the same path)")
     s.add_argument("scenario", help="built-in scenario name or path to a TOML file")
@@ -161,6 +164,11 @@ def register_campaign(sub) -> None:
     s.add_argument("--workers", type=_pos_int, default=None, help="worker processes (default: CPU count)")
     s.add_argument("--out", type=Path, required=True, help="campaign folder")
     s.add_argument("--duration", type=positive_float, default=None, help="stop each run after S seconds")
+    add_set_option(s)
+    g = s.add_mutually_exclusive_group()
+    g.add_argument("--frame-cache", type=Path, default=None, metavar="DIR",
+                   help="folder of cached rendered frames shared by the runs (default as for oins fly)")
+    g.add_argument("--no-frame-cache", action="store_true", help="render every frame of every run")
 
 
 REGISTER = [register_report, register_export, register_campaign]

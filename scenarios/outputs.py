@@ -28,7 +28,7 @@ from oins.scenarios.runfiles import RunFolder
 log = logging.getLogger(__name__)
 
 #: Names of the rejection kinds of ``filter_rejections.csv`` (``kind`` column).
-REJECTION_KINDS = {1: "pseudorange", 2: "pseudorange rate", 3: "baro"}
+REJECTION_KINDS = {1: "pseudorange", 2: "pseudorange rate", 3: "baro", 4: "camera", 5: "radar altimeter"}
 SYSTEMS = {0: "", 1: "GPS", 2: "GLONASS"}
 
 
@@ -103,7 +103,10 @@ def run_events(run: RunFolder, truth: Track) -> tuple[list[Track], list[dict]]:
             kind = REJECTION_KINDS.get(int(rej["kind"][i]), f"kind {int(rej['kind'][i])}")
             sat = ""
             if rej.has("system", "prn") and rej["prn"][i] > 0:
-                sat = f" {SYSTEMS.get(int(rej['system'][i]), '')} {int(rej['prn'][i])}".rstrip()
+                if int(rej["kind"][i]) == 4:  # camera rows: the prn column holds the track
+                    sat = f" track {int(rej['prn'][i])}"
+                else:
+                    sat = f" {SYSTEMS.get(int(rej['system'][i]), '')} {int(rej['prn'][i])}".rstrip()
             points.append({"name": f"rejected {kind}{sat}", "kind": "filter rejection", "t_s": float(rej["t_s"][i]),
                            **at(rej["t_s"][i])})
     for t in run.raim_alarms():

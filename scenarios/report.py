@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from oins import io
-from oins.scenarios.runfiles import RunFolder, format_figure, main_figures, nees_entries
+from oins.scenarios.runfiles import RunFolder, format_figure, main_figures, whole_nees
 
 log = logging.getLogger(__name__)
 
@@ -166,6 +166,13 @@ def _section_errors(run: RunFolder, page: Page, outages):
         ax.set_ylabel("error, m")
         ax.legend(fontsize=8)
         page.plot(fig, "free-inertial errors against the truth")
+    segs = (run.metrics.get("filter") or {}).get("segments")
+    if isinstance(segs, list) and segs and all(isinstance(s, dict) for s in segs):
+        keys = [k for k in ("t_start_s", "t_end_s", "distance_m", "horizontal_error_final_m",
+                            "horizontal_error_max_m", "drift_percent_of_distance") if k in segs[0]]
+        page.p("GNSS outages seen by the filter (no pseudorange row used):")
+        page.table([[f"{s.get(k):.4g}" if isinstance(s.get(k), (int, float)) else s.get(k, "") for k in keys]
+                    for s in segs], header=[k.replace("_", " ") for k in keys])
 
 
 def _section_track(run: RunFolder, page: Page, outages):
@@ -178,11 +185,12 @@ def _section_track(run: RunFolder, page: Page, outages):
     sc = _scenario(run)
     terrain = None
     if sc is not None and (sc.terrain is not None or sc.camera is not None or sc.radar_altimeter is not None):
-        try:
-            from oins.terrain.tiles import TerrainModel
+        from oins.errors import OinsError
+        from oins.terrain.tiles import TerrainModel
 
-            terrain = TerrainModel.from_scenario(sc, seed=run.metrics.get("seed"))
-        except Exception as exc:  # a DEM file that moved: the track is still worth drawing
+        try:  # the terrain seed is the scenario's, not the run's (runs over seeds fly over the same ground)
+            terrain = TerrainModel.from_scenario(sc)
+        except (OSError, OinsError) as exc:  # a DEM file that moved: the track is still worth drawing
             log.warning("report: no hill-shade (%s)", exc)
             terrain = None
     if terrain is not None:
@@ -258,9 +266,11 @@ def _estimate_table(run: RunFolder):
 
 
 def _scenario(run: RunFolder):
+    from oins.errors import OinsError
+
     try:
         return run.scenario()
-    except Exception as exc:  # a scenario.json of another version: the report goes on without it
+    except (OSError, ValueError, OinsError) as exc:  # a scenario.json of another version: go on without it
         log.warning("report: cannot read %s (%s)", run.path / "scenario.json", exc)
         return None
 
@@ -307,7 +317,7 @@ def _section_filter(run: RunFolder, page: Page, outages):
     nav = run.table("nav")
     if nav is None or not nav.has("t_s") or not len(nav):
         return
-    cols = [c for c in ("n_pr", "n_rate", "n_baro", "n_camera", "n_rejected") if c in nav]
+    cols = [c for c in ("n_pr", "n_rate", "n_baro", "n_cam", "n_radalt", "n_rejected") if c in nav]
     has_nees = "nees" in nav
     if not cols and not has_nees:
         return
@@ -327,10 +337,8 @@ def _section_filter(run: RunFolder, page: Page, outages):
     if has_nees:
         from scipy.stats import chi2
 
-        dof = 9
-        for name, _, d in nees_entries(run.metrics):
-            if name == "nees":
-                dof = d
+        whole = whole_nees(run.metrics)
+        dof = whole[2] if whole else 9
         ax = axes[1]
         _shade_outages(ax, outages)
         ax.semilogy(t, np.maximum(nav["nees"], 1e-3), lw=0.8, label="NEES")

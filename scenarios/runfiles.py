@@ -69,7 +69,7 @@ MAIN_FIGURES: tuple[Figure, ...] = (
     Figure("filter_attitude_rms_deg", "filter attitude error, RMS", "deg",
            ("filter.attitude_error_deg.rmse", "filter.attitude_error_rms_deg")),
     Figure("filter_nees_mean", "filter NEES, mean", "",
-           ("filter.nees_mean", "filter.nees.mean")),
+           ("filter.nees.all", "filter.nees_mean", "filter.nees.mean")),
     Figure("free_inertial_horizontal_final_m", "free inertial horizontal error, final", "m",
            ("free_inertial.horizontal_error_final_m",)),
     Figure("spp_horizontal_95_m", "SPP horizontal error, 95 %", "m", ("gnss.spp_horizontal_error_95_m",)),
@@ -91,8 +91,8 @@ def main_figures(metrics: dict) -> list[tuple[Figure, float]]:
 
 def nees_entries(metrics: dict) -> list[tuple[str, float, int]]:
     """The filter's NEES figures as ``(name, mean, dof)``: ``nees_mean`` with ``nees_dof`` (one
-    9-dof figure), or the blocks of a ``nees: {position, velocity, attitude}`` layout (numbers,
-    3 dof each, or dicts with ``mean`` and ``dof``)."""
+    9-dof figure), or the blocks of a ``nees: {position, velocity, attitude, all}`` layout
+    (numbers, 3 dof each, or dicts with ``mean`` and ``dof``)."""
     f = metrics.get("filter")
     if not isinstance(f, dict):
         return []
@@ -109,6 +109,15 @@ def nees_entries(metrics: dict) -> list[tuple[str, float, int]]:
             dof = pick(b, "dof") if isinstance(b, dict) else None
             out.append((f"nees_{name}", mean, int(dof or 3)))
     return out
+
+
+#: Names :func:`nees_entries` gives the whole 9-dof (position, velocity, attitude) NEES.
+WHOLE_NEES = ("nees", "nees_all")
+
+
+def whole_nees(metrics: dict) -> tuple[str, float, int] | None:
+    """The 9-dof NEES entry of :func:`nees_entries`, or None."""
+    return next((e for e in nees_entries(metrics) if e[0] in WHOLE_NEES), None)
 
 
 def format_figure(value: float, unit: str) -> str:

@@ -18,6 +18,8 @@ from oins.vision.frontend import FEATURE_COLUMNS, run_scenario_frontend
 
 #: ``features`` number formats (CSV; ``%d`` columns are int64 in Parquet), one per column of FEATURE_COLUMNS.
 FEATURE_FORMATS = ("%.6f", "%d", "%d", "%.4f", "%.4f", "%.4g", "%d", "%.4f", "%.4f", "%.4f", "%d", "%.4f", "%.4f")
+#: Evaluation-only columns kept to 1e-4 px in the Parquet log (the measurements keep every bit).
+FEATURE_DECIMALS = {"match_err_px": 4, "track_err_px": 4}
 
 
 def write_features(path, result, formats=None) -> None:
@@ -27,7 +29,8 @@ def write_features(path, result, formats=None) -> None:
     path = Path(path)
     if path.suffix in (".csv", ".parquet"):
         formats, path = (path.suffix[1:],), path.with_suffix("")
-    io.write_table(path, FEATURE_COLUMNS, result.table, formats=formats, fmt=FEATURE_FORMATS)
+    io.write_table(path, FEATURE_COLUMNS, result.table, formats=formats, fmt=FEATURE_FORMATS,
+                   decimals=FEATURE_DECIMALS)
 
 
 def stage_vision(ctx) -> None:

@@ -84,3 +84,14 @@ def test_empty_table_and_unreadable_file(tmp_path):
         io.read_table(tmp_path / "bad.parquet")
     with pytest.raises(FileNotFoundError):
         io.read_table(tmp_path / "missing")
+
+
+def test_decimals_round_only_the_named_columns(tmp_path):
+    rng = np.random.default_rng(4)
+    data = rng.uniform(0, 5, (3000, 2))
+    io.write_table(tmp_path / "d", ["u_px", "err_px"], data, decimals={"err_px": 4})
+    _, back = io.read_table(tmp_path / "d")
+    assert np.array_equal(back[:, 0], data[:, 0])
+    assert np.array_equal(back[:, 1], np.round(data[:, 1], 4)) and not np.array_equal(back[:, 1], data[:, 1])
+    with pytest.raises(ValueError, match="unknown columns"):
+        io.write_table(tmp_path / "d", ["u_px", "err_px"], data, decimals={"v_px": 4})

@@ -50,21 +50,23 @@ def test_local_and_dask_give_the_same_figures(tmp_path, tiny_scenario, local_cam
 def test_aggregates_are_the_runs_figures(local_campaign):
     local, a = local_campaign
     runs = [_metrics(run_dir(local, s)) for s in range(3)]
-    h = [m["filter"]["horizontal_error_rms_m"] for m in runs]
+    h = [m["filter"]["horizontal_error_m"]["rmse"] for m in runs]
     f = a["figures"]["filter_horizontal_rms_m"]
     assert f["mean"] == pytest.approx(np.mean(h), rel=1e-12) and f["max"] == max(h) and f["runs"] == 3
     assert f["p50"] == pytest.approx(np.median(h), rel=1e-12)
     assert len(set(h)) == 3  # three seeds, three different flights
     # NEES: the mean over runs and epochs against chi2(dof R K) / (R K)
-    e = a["nees"]["nees"]
+    e = a["nees"]["nees_all"]
     k = e["epochs"]
     assert e["dof"] == 9 and k == runs[0]["filter"]["epochs"] > 10
     assert e["chi2_95_interval"] == pytest.approx(list(chi2.ppf([0.025, 0.975], 9 * 3 * k) / (3 * k)))
     assert e["chi2_95_interval"][0] < 9 < e["chi2_95_interval"][1]
-    assert e["nees_mean"] == pytest.approx(np.mean([m["filter"]["nees_mean"] for m in runs]))
+    assert e["nees_mean"] == pytest.approx(np.mean([m["filter"]["nees"]["all"]["mean"] for m in runs]))
     assert e["inside"] == (e["chi2_95_interval"][0] <= e["nees_mean"] <= e["chi2_95_interval"][1])
     assert e["anees"]["epochs"] == k and e["anees"]["bounds_95"] == pytest.approx(
         list(chi2.ppf([0.025, 0.975], 9 * 3) / 3))
+    # the 3-dof blocks too
+    assert a["nees"]["nees_position"]["dof"] == 3 and "chi2_95_interval" in a["nees"]["nees_position"]
     html = (local / "campaign.html").read_text()
     assert "data:image/png;base64" in html and "<h2>NEES</h2>" in html and "average NEES per epoch" in html
 

@@ -14,7 +14,6 @@ import pytest
 from oins import earth, io
 from oins.exchange import EnuOrigin, Track, local_poses, wgs84_lon_lat_h, write_geojson, write_kml
 from oins.cli import main
-from oins.scenarios.runfiles import pick
 
 evo_file_interface = pytest.importorskip("evo.tools.file_interface")
 from evo.core import metrics as evo_metrics  # noqa: E402
@@ -43,7 +42,7 @@ def _ape(truth_path, est_path, relation=evo_metrics.PoseRelation.translation_par
 def test_evo_ape_matches_metrics(nav_run):
     run, m = nav_run
     h = _ape(run / "truth.tum", run / "estimate.tum", plane=Plane.XY)
-    rms = pick(m, "filter.horizontal_error_m.rmse", "filter.horizontal_error_rms_m")
+    rms = m["filter"]["horizontal_error_m"]["rmse"]
     assert rms is not None and rms > 0.1  # a real error to compare, not zero against zero
     assert h.get_statistic(evo_metrics.StatisticsType.rmse) == pytest.approx(rms, abs=EVO_TOL_M)
     # per epoch, against nav.csv's own errors; and the 3-D error
@@ -68,8 +67,7 @@ def test_evo_ape_command_line(nav_run, tmp_path):
                         "--project_to_plane", "xy"], cwd=run, capture_output=True, text=True, env=env, timeout=300)
     assert r.returncode == 0, r.stderr
     rmse = float(re.search(r"rmse\s+([0-9.eE+-]+)", r.stdout).group(1))
-    assert rmse == pytest.approx(pick(m, "filter.horizontal_error_m.rmse", "filter.horizontal_error_rms_m"),
-                                 abs=EVO_TOL_M)
+    assert rmse == pytest.approx(m["filter"]["horizontal_error_m"]["rmse"], abs=EVO_TOL_M)
 
 
 def test_tum_header_states_the_frame(nav_run):

@@ -164,7 +164,7 @@ def test_fly_a_recorded_demo_end_to_end(tmp_path, demo_scenario):
     assert m["trajectory"]["samples"] == n and m["duration_s"] == pytest.approx(12.0)
     assert {"vision", "filter", "render", "radar_altimeter"} <= set(m)
     assert m["vision"]["mean_tracks"] > 50
-    assert m["filter"]["horizontal_error_rms_m"] < 10.0
+    assert m["filter"]["horizontal_error_m"]["rmse"] < 10.0
     cols2, new = io.read_csv(orig / "truth.csv")
     k = len(new)
     ref = t[:k]

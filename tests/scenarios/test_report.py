@@ -91,7 +91,7 @@ def test_report_of_a_camera_run_is_self_contained(camera_run):
     assert int(page.body_attrs["data-plots"]) == len(page.images)
     _decode_images(page)
     text = " ".join(page.text)
-    assert f"{m['filter']['horizontal_error_rms_m']:.4g}" in text
+    assert f"{m['filter']['horizontal_error_m']['rmse']:.4g}" in text
 
 
 def test_report_without_camera_filter_or_gnss(tmp_path, tiny_scenario):
@@ -137,7 +137,7 @@ def test_fly_prints_the_main_figures(tmp_path, capsys):
     assert main(["fly", str(TINY), "--out", str(tmp_path), "--duration", "5"]) == 0
     out = capsys.readouterr().out
     m = json.loads((tmp_path / "metrics.json").read_text())
-    assert "filter horizontal error, RMS" in out and f"{m['filter']['horizontal_error_rms_m']:.4g} m" in out
+    assert "filter horizontal error, RMS" in out and f"{m['filter']['horizontal_error_m']['rmse']:.4g} m" in out
     assert "report.html" in out and (tmp_path / "report.html").exists()
     assert "report.html" in m["files"]
 
@@ -174,17 +174,18 @@ def test_report_in_headless_chromium(camera_run, tmp_path):
 
 
 def test_metrics_are_read_in_the_present_and_the_planned_layout():
-    """The report, the closing table and campaigns read `metrics["filter"]` both as today
-    (`horizontal_error_rms_m`, `nees_mean`) and as planned (`horizontal_error_m: {rmse, p95,
-    max, final}`, `nees: {position, velocity, attitude}`), and skip what is absent."""
-    from oins.scenarios.runfiles import main_figures, nees_entries, pick, summary_table
+    """The report, the closing table and campaigns read `metrics["filter"]` both in the old
+    layout (`horizontal_error_rms_m`, `nees_mean`) and the present one (`horizontal_error_m:
+    {rmse, p95, max, final}`, `nees: {position, velocity, attitude, all}`), and skip what is absent."""
+    from oins.scenarios.runfiles import main_figures, nees_entries, pick, summary_table, whole_nees
 
     old = {"duration_s": 10.0, "distance_m": 300.0,
            "filter": {"horizontal_error_rms_m": 1.5, "horizontal_error_95_m": 2.5, "nees_mean": 8.0, "nees_dof": 9}}
     new = {"duration_s": 10.0, "distance_m": 300.0,
            "filter": {"horizontal_error_m": {"rmse": 1.5, "p95": 2.5, "max": 3.0, "final": 1.0},
                       "vertical_error_m": {"rmse": 2.0, "p95": 4.0},
-                      "nees": {"position": 3.1, "velocity": {"mean": 2.9, "dof": 3}, "attitude": None}}}
+                      "nees": {"position": 3.1, "velocity": {"mean": 2.9, "dof": 3}, "attitude": None,
+                               "all": {"mean": 9.2, "dof": 9}}}}
     for m in (old, new):
         figs = {f.key: v for f, v in main_figures(m)}
         assert figs["filter_horizontal_rms_m"] == 1.5 and figs["filter_horizontal_95_m"] == 2.5
@@ -192,6 +193,8 @@ def test_metrics_are_read_in_the_present_and_the_planned_layout():
         assert "filter horizontal error, RMS" in summary_table(m)
     assert {f.key for f, _ in main_figures(new)} >= {"filter_horizontal_max_m", "filter_vertical_95_m"}
     assert nees_entries(old) == [("nees", 8.0, 9)]
-    assert nees_entries(new) == [("nees_position", 3.1, 3), ("nees_velocity", 2.9, 3)]
+    assert nees_entries(new) == [("nees_position", 3.1, 3), ("nees_velocity", 2.9, 3), ("nees_all", 9.2, 9)]
+    assert whole_nees(new) == ("nees_all", 9.2, 9) and whole_nees(old) == ("nees", 8.0, 9)
+    assert {f.key: v for f, v in main_figures(new)}["filter_nees_mean"] == 9.2
     assert pick({"a": {"b": float("nan")}}, "a.b", "a.c") is None and pick({"a": True}, "a") is None
     assert summary_table({"duration_s": 1.0, "distance_m": 30.0}).count("\n") == 1
