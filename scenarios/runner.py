@@ -28,6 +28,7 @@ from oins.sensors.gnss.stage import stage_gnss
 from oins.scenarios.navigation import stage_navigation
 from oins.sensors.radar_altimeter import stage_radar_altimeter
 from oins.vision.stage import stage_vision
+from oins.scenarios.outputs import stage_outputs
 
 ProgressFactory = Callable[[str], Callable[[float], None]]
 
@@ -68,7 +69,12 @@ def stage_truth(ctx: RunContext) -> None:
     """
     spec = ctx.scenario.route.spec()
     m = ctx.scenario.imu.oversample if ctx.scenario.imu is not None else 1
-    fine = generate(spec, duration_s=ctx.duration_s, progress=ctx.progress("trajectory"), oversample=m)
+    recorded = ctx.products.get("recorded_trajectory")
+    if recorded is not None:  # a flight-test track instead of the waypoints (oins fly --trajectory)
+        fine = recorded.sample(spec, duration_s=ctx.duration_s, oversample=m)
+        ctx.metrics["trajectory"] = recorded.describe()
+    else:
+        fine = generate(spec, duration_s=ctx.duration_s, progress=ctx.progress("trajectory"), oversample=m)
     ctx.products["truth_fine"] = fine
     ctx.truth = fine if m == 1 else fine.slice(None, None, m)
     every = output_stride(ctx.truth_rate_hz, spec.time_step_s, "--truth-rate")
@@ -89,6 +95,7 @@ STAGES: list[tuple[str, Callable[[RunContext], None]]] = [
     ("filter", stage_navigation),
     ("vision", stage_vision),  # open-loop front end, only when no filter ran the camera
     ("render_summary", stage_render_summary),  # last: the frame cache's hits and misses over the run
+    ("outputs", stage_outputs),  # after all others: TUM, GeoJSON, KML, scenario.json from what they left
 ]
 
 
@@ -101,6 +108,8 @@ def fly(
     truth_rate_hz: float = 10.0,
     frame_cache=None,
     overrides: list[str] | None = None,
+    trajectory=None,
+    report: bool = True,
 ) -> dict[str, Any]:
     """Run the whole pipeline on ``scenario``; returns the metrics also written to ``metrics.json``.
 
@@ -112,6 +121,9 @@ def fly(
     folder by :func:`oins.io.check_output`): bad input raises before anything is written.
     What the run writes is recorded as it is written in ``manifest.json``
     (:mod:`oins.scenarios.manifest`); a rerun into the folder removes only those files.
+
+    ``trajectory``: a :class:`oins.scenarios.recorded.RecordedTrajectory` (a flight-test track)
+    flown instead of the route's waypoints. ``report``: write ``report.html`` after ``metrics.json``.
     """
     from oins.scenarios.manifest import RunManifest, remove_previous_outputs
     from oins.scenarios.preflight import check_scenario
@@ -140,6 +152,8 @@ def fly(
         frame_cache=frame_cache,
     )
     created = [d for d in [out, *out.parents] if not d.exists()]
+    if trajectory is not None:
+        ctx.products["recorded_trajectory"] = trajectory
     ctx.out_dir.mkdir(parents=True, exist_ok=True)
     # a rerun into the same folder first removes what the previous run wrote (its manifest), so
     # no stale file of another scenario stays beside the new ones; metrics.json marks a finished run
@@ -151,7 +165,7 @@ def fly(
     try:
         with io.recording(manifest.add):
             manifest.write()
-            _run_stages(ctx, manifest)
+            _run_stages(ctx, manifest, report)
     except (OinsError, OSError):
         # refused on its input or its output (a disk that filled up): leave nothing behind
         manifest.discard()
@@ -171,7 +185,7 @@ def fly(
     return ctx.metrics
 
 
-def _run_stages(ctx: RunContext, manifest) -> None:
+def _run_stages(ctx: RunContext, manifest, report: bool = True) -> None:
     t0 = time.perf_counter()
     stage_s = {}
     for name, stage in STAGES:
@@ -185,5 +199,10 @@ def _run_stages(ctx: RunContext, manifest) -> None:
         "realtime_factor": ctx.metrics.get("duration_s", 0.0) / wall if wall > 0 else float("inf"),
         "stages_s": stage_s,
     })
-    ctx.metrics["files"] = sorted(set(manifest.names()) | {"metrics.json", "manifest.json"})
+    ctx.metrics["files"] = sorted(set(manifest.names()) | {"metrics.json", "manifest.json"}
+                                  | ({"report.html"} if report else set()))
     io.write_json(ctx.out_dir / "metrics.json", ctx.metrics)
+    if report:  # reads the finished run folder (the same code as `oins report RUN_DIR`)
+        from oins.scenarios.report import write_report
+
+        write_report(ctx.out_dir)
