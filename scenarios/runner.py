@@ -163,7 +163,12 @@ def fly(
         ctx.metrics["overrides"] = list(overrides)
     manifest = RunManifest(ctx.out_dir, scenario.name, ctx.seed)
     try:
-        with io.recording(manifest.add):
+        # BLAS on one thread for the whole run: threaded reductions made the last digit of
+        # free_inertial.csv / estimate.tum differ between identical runs, and on a loaded
+        # 2-core machine threaded BLAS spins (a 160 x 160 product 60x slower)
+        from threadpoolctl import threadpool_limits
+
+        with io.recording(manifest.add), threadpool_limits(limits=1, user_api="blas"):
             manifest.write()
             _run_stages(ctx, manifest, report)
     except (OinsError, OSError):

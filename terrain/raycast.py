@@ -49,11 +49,9 @@ class TerrainRaycaster:
                 and np.linalg.norm(cam - self._origin_e_m) < self.rebuild_distance_m):
             return
         o3d = self._o3d
-        # add the cached neighbours of the needed tiles (no new builds), so that a moving camera
-        # rebuilds the scene less often
-        cached = set(self.terrain.cached_indices())
-        ring = {(i + di, j + dj) for i, j in keys for di in (-1, 0, 1) for dj in (-1, 0, 1)} & cached
-        keys = frozenset(keys | ring)
+        # exactly the needed tiles: adding the neighbours that happen to be cached made the scene
+        # (and its float32 ranges, 0.7 mm) depend on what other stages or the frame cache had built,
+        # so two runs of the same scenario and seed differed
         tiles = [self.terrain.tile(i, j, texture=False) for i, j in sorted(keys)]
         origin = tiles[0].origin_e_m.copy() if tiles else cam.copy()
         scene = o3d.t.geometry.RaycastingScene()
