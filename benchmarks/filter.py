@@ -44,10 +44,10 @@ def strip(sc, **update):
 def row(label, ctx, stage_s):
     f, g, fi = ctx.metrics["filter"], ctx.metrics["gnss"], ctx.metrics["free_inertial"]
     dur = ctx.metrics["duration_s"]
-    print(f"{label:<24} {f['horizontal_error_rms_m']:7.2f} {f['horizontal_error_95_m']:7.2f} "
-          f"{g['spp_horizontal_error_95_m']:7.2f} {fi['horizontal_error_max_m']:8.1f} {f['vertical_error_95_m']:6.2f} "
-          f"{f['velocity_error_rms_mps']:7.3f} {f['attitude_error_rms_deg']:7.3f} {f['nees_mean']:6.1f} "
-          f"{f['rejected_rows']:4d} {dur / stage_s['filter']:7.0f}")
+    print(f"{label:<24} {f['horizontal_error_m']['rmse']:7.2f} {f['horizontal_error_m']['p95']:7.2f} "
+          f"{g['spp_horizontal_error_95_m']:7.2f} {fi['horizontal_error_max_m']:8.1f} {f['vertical_error_m']['p95']:6.2f} "
+          f"{f['velocity_error_mps']['rmse']:7.3f} {f['attitude_error_deg']['rmse']:7.3f} {f['nees']['all']['mean']:6.1f} "
+          f"{sum(r['rejected'] for r in f['rows'].values()):4d} {dur / stage_s['filter']:7.0f}")
     return f
 
 
@@ -64,7 +64,7 @@ def main(argv=None) -> int:
         nees = []
         for s in (int(x) for x in args.seeds.split(",")):
             ctx, st = fly(strip(demo, filter=cfg), s, None, f"{tmp}/demo{s}")
-            nees.append(row(f"demo seed {s}", ctx, st)["nees_mean"])
+            nees.append(row(f"demo seed {s}", ctx, st)["nees"]["all"]["mean"])
         print(f"demo mean NEES over {len(nees)} seeds: {np.mean(nees):.1f} (9 dof)")
         if args.male_minutes > 0:
             male = strip(load_scenario("seed-male"), filter=cfg, imu=demo.imu, gnss=demo.gnss, baro=demo.baro)
