@@ -123,16 +123,6 @@ class GnssMeasurements:
     spoofed: np.ndarray | None = None
     datum: str = "WGS84"
 
-    @property
-    def iono_common(self) -> float:
-        """The receiver's assumed rms relative common (scale) error of its iono model."""
-        return self.budget.iono_common
-
-    @property
-    def tropo_common(self) -> float:
-        """The receiver's assumed rms relative common (scale) error of its tropo model."""
-        return self.budget.tropo_common
-
     def covariance(self, k: int, cols, budget: PseudorangeErrorBudget | None = None) -> np.ndarray:
         """(m, m) covariance of the corrected pseudoranges of satellites ``cols`` at epoch ``k``:
         the receiver's own (:attr:`budget`), or that of ``budget`` on the same receiver outputs."""

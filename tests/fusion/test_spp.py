@@ -257,7 +257,7 @@ def test_spp_weights_are_the_receivers_not_the_simulations():
     assert np.abs(a.pr_m[2, cols] - b.pr_m[2, cols]).max() > 1.0  # the errors differ ...
     np.testing.assert_array_equal(a.sigma_pr_m, b.sigma_pr_m)  # ... the receiver's assumptions do not
     np.testing.assert_array_equal(a.covariance(2, cols), b.covariance(2, cols))
-    assert (a.iono_common, a.tropo_common) == (b.iono_common, b.tropo_common)
+    assert a.budget == b.budget
     np.testing.assert_array_equal(a.pr_m, c.pr_m, strict=False)
     assert not np.allclose(a.sigma_pr_m[2, cols], c.sigma_pr_m[2, cols])
     # another budget on the same receiver outputs is the receiver's report with that budget
