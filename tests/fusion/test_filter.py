@@ -272,7 +272,7 @@ def test_coast_beats_free_inertial_in_the_median(coast_runs):
     drift of the free-inertial solution over the same interval) below COAST_MEDIAN_RATIO.
 
     The bound comes from 40 pilot seeds (201-240, ``benchmarks/filter_coast.py``): ratio median
-    0.039, 90 % 0.083, max 0.217, none above 0.25. The median of N = 10 seeds exceeds the bound
+    0.039, 90 % 0.082, max 0.216, none above 0.25. The median of N = 10 seeds exceeds the bound
     only if at least 5 of them do; for a per-seed probability p of exceeding it that has
     probability binom.sf(4, 10, p), 1.1e-4 at p = 0.056, the 90 % upper confidence bound on p
     from 0 of 40.
