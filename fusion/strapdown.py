@@ -194,47 +194,29 @@ def _mechanization_constants(ell: earth.Ellipsoid):
             2.0 / a * (1.0 + ell.f + m), 2.0 / a * 2.0 * ell.f, 3.0 / (a * a))
 
 
-def _product_tables():
-    """Coefficient tables of the bilinear products used here: ``product(a, b)[m] = sum_ij
-    table[m, i n_b + j] a_i b_j`` (see :func:`_bilinear`)."""
-    def hamilton(a, b):
-        return np.array([a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
-                         a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
-                         a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
-                         a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0]])
-
-    e3, e4 = np.eye(3), np.eye(4)
-    pure = np.vstack([np.zeros((1, 3)), e3])  # column j: the pure quaternion of e_j
-    conj = np.array([1.0, -1.0, -1.0, -1.0])
-    qq = [hamilton(e4[i], e4[j]) for i in range(4) for j in range(4)]
-    vq = [hamilton(pure[:, i], e4[j]) for i in range(3) for j in range(4)]
-    qv = [hamilton(e4[i], pure[:, j]) for i in range(4) for j in range(3)]
-    qcv = [hamilton(e4[i], conj * e4[j])[1:] for i in range(4) for j in range(4)]
-    cr = [np.cross(e3[i], e3[j]) for i in range(3) for j in range(3)]
-    return tuple(np.ascontiguousarray(np.array(x).T) for x in (qq, vq, qv, qcv, cr))
+def _qmul(A, B):
+    """Hamilton products of component-major quaternions (4, N) (either N may be 1)."""
+    aw, ax, ay, az = A
+    bw, bx, by, bz = B
+    return np.array([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw])
 
 
-#: quaternion (x) quaternion, (0, vector) (x) quaternion, quaternion (x) (0, vector), the
-#: vector part of quaternion (x) conj(quaternion), vector x vector
-_QQ, _VQ, _QV, _QCV, _CROSS = _product_tables()
-
-
-def _bilinear(table, a, b):
-    """Bilinear products of component-major arrays ``a`` (m, N) and ``b`` (n, N) (either N may
-    be 1): one outer product and one small matrix product, whatever N."""
-    return table @ (a[:, None, :] * b[None, :, :]).reshape(table.shape[1], -1)
+def _cross(a, b):
+    """Cross products of component-major vectors (3, N) (either N may be 1)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 def _rotate(q, v):
-    """``|q|^2 C(q) v`` for (4, N) quaternions and (3, N) vectors: the vector part of
-    ``q (x) (0, v) (x) conj(q)``."""
-    return _bilinear(_QCV, _bilinear(_QV, q, v), q)
+    """``C(q / |q|) v`` for component-major quaternions (4, N) and vectors (3, N)::
 
-
-def _left_product(a, B):
-    """``a (x) B`` for one quaternion ``a`` (4,) and (4, N) quaternions."""
-    aw, ax, ay, az = (float(x) for x in a)
-    return np.array([[aw, -ax, -ay, -az], [ax, aw, -az, ay], [ay, az, aw, -ax], [az, -ay, ax, aw]]) @ B
+        C v = ((w^2 - x.x) v + 2 (x.v) x + 2 w (x x v)) / (w^2 + x.x)
+    """
+    w, x = q[0], q[1:]
+    ww = w * w
+    xx = np.einsum("ij,ij->j", x, x)
+    n2 = ww + xx
+    return ((ww - xx) / n2) * v + (2.0 * np.einsum("ij,ij->j", x, v) / n2) * x + (2.0 * w / n2) * _cross(x, v)
 
 
 def _body_increments(dtheta: np.ndarray, dv: np.ndarray, prev_dtheta: np.ndarray, prev_dv: np.ndarray):
@@ -244,12 +226,9 @@ def _body_increments(dtheta: np.ndarray, dv: np.ndarray, prev_dtheta: np.ndarray
     dvt = dv.T
     pth = np.concatenate([prev_dtheta[:, None], th[:, :-1]], axis=1)
     pdv = np.concatenate([prev_dv[:, None], dvt[:, :-1]], axis=1)
-    # the four cross products pth x th, th x dv, pth x dv, pdv x th in one batch
     n = th.shape[1]
-    cr = _bilinear(_CROSS, np.concatenate([pth, th, pth, pdv], axis=1),
-                   np.concatenate([th, dvt, dvt, th], axis=1)).reshape(3, 4, n)
-    alpha = th + cr[:, 0] / 12.0
-    dvb = dvt + 0.5 * cr[:, 1] + (cr[:, 2] + cr[:, 3]) / 12.0
+    alpha = th + _cross(pth, th) / 12.0
+    dvb = dvt + 0.5 * _cross(th, dvt) + (_cross(pth, dvt) + _cross(pdv, th)) / 12.0
     ang = np.sqrt(np.einsum("ij,ij->j", alpha, alpha))
     half = 0.5 * ang
     small = ang < 1e-6
@@ -275,7 +254,7 @@ def _body_prefix(qb):
         X[:] = qb
         d = 1
         while d < K:
-            X[:, d:] = _bilinear(_QQ, X[:, :-d], X[:, d:])
+            X[:, d:] = _qmul(X[:, :-d], X[:, d:])
             d *= 2
         return G
     b = int(math.ceil(math.sqrt(K)))
@@ -285,9 +264,9 @@ def _body_prefix(qb):
     X[:, :K] = qb
     X = np.ascontiguousarray(X.reshape(4, nb, b).transpose(0, 2, 1))  # X[:, i, j]: increment i of block j
     for i in range(1, b):
-        X[:, i] = _bilinear(_QQ, X[:, i - 1], X[:, i])
+        X[:, i] = _qmul(X[:, i - 1], X[:, i])
     run = _body_prefix(X[:, -1, :-1])  # (4, nb): the product of the blocks before each
-    X = _bilinear(_QQ, np.tile(run, b), X.reshape(4, b * nb)).reshape(4, b, nb)
+    X = _qmul(np.tile(run, b), X.reshape(4, b * nb)).reshape(4, b, nb)
     G[:, 1:] = X.transpose(0, 2, 1).reshape(4, nb * b)[:, :K]
     return G
 
@@ -405,7 +384,7 @@ class Strapdown:
         while s0 < K:
             e = min(K, s0 + L)
             # P_k = q_s (x) qb_s (x) ... (x) qb_{k-1} = q_s (x) conj(G_s) (x) G_k
-            P = _left_product(_left_product(q, (conj * G[:, s0])[:, None])[:, 0], G[:, s0:e + 1])
+            P = _qmul(_qmul(q[:, None], (conj * G[:, s0])[:, None]), G[:, s0:e + 1])
             w = _solve_window(self, before, start, lon, P, dvb[:, s0:e], T[s0:e],
                               None if hx is None else hx[s0:e + 1], None if vx is None else vx[s0:e + 1])
             if w is None:  # slow convergence (violent motion, long steps): a shorter window
@@ -548,7 +527,7 @@ def _solve_window(sd: Strapdown, before, start, lon0, P, dvb, T, hx, vx):
     a, e2, a1e2, W, ge, ksom, c1, c2, c3 = sd._constants
     mode = VERTICAL_MODES.index(sd.vertical)
     L = len(T)
-    P = P / np.sqrt(np.einsum("ij,ij->j", P, P))  # unit to round-off (|P|^2 - 1 would bias u)
+    P = P / np.sqrt(np.einsum("ij,ij->j", P, P))  # unit to round-off
     u = _rotate(P[:, :-1], dvb)  # C(P_k) dv_b: in the navigation frame of the window's start
     # state at the edges: column 0 the edge before the window, column 1 its first edge
     S = np.empty((5, L + 2))
@@ -573,15 +552,11 @@ def _solve_window(sd: Strapdown, before, start, lon0, P, dvb, T, hx, vx):
     Qn = np.empty((4, L + 1))
     Qn[1:] = 0.5 * th  # ~ (1 - |th|^2 / 8, th / 2)
     Qn[0] = 1.0 - 0.125 * np.einsum("ij,ij->j", th, th)
-    thu = _bilinear(_CROSS, th[:, :-1], u)
-    du = u + thu + 0.5 * _bilinear(_CROSS, th[:, :-1], thu)
-    # the Coriolis acceleration of a first pass's velocity (which held the first edge's)
+    thu = _cross(th[:, :-1], u)
+    du = u + thu + 0.5 * _cross(th[:, :-1], thu)
     acc0 = -np.cross(cor0, start[2:])
     acc0[2] -= g0
-    V = np.cumsum(np.concatenate([start[2:, None], du + acc0[:, None] * T], axis=1), axis=1)
-    vm = np.concatenate([1.5 * V[:, :1] - 0.5 * before[2:, None], 1.5 * V[:, 1:-1] - 0.5 * V[:, :-2]], axis=1)
-    inc[2:, 1:] = du - _bilinear(_CROSS, cor0[:, None], vm) * T
-    inc[4, 1:] -= g0 * T
+    inc[2:, 1:] = du + acc0[:, None] * T
     V = np.cumsum(inc[2:], axis=1)
     S[0, 2:] = lat_s + np.cumsum(0.5 * (V[1, :-1] + V[1, 1:]) / rm0 * T)
     if mode == 2:
@@ -612,12 +587,14 @@ def _solve_window(sd: Strapdown, before, start, lon0, P, dvb, T, hx, vx):
         cor[1] += wie_n
         cor[2] += wie_u
         # navigation-frame rotation: Qn_{k+1} = Qn_k + (0, -zeta_k / 2) (x) Qn_k
-        dQ[:, 1:] = _bilinear(_VQ, -0.5 * zeta, Qn[:, :-1])
+        hz = -0.5 * zeta
+        qw, qv = Qn[0, :-1], Qn[1:, :-1]
+        dQ[0, 1:] = -np.einsum("ij,ij->j", hz, qv)
+        dQ[1:, 1:] = hz * qw + _cross(hz, qv)
         Qn_new = np.cumsum(dQ, axis=1)
-        Qk = Qn_new[:, :-1]
-        dvn = _rotate(Qk, u) / np.einsum("ij,ij->j", Qk, Qk)  # C(Qn_k / |Qn_k|) u_k
+        dvn = _rotate(Qn_new[:, :-1], u)  # C(Qn_k / |Qn_k|) u_k
         # (I - [zeta x] / 2) dv_n + (g_n - (2 omega_ie + omega_en) x v) T
-        inc[2:, 1:] = dvn - 0.5 * _bilinear(_CROSS, zeta, dvn) - _bilinear(_CROSS, cor, vm) * T
+        inc[2:, 1:] = dvn - 0.5 * _cross(zeta, dvn) - _cross(cor, vm) * T
         inc[4, 1:] -= g * T
         if mode == 1:
             dh = S[1, 1:-1] - hx[:-1]
@@ -650,7 +627,7 @@ def _solve_window(sd: Strapdown, before, start, lon0, P, dvb, T, hx, vx):
             dlon = np.empty(L + 1)
             dlon[0] = lon0
             dlon[1:] = 0.5 * (S[2, 1:-1] + S[2, 2:]) / (rn * cl) * T
-            Q = _bilinear(_QQ, Qn, P)
+            Q = _qmul(Qn, P)
             Q /= np.sqrt(np.einsum("ij,ij->j", Q, Q))
             return S[:, 1:], np.cumsum(dlon), Q
     return None
