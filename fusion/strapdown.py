@@ -227,8 +227,11 @@ def _body_increments(dtheta: np.ndarray, dv: np.ndarray, prev_dtheta: np.ndarray
     pth = np.concatenate([prev_dtheta[:, None], th[:, :-1]], axis=1)
     pdv = np.concatenate([prev_dv[:, None], dvt[:, :-1]], axis=1)
     n = th.shape[1]
-    alpha = th + _cross(pth, th) / 12.0
-    dvb = dvt + 0.5 * _cross(th, dvt) + (_cross(pth, dvt) + _cross(pdv, th)) / 12.0
+    # the four cross products pth x th, th x dv, pth x dv, pdv x th in one batch
+    cr = _cross(np.concatenate([pth, th, pth, pdv], axis=1), np.concatenate([th, dvt, dvt, th], axis=1))
+    cr = cr.reshape(3, 4, n)
+    alpha = th + cr[:, 0] / 12.0
+    dvb = dvt + 0.5 * cr[:, 1] + (cr[:, 2] + cr[:, 3]) / 12.0
     ang = np.sqrt(np.einsum("ij,ij->j", alpha, alpha))
     half = 0.5 * ang
     small = ang < 1e-6
