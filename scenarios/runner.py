@@ -152,10 +152,18 @@ def fly(
         ctx.metrics["overrides"] = list(overrides)
     t0 = time.perf_counter()
     stage_s = {}
-    for name, stage in STAGES:
-        ts = time.perf_counter()
-        stage(ctx)
-        stage_s[name] = time.perf_counter() - ts
+    try:
+        for name, stage in STAGES:
+            ts = time.perf_counter()
+            stage(ctx)
+            stage_s[name] = time.perf_counter() - ts
+    finally:
+        # release the GL context now: left to the garbage collector, a finished run's context was
+        # deleted at some allocation inside a later run's render call, leaving no context current
+        # ("Attempt to retrieve context when no valid context", tests/vision/test_frontend.py)
+        renderer = ctx.products.get("renderer")
+        if renderer is not None:
+            renderer.close()
     wall = time.perf_counter() - t0
     # every wall-clock figure lives under "timing" (stages may add theirs); the rest is reproducible
     ctx.metrics.setdefault("timing", {}).update({
