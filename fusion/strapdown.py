@@ -567,8 +567,6 @@ def _solve_window(sd: Strapdown, before, start, lon0, P, dvb, T, hx, vx):
     else:
         S[1, 2:] = h_s + np.cumsum(0.5 * (V[2, :-1] + V[2, 1:]) * T)
     S[2:, 1:] = V
-    r_prev = None
-    lim = None
     for _ in range(_MAX_SWEEPS):
         M = 1.5 * S[:, 1:-1] - 0.5 * S[:, :-2]  # mid-interval extrapolation
         latm, hm = M[0], M[1]
@@ -614,17 +612,11 @@ def _solve_window(sd: Strapdown, before, start, lon0, P, dvb, T, hx, vx):
             np.cumsum(inc[1], out=S_new[1, 1:])
         inc[0, 1:] = 0.5 * (V[1, :-1] + V[1, 1:]) / rm * T
         np.cumsum(inc[0], out=S_new[0, 1:])
-        if lim is None:
-            lim = _ATOL + _RTOL * np.abs(S_new[:, 1:]).max(axis=1)
-        # the change of this sweep in units of the tolerances; with a contraction rho (the
-        # ratio of two changes) the error it leaves is below rho / (1 - rho) times the change
-        r = max(float((np.abs(S_new[:, 2:] - S[:, 2:]).max(axis=1) / lim).max()),
-                float(np.abs(Qn_new - Qn).max()) / _QTOL)
-        done = r <= 1.0
-        if not done and r_prev is not None and r < 0.5 * r_prev:
-            rho = r / r_prev
-            done = r * rho / (1.0 - rho) <= 1.0
-        r_prev = r
+        # converged when a sweep changes nothing at all: the fixed point is then exactly the
+        # interval-by-interval recursion, whatever the window's length (a tolerance relative to
+        # the window's own values made a shorter run differ from the start of a longer one in
+        # the last digit)
+        done = bool(np.array_equal(S_new[:, 1:], S[:, 1:]) and np.array_equal(Qn_new, Qn))
         S, Qn = S_new, Qn_new
         if done:
             dlon = np.empty(L + 1)
