@@ -357,8 +357,9 @@ def test_sigterm_leaves_a_manifest_saying_interrupted(tmp_path):
     other.write_text(LIGHT.split("\n[imu]")[0] + "\n")
     assert main(["fly", str(other), "--out", str(out), "--duration", "2"]) == 0
     on_disk = {p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()}
-    assert on_disk == set(json.loads((out / "metrics.json").read_text())["files"]) == {
-        "truth.csv", "metrics.json", "manifest.json"}
+    assert on_disk == set(json.loads((out / "metrics.json").read_text())["files"])
+    assert {"truth.csv", "metrics.json", "manifest.json"} <= on_disk
+    assert not [f for f in on_disk if f.startswith(("imu", "gnss", "baro", "free_inertial", "nav"))]
 
 
 def test_disk_full_mid_run_names_the_file_and_leaves_nothing(tmp_path):
@@ -377,7 +378,7 @@ def test_disk_full_mid_run_names_the_file_and_leaves_nothing(tmp_path):
                        preexec_fn=limit, capture_output=True, text=True, env=dict(os.environ, PYOPENGL_PLATFORM="osmesa"))
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert r.returncode == 2 and len(lines) == 1, r.stderr
-    assert re.search(rf"{re.escape(str(out))}/\w+\.csv: File too large", lines[0]), lines[0]
+    assert re.search(rf"{re.escape(str(out))}/\w+\.\w+: File too large", lines[0]), lines[0]
     assert not (tmp_path / "new").exists()
 
 

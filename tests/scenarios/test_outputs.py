@@ -203,7 +203,9 @@ def test_scenario_json_reads_back(nav_run, demo_scenario):
 
     run, _ = nav_run
     sc = RunFolder(run).scenario()
-    assert sc == demo_scenario.model_copy(update={"camera": None, "terrain": None, "radar_altimeter": None})
+    # field by field (a JSON array reads back as a list where the file's TOML array gave a tuple)
+    expected = demo_scenario.model_copy(update={"camera": None, "terrain": None, "radar_altimeter": None})
+    assert sc.model_dump() == expected.model_dump()
 def test_oins_export_of_a_run(tmp_path, camera_run, capsys):
     """Every sensor log of a real run (imu, gnss, baro, radalt, features) exports to CSV and
     reads back to the Parquet values exactly."""
