@@ -6,8 +6,8 @@ Prints the real-time factor (flown seconds per CPU second of the process, one th
 
 * one whole-route call (``vertical="external"``, as the inertial stage runs it; and
   ``"free"``), recording every epoch, by windows (the default for long records) and, as
-  the reference, interval by interval (the implementation before the windows, bit for bit:
-  ``_LOOP_MAX`` raised), with the largest difference between the two;
+  the reference, interval by interval (``method="loop"``: the implementation before the
+  windows, bit for bit), with the largest difference between the two;
 * the filter's pattern: 0.5 s segments (50 intervals) chained with
   :func:`oins.fusion.strapdown.segment_carry` (``vertical="free"``), over the first
   ``--segment-minutes`` of the route (interval by interval: at 50 intervals numpy's
@@ -28,7 +28,6 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
-from oins.fusion import strapdown as sdm  # noqa: E402
 from oins.fusion.strapdown import Strapdown, errors_against_truth, segment_carry, state_from_truth  # noqa: E402
 from oins.scenarios.schema import load_scenario  # noqa: E402
 from oins.scenarios.trajectory import generate  # noqa: E402
@@ -80,15 +79,11 @@ def main(argv=None) -> int:
     for vertical in ("external", "free"):
         sd = Strapdown(spec.ellipsoid, vertical)
         kw = dict(h_ext_m=h, v_u_ext_mps=vu) if vertical == "external" else {}
-        cpu, sol = _best(lambda: sd.run(s0, d.t_s, d.dtheta_rad, d.dv_mps, **kw), a.repeat)
+        cpu, sol = _best(lambda: sd.run(s0, d.t_s, d.dtheta_rad, d.dv_mps, method="windows", **kw), a.repeat)
         print(f"whole route, vertical={vertical:<8} windows  {cpu:6.2f} s CPU  {cpu / len(d) * 1e6:6.2f} us/step  "
               f"{dur / cpu:7.0f}x real time")
         if vertical == "external":
-            limit, sdm._LOOP_MAX = sdm._LOOP_MAX, len(d)
-            try:
-                cpu_ref, ref = _best(lambda: sd.run(s0, d.t_s, d.dtheta_rad, d.dv_mps, **kw), 1)
-            finally:
-                sdm._LOOP_MAX = limit
+            cpu_ref, ref = _best(lambda: sd.run(s0, d.t_s, d.dtheta_rad, d.dv_mps, method="loop", **kw), 1)
             err = errors_against_truth(sol, ref, ellipsoid=spec.ellipsoid)
             print(f"whole route, vertical={vertical:<8} loop     {cpu_ref:6.2f} s CPU  "
                   f"{cpu_ref / len(d) * 1e6:6.2f} us/step  {dur / cpu_ref:7.0f}x real time  (windows {cpu_ref / cpu:.1f}x "

@@ -32,17 +32,19 @@ channel modes:
 
 Implementation. The coning/sculling corrections and the body quaternion increments do not
 depend on the navigation state and are computed for the whole record at once (numpy).
-A short record (up to ``_LOOP_MAX`` intervals, e.g. a filter's 0.5 s segment) is then
-integrated interval by interval on plain floats (:func:`_integrate_loop`, the reference).
-A longer one goes by windows of about ``_WINDOW_S`` (:func:`_solve_window`): each
-interval's update is explicit in the two edges before it and the intervals are only
-weakly coupled (Coriolis, transport rate, gravity gradient: ~1e-4 /s), so fixed-point
-sweeps over a whole window at once converge in 2 to 4 sweeps at 100 Hz; the attitude
-splits into a body-side product (a prefix product of the coning-corrected quaternions,
-once per record) and the small navigation-frame product swept with the rest. The two
-paths agree to round-off (1e-9 m after 5 min, 1e-6 m after 1.85 h of tactical-grade data);
-the windows are about 4x faster per interval from a few hundred intervals on, the loop
-faster below (numpy's per-call cost).
+``Strapdown.run(method=...)`` then integrates either interval by interval on plain floats
+(``"loop"``, :func:`_integrate_loop`, the reference) or by windows of about ``_WINDOW_S``
+(``"windows"``, :func:`_solve_window`): each interval's update is explicit in the two
+edges before it and the intervals are only weakly coupled (Coriolis, transport rate,
+gravity gradient: ~1e-4 /s), so fixed-point sweeps over a whole window at once converge,
+to the last bit, in 5 or 6 sweeps at 100 Hz; the attitude splits into a body-side product
+(prefix products of the coning-corrected quaternions from each window's start, all
+windows at once) and the small navigation-frame product swept with the rest. The windows
+lie on a grid fixed by the first interval and every sweep is elementwise operations and
+prefix sums, so a record cut short gives the first edges of the longer one bit for bit.
+The two methods agree to round-off (1e-9 m after 5 min, 1e-6 m after 1.85 h of
+tactical-grade data); the windows are about 3x faster per interval from a few hundred
+intervals on, the loop faster below (numpy's per-call cost); ``"auto"`` picks by length.
 """
 
 from __future__ import annotations
@@ -63,26 +65,18 @@ VERTICAL_MODES = ("free", "baro", "external")
 NAV_COLUMNS = ("t_s", "lat_deg", "lon_deg", "h_m", "v_e_mps", "v_n_mps", "v_u_mps",
                "roll_deg", "pitch_deg", "heading_deg")
 
-#: Longest record integrated interval by interval (:func:`_integrate_loop`); longer ones go
-#: by windows (:func:`_solve_window`). The crossover measured on one core is 200-300 intervals.
+#: Longest record that ``method="auto"`` integrates interval by interval
+#: (:func:`_integrate_loop`); longer ones go by windows (:func:`_solve_window`). The
+#: crossover measured on one core is 200-300 intervals.
 _LOOP_MAX = 256
 #: Duration of a window, s (2000 intervals at 100 Hz), and its bounds in intervals (longer
-#: windows take more sweeps, shorter ones more per-window work).
+#: windows take more sweeps, shorter ones more per-window work). The windows lie on a grid
+#: fixed by the first interval, whatever the record's length.
 _WINDOW_S = 20.0
 _WINDOW_MIN, _WINDOW_MAX = 1024, 4096
-#: Sweeps of a window before it is halved (a window of fewer intervals than this always
-#: converges: every sweep makes at least one more interval exact).
-_MAX_SWEEPS = 12
-#: A sweep has converged when its change of (lat rad, h m, v_e, v_n, v_u m/s) is within
-#: ``_ATOL + _RTOL |x|`` and that of the navigation-frame quaternion within ``_QTOL``, or
-#: when the error it leaves, predicted from the contraction of the last two sweeps, is.
-_ATOL = np.array([1e-15, 1e-10, 1e-12, 1e-12, 1e-12])
-_RTOL = 8.0 * np.finfo(float).eps
-_QTOL = 1e-15
 #: Intervals per chunk of the body-increment computation (cache-sized arrays).
 _CHUNK = 8192
-#: Records up to this long take their body prefix product by a Hillis-Steele scan.
-_SCAN_DIRECT = 4096
+METHODS = ("auto", "loop", "windows")
 
 
 @dataclass
@@ -207,6 +201,14 @@ def _cross(a, b):
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
+def _dot(a, b):
+    """Dot products of component-major arrays (m, N) (either N may be 1), in a fixed order."""
+    out = a[0] * b[0]
+    for i in range(1, len(a)):
+        out = out + a[i] * b[i]
+    return out
+
+
 def _rotate(q, v):
     """``C(q / |q|) v`` for component-major quaternions (4, N) and vectors (3, N)::
 
@@ -214,9 +216,9 @@ def _rotate(q, v):
     """
     w, x = q[0], q[1:]
     ww = w * w
-    xx = np.einsum("ij,ij->j", x, x)
+    xx = _dot(x, x)
     n2 = ww + xx
-    return ((ww - xx) / n2) * v + (2.0 * np.einsum("ij,ij->j", x, v) / n2) * x + (2.0 * w / n2) * _cross(x, v)
+    return ((ww - xx) / n2) * v + (2.0 * _dot(x, v) / n2) * x + (2.0 * w / n2) * _cross(x, v)
 
 
 def _body_increments(dtheta: np.ndarray, dv: np.ndarray, prev_dtheta: np.ndarray, prev_dv: np.ndarray):
@@ -224,15 +226,15 @@ def _body_increments(dtheta: np.ndarray, dv: np.ndarray, prev_dtheta: np.ndarray
     increments, component-major."""
     th = dtheta.T
     dvt = dv.T
-    pth = np.concatenate([prev_dtheta[:, None], th[:, :-1]], axis=1)
-    pdv = np.concatenate([prev_dv[:, None], dvt[:, :-1]], axis=1)
     n = th.shape[1]
+    pth = np.concatenate([prev_dtheta[:, None], th[:, :-1]], axis=1)[:, :n]
+    pdv = np.concatenate([prev_dv[:, None], dvt[:, :-1]], axis=1)[:, :n]
     # the four cross products pth x th, th x dv, pth x dv, pdv x th in one batch
     cr = _cross(np.concatenate([pth, th, pth, pdv], axis=1), np.concatenate([th, dvt, dvt, th], axis=1))
     cr = cr.reshape(3, 4, n)
     alpha = th + cr[:, 0] / 12.0
     dvb = dvt + 0.5 * cr[:, 1] + (cr[:, 2] + cr[:, 3]) / 12.0
-    ang = np.sqrt(np.einsum("ij,ij->j", alpha, alpha))
+    ang = np.sqrt(_dot(alpha, alpha))
     half = 0.5 * ang
     small = ang < 1e-6
     k = np.where(small, 0.5 - ang * ang / 48.0, np.sin(half) / np.where(small, 1.0, ang))
@@ -242,36 +244,30 @@ def _body_increments(dtheta: np.ndarray, dv: np.ndarray, prev_dtheta: np.ndarray
     return q, dvb
 
 
-def _body_prefix(qb):
-    """``G_k = qb_0 (x) ... (x) qb_{k-1}``, k = 0..K, of (4, K) quaternions, as (4, K + 1).
+def _prefix_products(X, block: int = 8):
+    """Inclusive prefix products ``X_0 (x) X_1 (x) ... (x) X_k`` of quaternions (4, ..., N)
+    along the last axis (batched over the middle ones).
 
-    Up to ``_SCAN_DIRECT`` quaternions a Hillis-Steele scan (log2 K batched products);
-    beyond, blocks of ~sqrt(K): the prefix inside every block (one batched product per
-    position, across the blocks), the prefix of the block totals, one batched product.
+    Inside blocks of ``block``: one batched product per position, across the blocks; then
+    a Hillis-Steele scan of the block totals (log2(N / block) batched products); then one
+    batched product. The product tree of element k depends on k alone, so a longer record
+    gives its first elements the same bits.
     """
-    K = qb.shape[1]
-    G = np.empty((4, K + 1))
-    G[:, 0] = (1.0, 0.0, 0.0, 0.0)
-    if K <= _SCAN_DIRECT:
-        X = G[:, 1:]
-        X[:] = qb
-        d = 1
-        while d < K:
-            X[:, d:] = _qmul(X[:, :-d], X[:, d:])
-            d *= 2
-        return G
-    b = int(math.ceil(math.sqrt(K)))
-    nb = -(-K // b)
-    X = np.zeros((4, nb * b))
-    X[0] = 1.0
-    X[:, :K] = qb
-    X = np.ascontiguousarray(X.reshape(4, nb, b).transpose(0, 2, 1))  # X[:, i, j]: increment i of block j
-    for i in range(1, b):
-        X[:, i] = _qmul(X[:, i - 1], X[:, i])
-    run = _body_prefix(X[:, -1, :-1])  # (4, nb): the product of the blocks before each
-    X = _qmul(np.tile(run, b), X.reshape(4, b * nb)).reshape(4, b, nb)
-    G[:, 1:] = X.transpose(0, 2, 1).reshape(4, nb * b)[:, :K]
-    return G
+    N = X.shape[-1]
+    nb = -(-N // block)
+    flat = np.zeros(X.shape[:-1] + (nb * block,))
+    flat[0] = 1.0  # identity padding of the last block (exact: q (x) 1 = q)
+    flat[..., :N] = X
+    Y = np.ascontiguousarray(np.moveaxis(flat.reshape(X.shape[:-1] + (nb, block)), -1, 1))  # (4, block, ..., nb)
+    for i in range(1, block):
+        Y[:, i] = _qmul(Y[:, i - 1], Y[:, i])
+    tot = Y[:, -1].copy()  # (4, ..., nb): block totals
+    d = 1
+    while d < nb:
+        tot[..., d:] = _qmul(tot[..., :-d], tot[..., d:])
+        d *= 2
+    Y[..., 1:] = _qmul(tot[:, None, ..., :-1], Y[..., 1:])  # the product of the blocks before
+    return np.moveaxis(Y, 1, -1).reshape(X.shape[:-1] + (nb * block,))[..., :N]
 
 
 class Strapdown:
@@ -297,7 +293,7 @@ class Strapdown:
 
     def run(self, state0: NavState, t_s, dtheta_rad, dv_mps, h_ext_m=None, v_u_ext_mps=None,
             record_every: int = 1, progress: Callable[[float], None] | None = None,
-            prev_increments=None, prev_state=None) -> NavSolution:
+            prev_increments=None, prev_state=None, method: str = "auto") -> NavSolution:
         """Integrate increments from ``state0`` (the state at ``t_s[0]``).
 
         Parameters
@@ -315,8 +311,14 @@ class Strapdown:
             ``None`` = ``state0``. With both given, a flight run segment by segment (each
             segment continuing from the last two edges and the last increments of the
             previous one, see :func:`segment_carry`) reproduces the one-piece run: exactly
-            where both go interval by interval (records up to ``_LOOP_MAX`` intervals), to
-            round-off otherwise.
+            where both go interval by interval, to round-off otherwise.
+        method : {"auto", "loop", "windows"}
+            ``"loop"``: interval by interval (:func:`_integrate_loop`); ``"windows"``: by
+            windows of fixed-point sweeps (:func:`_solve_window`), faster from a few hundred
+            intervals on; ``"auto"``: the loop up to ``_LOOP_MAX`` intervals, else windows.
+            The two agree to round-off. With one method, the result at an edge does not
+            depend on how far the record goes on (a shorter record gives the first edges of
+            a longer one bit for bit); ``"auto"`` keeps that within each of its ranges.
 
         Returns
         -------
@@ -324,6 +326,8 @@ class Strapdown:
         """
         from oins.sensors.imu import validate_increments
 
+        if method not in METHODS:
+            raise ValidationError("method", f"one of {METHODS}", method)
         validate_increments(t_s, dtheta_rad, dv_mps)
         t = np.asarray(t_s, dtype=float)
         K = len(t) - 1
@@ -358,7 +362,9 @@ class Strapdown:
         if kept[-1] != K:
             kept = np.append(kept, K)
         rec = np.empty((10, len(kept)))  # lat, lon, h, v_e, v_n, v_u, q_wxyz at the kept edges
-        if K <= _LOOP_MAX:
+        if K == 0:
+            rec[:, 0] = (lat, lon, h, *v, *q)
+        elif method == "loop" or (method == "auto" and K <= _LOOP_MAX):
             rec[:, 0] = (lat, lon, h, *v, *q)
             qb, dvb = _body_increments(dth, dvm, p_th, p_dv)
             _integrate_loop(self, before, start, lon, q, qb, dvb, T, hx, vx, kept, rec)
@@ -380,20 +386,22 @@ class Strapdown:
             c1 = min(K, c0 + _CHUNK)
             qb[:, c0:c1], dvb[:, c0:c1] = _body_increments(
                 dth[c0:c1], dvm[c0:c1], *((p_th, p_dv) if c0 == 0 else (dth[c0 - 1], dvm[c0 - 1])))
-        G = _body_prefix(qb)  # G_k = qb_0 (x) ... (x) qb_{k-1}
-        conj = np.array([1.0, -1.0, -1.0, -1.0])
-        nominal = int(min(_WINDOW_MAX, max(_WINDOW_MIN, round(_WINDOW_S / float(np.median(T))))))
-        s0, L, ir = 0, nominal, 1
-        while s0 < K:
+        # windows on a grid set by the first interval, so a shorter record is the start of a longer one
+        L = int(min(_WINDOW_MAX, max(_WINDOW_MIN, round(_WINDOW_S / float(T[0])))))
+        nw = -(-K // L)
+        # body-side products from each window's start, all windows at once (identity padded)
+        pad = np.zeros((4, nw * L))
+        pad[0] = 1.0
+        pad[:, :K] = qb
+        Gw = _prefix_products(pad.reshape(4, nw, L))
+        ir = 1
+        for iw, s0 in enumerate(range(0, K, L)):
             e = min(K, s0 + L)
-            # P_k = q_s (x) qb_s (x) ... (x) qb_{k-1} = q_s (x) conj(G_s) (x) G_k
-            P = _qmul(_qmul(q[:, None], (conj * G[:, s0])[:, None]), G[:, s0:e + 1])
-            w = _solve_window(self, before, start, lon, P, dvb[:, s0:e], T[s0:e],
-                              None if hx is None else hx[s0:e + 1], None if vx is None else vx[s0:e + 1])
-            if w is None:  # slow convergence (violent motion, long steps): a shorter window
-                L = max(1, L // 2)
-                continue
-            S, lons, Q = w
+            P = np.empty((4, e - s0 + 1))  # P_k = q_s (x) qb_s (x) ... (x) qb_{k-1}
+            P[:, 0] = q
+            P[:, 1:] = _qmul(q[:, None], Gw[:, iw, :e - s0])
+            S, lons, Q = _solve_window(self, before, start, lon, P, dvb[:, s0:e], T[s0:e],
+                                       None if hx is None else hx[s0:e + 1], None if vx is None else vx[s0:e + 1])
             nk = int(np.searchsorted(kept, e, side="right"))
             if nk > ir:
                 j = kept[ir:nk] - s0
@@ -403,9 +411,8 @@ class Strapdown:
                 rec[6:, ir:nk] = Q[:, j]
                 ir = nk
             before, start, lon, q = S[:, -2], S[:, -1], float(lons[-1]), Q[:, -1]
-            s0, L = e, min(nominal, 2 * L)
             if progress is not None:
-                progress(s0 / K)
+                progress(e / K)
 
 
 def _integrate_loop(sd: Strapdown, before, start, lon, q, qb, dvb, T, hx, vx, kept, rec) -> None:
@@ -509,7 +516,10 @@ def _solve_window(sd: Strapdown, before, start, lon0, P, dvb, T, hx, vx):
     Each interval's update is explicit in the two edges before it (mid-interval
     extrapolation), so a sweep ``x <- F(x)`` makes at least one more interval exact, and the
     intervals are weakly coupled (Coriolis, transport rate, gravity gradient: ~1e-4 /s), so
-    the sweeps contract by ~1e-3 per sweep over 20 s. The attitude is ``q_k = Qn_k (x) P_k``:
+    the sweeps contract by ~1e-3 per sweep over 20 s. They run until one changes no bit (5
+    or 6 sweeps at 100 Hz; at most L + 1, by the first argument): that fixed point is the
+    same whatever the first guess and wherever the window is cut off, as every sweep is
+    made of elementwise operations and prefix sums. The attitude is ``q_k = Qn_k (x) P_k``:
     ``P_k`` the body-side product (given), ``Qn_k`` the product of the navigation-frame
     factors ``(1, -zeta/2)``, swept with the rest; the normalization of the loop is a
     scalar factor, applied at the end. A first guess holds the rates of the first edge.
@@ -525,12 +535,12 @@ def _solve_window(sd: Strapdown, before, start, lon0, P, dvb, T, hx, vx):
     Returns
     -------
     ``(S (5, L + 1), lon (L + 1,), q (4, L + 1))`` at the window's edges (``S`` rows lat, h,
-    v_e, v_n, v_u), or None when the sweeps did not converge within ``_MAX_SWEEPS``.
+    v_e, v_n, v_u).
     """
     a, e2, a1e2, W, ge, ksom, c1, c2, c3 = sd._constants
     mode = VERTICAL_MODES.index(sd.vertical)
     L = len(T)
-    P = P / np.sqrt(np.einsum("ij,ij->j", P, P))  # unit to round-off
+    P = P / np.sqrt(_dot(P, P))  # unit to round-off
     u = _rotate(P[:, :-1], dvb)  # C(P_k) dv_b: in the navigation frame of the window's start
     # state at the edges: column 0 the edge before the window, column 1 its first edge
     S = np.empty((5, L + 2))
@@ -554,7 +564,7 @@ def _solve_window(sd: Strapdown, before, start, lon0, P, dvb, T, hx, vx):
     th = -win0[:, None] * np.concatenate([[0.0], np.cumsum(T)])  # rotation of n since the start
     Qn = np.empty((4, L + 1))
     Qn[1:] = 0.5 * th  # ~ (1 - |th|^2 / 8, th / 2)
-    Qn[0] = 1.0 - 0.125 * np.einsum("ij,ij->j", th, th)
+    Qn[0] = 1.0 - 0.125 * _dot(th, th)
     thu = _cross(th[:, :-1], u)
     du = u + thu + 0.5 * _cross(th[:, :-1], thu)
     acc0 = -np.cross(cor0, start[2:])
@@ -567,8 +577,11 @@ def _solve_window(sd: Strapdown, before, start, lon0, P, dvb, T, hx, vx):
     else:
         S[1, 2:] = h_s + np.cumsum(0.5 * (V[2, :-1] + V[2, 1:]) * T)
     S[2:, 1:] = V
-    for _ in range(_MAX_SWEEPS):
-        M = 1.5 * S[:, 1:-1] - 0.5 * S[:, :-2]  # mid-interval extrapolation
+    rn_cl = np.empty(L)  # (N + h) cos(lat) at mid-interval, for the longitude
+    k0 = 0  # the intervals before k0 are final: a sweep only changes what comes after its first change
+    for _ in range(L + 1):
+        Sv, Tv = S[:, k0:], T[k0:]
+        M = 1.5 * Sv[:, 1:-1] - 0.5 * Sv[:, :-2]  # mid-interval extrapolation
         latm, hm = M[0], M[1]
         vm = M[2:]
         sl = np.sin(latm)
@@ -583,49 +596,52 @@ def _solve_window(sd: Strapdown, before, start, lon0, P, dvb, T, hx, vx):
         wie_u = W * sl
         wen_n = vm[0] / rn
         w_in = np.array([-vm[1] / rm, wie_n + wen_n, wie_u + wen_n * sl / cl])  # omega_in_n
-        zeta = w_in * T
+        zeta = w_in * Tv
         cor = w_in.copy()  # 2 omega_ie_n + omega_en_n
         cor[1] += wie_n
         cor[2] += wie_u
         # navigation-frame rotation: Qn_{k+1} = Qn_k + (0, -zeta_k / 2) (x) Qn_k
         hz = -0.5 * zeta
-        qw, qv = Qn[0, :-1], Qn[1:, :-1]
-        dQ[0, 1:] = -np.einsum("ij,ij->j", hz, qv)
-        dQ[1:, 1:] = hz * qw + _cross(hz, qv)
-        Qn_new = np.cumsum(dQ, axis=1)
-        dvn = _rotate(Qn_new[:, :-1], u)  # C(Qn_k / |Qn_k|) u_k
+        qw, qv = Qn[0, k0:-1], Qn[1:, k0:-1]
+        dQv = dQ[:, k0:]
+        dQv[:, 0] = Qn[:, k0]
+        dQv[0, 1:] = -_dot(hz, qv)
+        dQv[1:, 1:] = hz * qw + _cross(hz, qv)
+        Qn_new = np.cumsum(dQv, axis=1)
+        dvn = _rotate(Qn_new[:, :-1], u[:, k0:])  # C(Qn_k / |Qn_k|) u_k
         # (I - [zeta x] / 2) dv_n + (g_n - (2 omega_ie + omega_en) x v) T
-        inc[2:, 1:] = dvn - 0.5 * _cross(zeta, dvn) - _cross(cor, vm) * T
-        inc[4, 1:] -= g * T
+        incv = inc[:, k0:]
+        incv[:, 0] = Sv[:, 1]
+        incv[2:, 1:] = dvn - 0.5 * _cross(zeta, dvn) - _cross(cor, vm) * Tv
+        incv[4, 1:] -= g * Tv
         if mode == 1:
-            dh = S[1, 1:-1] - hx[:-1]
-            inc[4, 1:] -= sd.k2 * dh * T
-        S_new = np.empty_like(S)
-        S_new[:, 0] = before
-        V = np.cumsum(inc[2:], axis=1, out=S_new[2:, 1:])
+            dh = Sv[1, 1:-1] - hx[k0:-1]
+            incv[4, 1:] -= sd.k2 * dh * Tv
+        S_new = np.empty((5, L + 1 - k0))  # edges k0..L
+        V = np.cumsum(incv[2:], axis=1, out=S_new[2:])
         if mode == 2:
-            V[2] = vx
-            S_new[1, 1:] = hx
+            V[2] = vx[k0:]
+            S_new[1] = hx[k0:]
         else:
             dz = 0.5 * (V[2, :-1] + V[2, 1:])
-            inc[1, 1:] = (dz - sd.k1 * dh) * T if mode == 1 else dz * T
-            np.cumsum(inc[1], out=S_new[1, 1:])
-        inc[0, 1:] = 0.5 * (V[1, :-1] + V[1, 1:]) / rm * T
-        np.cumsum(inc[0], out=S_new[0, 1:])
-        # converged when a sweep changes nothing at all: the fixed point is then exactly the
-        # interval-by-interval recursion, whatever the window's length (a tolerance relative to
-        # the window's own values made a shorter run differ from the start of a longer one in
-        # the last digit)
-        done = bool(np.array_equal(S_new[:, 1:], S[:, 1:]) and np.array_equal(Qn_new, Qn))
-        S, Qn = S_new, Qn_new
-        if done:
-            dlon = np.empty(L + 1)
-            dlon[0] = lon0
-            dlon[1:] = 0.5 * (S[2, 1:-1] + S[2, 2:]) / (rn * cl) * T
-            Q = _qmul(Qn, P)
-            Q /= np.sqrt(np.einsum("ij,ij->j", Q, Q))
-            return S[:, 1:], np.cumsum(dlon), Q
-    return None
+            incv[1, 1:] = (dz - sd.k1 * dh) * Tv if mode == 1 else dz * Tv
+            np.cumsum(incv[1], out=S_new[1])
+        incv[0, 1:] = 0.5 * (V[1, :-1] + V[1, 1:]) / rm * Tv
+        np.cumsum(incv[0], out=S_new[0])
+        rn_cl[k0:] = rn * cl
+        changed_s = np.flatnonzero((S_new != Sv[:, 1:]).any(axis=0))
+        changed_q = np.flatnonzero((Qn_new != Qn[:, k0:]).any(axis=0))
+        Sv[:, 1:] = S_new
+        Qn[:, k0:] = Qn_new
+        if not (changed_s.size or changed_q.size):
+            break
+        k0 += int(min(changed_s[0] if changed_s.size else L, changed_q[0] if changed_q.size else L))
+    dlon = np.empty(L + 1)
+    dlon[0] = lon0
+    dlon[1:] = 0.5 * (S[2, 1:-1] + S[2, 2:]) / rn_cl * T
+    Q = _qmul(Qn, P)
+    Q /= np.sqrt(_dot(Q, Q))
+    return S[:, 1:], np.cumsum(dlon), Q
 
 
 def segment_carry(sol: NavSolution, dtheta_rad, dv_mps):

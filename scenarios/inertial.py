@@ -65,8 +65,9 @@ def stage_inertial(ctx) -> None:
     h_ext = truth.h_m[idx]
     if cfg.vertical == "baro":
         h_ext = ctx.products["baro"].held_at(truth.t_s[idx])
+    # one method whatever the duration: a shorter run gives the start of a longer one bit for bit
     sol = sd.run(state0, data.t_s, data.dtheta_rad, data.dv_mps, h_ext_m=h_ext,
-                 v_u_ext_mps=truth.v_n_mps[idx, 2], progress=ctx.progress("strapdown"))
+                 v_u_ext_mps=truth.v_n_mps[idx, 2], progress=ctx.progress("strapdown"), method="windows")
     ctx.products["free_inertial"] = sol
     err = errors_against_truth(sol, truth, stride=dec)
     every = max(1, int(round(1.0 / (ctx.truth_rate_hz * spec.time_step_s * dec))))

@@ -170,11 +170,9 @@ def _position_difference_m(a, b):
 
 
 @pytest.mark.parametrize("vertical", ["free", "baro", "external"])
-def test_windows_match_the_interval_loop(demo_tactical, monkeypatch, vertical):
-    """The window solver (records longer than _LOOP_MAX) against the interval-by-interval loop
-    (the implementation before the windows, bit for bit): round-off only, 1e-9 m here."""
-    from oins.fusion import strapdown as sdm
-
+def test_windows_match_the_interval_loop(demo_tactical, vertical):
+    """The window solver against the interval-by-interval loop (the implementation before the
+    windows, bit for bit): round-off only, 1e-9 m here."""
     fine, imu = demo_tactical
     h_ext = fine.h_m[::2] + 3.0 * np.sin(imu.t_s / 50.0)  # a baro height that differs
     kw = {"free": {}, "baro": dict(h_ext_m=h_ext), "external": dict(h_ext_m=fine.h_m[::2], v_u_ext_mps=fine.v_n_mps[::2, 2])}[vertical]
@@ -186,33 +184,42 @@ def test_windows_match_the_interval_loop(demo_tactical, monkeypatch, vertical):
     kw = {k: v[i0:] for k, v in kw.items()}
     sd = Strapdown(fine.ellipsoid, vertical)
     for every in (1, 7):
-        windows = sd.run(*args, record_every=every, **kw, **prev)
-        assert len(args[1]) - 1 > 50 * sdm._LOOP_MAX
-        monkeypatch.setattr(sdm, "_LOOP_MAX", 10**9)
-        loop = sd.run(*args, record_every=every, **kw, **prev)
-        monkeypatch.undo()
+        windows = sd.run(*args, record_every=every, method="windows", **kw, **prev)
+        loop = sd.run(*args, record_every=every, method="loop", **kw, **prev)
         np.testing.assert_array_equal(windows.t_s, loop.t_s)
         assert _position_difference_m(windows, loop) < 1e-6
         assert np.max(np.abs(windows.v_n_mps - loop.v_n_mps)) < 1e-9
         assert np.max(np.abs(windows.q_nb_wxyz - loop.q_nb_wxyz)) < 1e-11
         assert np.max(np.abs(windows.v_n_mps - loop.v_n_mps)) > 0  # two different computations
+    assert len(args[1]) > 5 * 2000  # several windows (2000 intervals at 100 Hz)
 
 
-def test_windows_that_do_not_converge_are_halved(demo_tactical, monkeypatch):
-    """With two sweeps allowed, windows converge only when halved down to one interval (each
-    sweep makes one more interval exact): the result is still the loop's."""
+@pytest.mark.parametrize("method", ["windows", "loop"])
+def test_a_shorter_record_is_the_start_of_a_longer_one(demo_tactical, method):
+    """Cut inside the first window, at its end, inside the second: the common edges agree bit
+    for bit (the windows lie on a fixed grid and converge to the last bit)."""
+    fine, imu = demo_tactical
+    sd = Strapdown(fine.ellipsoid, "free")
+    s0 = state_from_truth(fine)
+    full = sd.run(s0, imu.t_s[:6001], imu.dtheta_rad[:6000], imu.dv_mps[:6000], method=method)
+    for n in (300, 2000, 2001, 4321):
+        part = sd.run(s0, imu.t_s[:n + 1], imu.dtheta_rad[:n], imu.dv_mps[:n], method=method)
+        for f in ("lat_rad", "lon_rad", "h_m", "v_n_mps", "q_nb_wxyz"):
+            np.testing.assert_array_equal(getattr(part, f), getattr(full, f)[:n + 1])
+
+
+def test_method_auto_and_bad_method(demo_tactical):
     from oins.fusion import strapdown as sdm
 
     fine, imu = demo_tactical
-    n = 400
-    args = (state_from_truth(fine), imu.t_s[:n + 1], imu.dtheta_rad[:n], imu.dv_mps[:n])
     sd = Strapdown(fine.ellipsoid, "free")
-    loop = sd.run(*args)
-    monkeypatch.setattr(sdm, "_LOOP_MAX", 0)
-    monkeypatch.setattr(sdm, "_MAX_SWEEPS", 2)
-    halved = sd.run(*args)
-    assert _position_difference_m(halved, loop) < 1e-9
-    assert np.max(np.abs(halved.v_n_mps - loop.v_n_mps)) < 1e-12
+    s0 = state_from_truth(fine)
+    for n in (sdm._LOOP_MAX, sdm._LOOP_MAX + 1):
+        args = (s0, imu.t_s[:n + 1], imu.dtheta_rad[:n], imu.dv_mps[:n])
+        expected = "loop" if n <= sdm._LOOP_MAX else "windows"
+        np.testing.assert_array_equal(sd.run(*args).v_n_mps, sd.run(*args, method=expected).v_n_mps)
+    with pytest.raises(ValidationError, match="method"):
+        sd.run(*args, method="fast")
 
 
 def test_segments_reproduce_one_piece(demo_tactical):
