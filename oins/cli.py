@@ -159,7 +159,7 @@ EXTRA_COMMANDS.append(_register_vision)
 
 
 def _register_outputs(sub) -> None:  # issue 11: `oins report`, `oins export`, `oins campaign`
-    from oins.scenarios.commands import REGISTER
+    from oins.commands import REGISTER
 
     for register in REGISTER:
         register(sub)
