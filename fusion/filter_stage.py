@@ -33,6 +33,7 @@ NAV_FILTER_COLUMNS = (
     "err_phi_e_deg", "err_phi_n_deg", "err_phi_u_deg",
     "clock_bias_m", "clock_drift_mps", "glonass_isb_m", "baro_bias_m",
     "n_pr", "n_rate", "n_baro", "n_cam", "n_radalt", "n_rejected", "nees",
+    "nees_position", "nees_velocity", "nees_attitude",
 )
 REJECTION_COLUMNS = ("t_s", "kind", "system", "prn", "w")
 KIND_CODE = {"pr": 1, "rate": 2, "baro": 3, "cam": 4, "radalt": 5}
@@ -119,20 +120,25 @@ def _stats(x) -> dict:
             "final": float(x[-1])}
 
 
+def block_nees(err, P_nees) -> dict:
+    """Per-epoch NEES (N,) of position, velocity and attitude (3 dof each), by block name."""
+    e = {"position": np.column_stack([err["east_m"], err["north_m"], err["up_m"]]),
+         "velocity": err["v_n_mps"], "attitude": err["attitude_rad"]}
+    out = {}
+    for j, (name, x) in enumerate(e.items()):
+        P = P_nees[:, 3 * j:3 * j + 3, 3 * j:3 * j + 3]
+        out[name] = np.einsum("ki,ki->k", x, np.linalg.solve(P, x[:, :, None])[:, :, 0])
+    return out
+
+
 def nees_blocks(err, P_nees) -> dict:
     """Mean NEES of position, velocity, attitude (3 dof each) with the two-sided 95 % chi-square
     bounds of a mean over N independent epochs (``chi2(3N) / N``; successive epochs are
     correlated, so the bounds are tighter than the estimator's true spread)."""
-    e = {"position": np.column_stack([err["east_m"], err["north_m"], err["up_m"]]),
-         "velocity": err["v_n_mps"], "attitude": err["attitude_rad"]}
-    out = {}
-    n = len(e["position"])
+    per_epoch = block_nees(err, P_nees)
+    n = len(err["east_m"])
     lo, hi = (float(v) / n for v in stats.chi2.ppf([0.025, 0.975], 3 * n))
-    for j, (name, x) in enumerate(e.items()):
-        P = P_nees[:, 3 * j:3 * j + 3, 3 * j:3 * j + 3]
-        v = np.einsum("ki,ki->k", x, np.linalg.solve(P, x[:, :, None])[:, :, 0])
-        out[name] = {"mean": float(np.mean(v)), "dof": 3, "bounds_95": [lo, hi]}
-    return out
+    return {name: {"mean": float(np.mean(v)), "dof": 3, "bounds_95": [lo, hi]} for name, v in per_epoch.items()}
 
 
 def outage_segments(res, err, distance_m, min_epochs: int = 2) -> list[dict]:
@@ -199,7 +205,7 @@ def write_outputs(ctx, res, err, nz, stride: int = 1) -> None:
     table = np.column_stack([
         sol.table(), sg[:, [em.IE, em.IN, em.IH]], sg[:, em.IV3], np.degrees(sg[:, 4:7]),
         err["east_m"], err["north_m"], err["up_m"], err["v_n_mps"], np.degrees(err["attitude_rad"]),
-        res.clock, res.n_used, res.n_rejected, nz,
+        res.clock, res.n_used, res.n_rejected, nz, *block_nees(err, res.P_nees).values(),
     ])
     io.write_csv(ctx.out_dir / "nav.csv", NAV_FILTER_COLUMNS, table, fmt="%.12g")
     rows = []

@@ -16,7 +16,8 @@ standard deviation, min, max and the 5/50/95 % percentiles over runs; for the fi
   optimistic (narrow) interval;
 - the average NEES over runs at every epoch (from ``nav.csv``) against
   ``chi2.ppf([0.025, 0.975], dof R) / R`` (Bar-Shalom's ANEES test), with the share of
-  epochs inside (95 % expected).
+  epochs inside (95 % expected) and its mean over the epochs, for the whole 9-dof NEES and
+  for each 3-dof block (position, velocity, attitude: the ``nees_*`` columns of ``nav.csv``).
 
 ``OUT/campaign_spec.json`` records the scenario and settings the runs were flown with; a
 rerun into the same folder with another scenario or settings is refused (exit 2) instead of
@@ -233,28 +234,32 @@ def aggregate(out_dir: Path, seeds: Sequence[int], name: str) -> dict:
             entry.update({"epochs": k, "chi2_95_interval": [float(lo), float(hi)],
                           "inside": bool(lo <= entry["nees_mean"] <= hi)})
         nees[nm] = entry
-    anees = _anees(runs)
     whole = next((n for n in nees if n in WHOLE_NEES), None)
-    if anees is not None and whole is not None:
-        nees[whole]["anees"] = anees["summary"]
+    for nm in nees:
+        a = _anees(runs, "nees" if nm == whole else nm, nees[nm]["dof"])
+        if a is not None:
+            nees[nm]["anees"] = a["summary"]
     summary["nees"] = nees
     return summary
 
 
-def _anees(runs: list[RunFolder]) -> dict | None:
-    """Average NEES over runs at every epoch of ``nav.csv`` (epochs common to all runs)."""
+def _anees(runs: list[RunFolder], column: str = "nees", dof: int | None = None) -> dict | None:
+    """Average NEES over runs at every epoch of ``nav.csv`` column ``column`` (epochs common to
+    all runs; ``dof`` default: the 9 of the whole NEES), with Bar-Shalom's two-sided 95 % bounds
+    ``chi2(dof R) / R``; ``summary["mean"]`` is its average over the epochs."""
     from scipy.stats import chi2
 
     tabs = [r.table("nav") for r in runs]
-    if any(t is None or "nees" not in t or "t_s" not in t for t in tabs) or len(runs) < 2:
+    if any(t is None or column not in t or "t_s" not in t for t in tabs) or len(runs) < 2:
         return None
     n = min(len(t) for t in tabs)
     t = tabs[0]["t_s"][:n]
     if any(not np.allclose(x["t_s"][:n], t) for x in tabs):
         return None
-    whole = whole_nees(runs[0].metrics)
-    dof = whole[2] if whole else 9
-    values = np.mean([x["nees"][:n] for x in tabs], axis=0)
+    if dof is None:
+        whole = whole_nees(runs[0].metrics)
+        dof = whole[2] if whole else 9
+    values = np.mean([x[column][:n] for x in tabs], axis=0)
     R = len(runs)
     lo, hi = chi2.ppf([0.025, 0.975], dof * R) / R
     inside = (values >= lo) & (values <= hi)
@@ -297,10 +302,14 @@ def write_campaign_html(out_dir: Path, summary: dict) -> Path:
         rows = []
         for nm, e in nees.items():
             iv = e.get("chi2_95_interval")
+            an = e.get("anees")
             rows.append((nm, e["dof"], f"{e['nees_mean']:.3f}", f"[{iv[0]:.3f}, {iv[1]:.3f}]" if iv else "",
-                         "yes" if e.get("inside") else "no" if iv else ""))
+                         "yes" if e.get("inside") else "no" if iv else "",
+                         f"[{an['bounds_95'][0]:.3f}, {an['bounds_95'][1]:.3f}]" if an else "",
+                         f"{100 * an['inside_fraction']:.1f} %" if an else ""))
         page.table(rows, header=("NEES", "dof", "mean over runs and epochs", "chi-square 95 % (independent epochs)",
-                                 "inside"))
+                                 "inside", f"average over {len(runs)} runs: 95 % bounds per epoch",
+                                 "epochs inside"))
         a = _anees(runs)
         if a is not None:
             fig = new_figure(11, 3)

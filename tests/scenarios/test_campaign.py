@@ -67,6 +67,14 @@ def test_aggregates_are_the_runs_figures(local_campaign):
         list(chi2.ppf([0.025, 0.975], 9 * 3) / 3))
     # the 3-dof blocks too
     assert a["nees"]["nees_position"]["dof"] == 3 and "chi2_95_interval" in a["nees"]["nees_position"]
+    # and their average over the runs per epoch (ANEES), from nav.csv's nees_* columns
+    navs = [np.genfromtxt(run_dir(local, s) / "nav.csv", delimiter=",", names=True) for s in range(3)]
+    for block in ("position", "velocity", "attitude"):
+        an = a["nees"][f"nees_{block}"]["anees"]
+        assert an["bounds_95"] == pytest.approx(list(chi2.ppf([0.025, 0.975], 3 * 3) / 3))
+        per_epoch = np.mean([nv[f"nees_{block}"][:an["epochs"]] for nv in navs], axis=0)
+        assert an["mean"] == pytest.approx(float(np.mean(per_epoch)), rel=1e-9)
+    assert "epochs inside" in (local / "campaign.html").read_text()
     html = (local / "campaign.html").read_text()
     assert "data:image/png;base64" in html and "<h2>NEES</h2>" in html and "average NEES per epoch" in html
 
