@@ -352,6 +352,13 @@ class ScenarioRenderer:
         self.frame_cache: FrameCache | None = frame_cache
         self._static_digest: str | None = None
 
+    def clone(self) -> "ScenarioRenderer":
+        """A renderer of the same frames with an OpenGL context of its own (for another thread):
+        same scenario, seed, cameras, effects and frame cache; the terrain (and its tiles) shared."""
+        return ScenarioRenderer(self.scenario, seed=self.seed, camera=self.camera, terrain=self.terrain,
+                                effects=self.effects, frame_cache=self.frame_cache,
+                                nominal_camera=self.nominal_camera)
+
     @property
     def true_camera(self) -> PinholeCamera:
         return self.camera

@@ -139,12 +139,15 @@ class CameraAiding:
     observe : ``(t_s, predict) -> (ids, uv, n_obs)``: the front end on the frame of ``t_s``
         (rendered by the simulator), steered by ``predict`` (``None`` for the exact test mode)
     max_missed : frames a landmark's track may go unseen before the landmark is dropped
+    on_close : called by :meth:`close` at the end of the run (e.g. to stop the frame producer)
     """
 
     kind = "cam"
 
-    def __init__(self, times_s, camera: NominalCamera, height_map, cfg, observe, max_missed: int = 3):
+    def __init__(self, times_s, camera: NominalCamera, height_map, cfg, observe, max_missed: int = 3,
+                 on_close=None):
         self.times_s = np.asarray(times_s, float)
+        self._on_close = on_close
         self.camera = camera
         self.map = height_map
         self.cfg = cfg
@@ -172,6 +175,11 @@ class CameraAiding:
                                         cfg.principal_point_sigma_px, b, b, b]) ** 2,
                        calib_psd=np.zeros(6))
         return out
+
+    def close(self) -> None:
+        if self._on_close is not None:
+            self._on_close()
+            self._on_close = None
 
     # -- one frame -------------------------------------------------------------------------
     def update(self, t_s: float, filt, apply) -> None:
@@ -334,6 +342,7 @@ def camera_aiding(ctx, height_map):
         efe = ExactFrontEnd(_truth_pose(ctx.truth), true_cam, height_map, noise_px=sc.filter.exact_pixel_noise_px,
                             rng=ctx.rng("camera.exact"))
         return CameraAiding(times, nominal, height_map, cfg, lambda t, predict: efe.observe(t)), None
+    from oins.render.prefetch import FramePrefetcher
     from oins.vision.frontend import FrontEndScorer, TruthCaster
 
     renderer = ctx.products["renderer"]
@@ -343,15 +352,19 @@ def camera_aiding(ctx, height_map):
     truth = ctx.truth
     depth = caster.source != "raycast"  # the scorer's truth needs the depth buffer only without the ray caster
 
+    # the simulator renders the frames ahead in a thread of its own (render/prefetch.py)
+    frames = FramePrefetcher(renderer, truth, times, depth=depth)
+
     def observe(t_s, predict):
         # the simulator's frame: the estimator uses only its image
-        fr = renderer.render_time(truth, float(t_s), depth=depth)
+        fr = frames.get(float(t_s))
         t0 = time.perf_counter()
         ft = tracker.step(fr.rgb, float(t_s), predict=predict if vcfg.predict else None)
         scorer.add(fr, ft.ids, ft.uv, 1e3 * (time.perf_counter() - t0))
         return ft.ids, ft.uv, ft.n_obs
 
-    return CameraAiding(times, nominal, height_map, cfg, observe, max_missed=vcfg.max_missed), scorer
+    return CameraAiding(times, nominal, height_map, cfg, observe, max_missed=vcfg.max_missed,
+                        on_close=frames.close), scorer
 
 
 def stage_navigation(ctx) -> None:
@@ -377,8 +390,12 @@ def stage_navigation(ctx) -> None:
         aiding.append(cam)
     if want_radalt:
         aiding.append(RadarAltimeterAiding(ctx.products["radar_altimeter"], hm, cfg.with_noise_scaled()))
-    res, err, nz, stride = run_scenario_filter(sc, ctx.truth, ctx.products, ctx.rng, ctx.progress("filter"),
-                                               aiding=aiding)
+    try:
+        res, err, nz, stride = run_scenario_filter(sc, ctx.truth, ctx.products, ctx.rng, ctx.progress("filter"),
+                                                   aiding=aiding)
+    finally:
+        for a in aiding:
+            getattr(a, "close", lambda: None)()
     ctx.products["filter"] = res
     write_outputs(ctx, res, err, nz, stride)
     if cam is not None:

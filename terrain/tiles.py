@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import logging
 import math
+import threading
 from collections import OrderedDict
 from dataclasses import dataclass, field
 
@@ -158,6 +159,7 @@ class TerrainModel:
 
             self.orthophoto = load_orthophoto(config.orthophoto_path)
         self._tiles: OrderedDict[tuple[int, int], Tile] = OrderedDict()
+        self._tiles_lock = threading.RLock()  # the renderer's thread and the ray caster share the tiles
         self.tiles_built = 0
         self.tiles_evicted = 0
         self._nseg = int(round(config.tile_size_m / config.mesh_spacing_m))
@@ -231,22 +233,23 @@ class TerrainModel:
         """The tile ``(ix, iy)``, built on first use, kept in the LRU cache.
 
         ``texture=False`` skips the texture (ray casting needs only the mesh); it is built
-        when a later call asks for it.
+        when a later call asks for it. Thread-safe (one tile is built at a time).
         """
         key = (int(ix), int(iy))
-        t = self._tiles.get(key)
-        if t is not None:
-            self._tiles.move_to_end(key)
-            if texture and t.texture is None:
-                t.texture, t.classes = self.build_texture(*key)
+        with self._tiles_lock:
+            t = self._tiles.get(key)
+            if t is not None:
+                self._tiles.move_to_end(key)
+                if texture and t.texture is None:
+                    t.texture, t.classes = self.build_texture(*key)
+                return t
+            t = self.build_tile(*key, texture=texture)
+            self._tiles[key] = t
+            self.tiles_built += 1
+            while len(self._tiles) > self.config.max_tiles:
+                self._tiles.popitem(last=False)
+                self.tiles_evicted += 1
             return t
-        t = self.build_tile(*key, texture=texture)
-        self._tiles[key] = t
-        self.tiles_built += 1
-        while len(self._tiles) > self.config.max_tiles:
-            self._tiles.popitem(last=False)
-            self.tiles_evicted += 1
-        return t
 
     def build_texture(self, ix: int, iy: int):
         """Texture (n, n, 3) uint8 and class map (n, n) uint8 of tile ``(ix, iy)``."""
