@@ -203,7 +203,8 @@ class FrameCache:
         buf = _io.BytesIO()
         np.savez(buf, **members)
         try:
-            with io.atomic_path(self.path(key)) as tmp:
+            # a cache file is not an output of the run: keep it out of the run's manifest
+            with io.recording(lambda _p: None), io.atomic_path(self.path(key)) as tmp:
                 tmp.write_bytes(buf.getvalue())
         except OSError as exc:
             self.stats.write_errors += 1
