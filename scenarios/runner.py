@@ -9,6 +9,7 @@ left on the context, writes its files into ``ctx.out_dir`` (atomically, via
 from __future__ import annotations
 
 import math
+import resource
 import time
 import zlib
 from dataclasses import dataclass, field
@@ -211,6 +212,8 @@ def _run_stages(ctx: RunContext, manifest, report: bool = True) -> None:
         "wall_s": wall,
         "realtime_factor": ctx.metrics.get("duration_s", 0.0) / wall if wall > 0 else float("inf"),
         "stages_s": stage_s,
+        # the process's peak resident memory so far (in a campaign worker: over the runs it flew)
+        "peak_memory_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
     })
     ctx.metrics["files"] = sorted(set(manifest.names()) | {"metrics.json", "manifest.json"}
                                   | ({"report.html"} if report else set()))
