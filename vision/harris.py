@@ -158,7 +158,13 @@ def shi_tomasi_response(gray: np.ndarray, block_size: int = 5, ksize: int = 3) -
 
 
 def nms_peaks(response: np.ndarray, radius_px: int, threshold: float, border_px: int = 0):
-    """Integer local maxima of ``response`` above ``threshold``: (rows, cols) int arrays."""
+    """Integer local maxima of ``response`` above ``threshold``: (rows, cols) int arrays.
+
+    A maximum is the largest value of its ``(2 radius_px + 1)^2`` window. Ties keep one
+    peak: a connected plateau of equal maxima (e.g. the 3x3 plateau of a single dark
+    pixel) is represented by its pixel nearest the plateau's centroid, and of equal
+    maxima still within one window of each other the first in row-major order is kept.
+    """
     size = 2 * radius_px + 1
     dil = cv2.dilate(response, cv2.getStructuringElement(cv2.MORPH_RECT, (size, size)))
     peak = (response >= dil) & (response > threshold)
@@ -168,6 +174,31 @@ def nms_peaks(response: np.ndarray, radius_px: int, threshold: float, border_px:
     peak[:, :b] = False
     peak[:, -b:] = False
     rows, cols = np.nonzero(peak)
+    if len(rows) < 2:
+        return rows, cols
+    # plateaus: 8-connected components of the peak mask (their pixels are equal maxima)
+    n_lab, labels = cv2.connectedComponents(peak.astype(np.uint8), connectivity=8)
+    lab = labels[rows, cols]
+    if n_lab - 1 < len(rows):
+        cnt = np.bincount(lab, minlength=n_lab).astype(np.float64)
+        cr = np.bincount(lab, weights=rows, minlength=n_lab) / np.maximum(cnt, 1)
+        cc = np.bincount(lab, weights=cols, minlength=n_lab) / np.maximum(cnt, 1)
+        d2 = (rows - cr[lab]) ** 2 + (cols - cc[lab]) ** 2
+        order = np.lexsort((np.arange(len(rows)), d2, lab))  # per label: nearest the centroid, then row-major
+        first = np.ones(len(order), bool)
+        first[1:] = lab[order][1:] != lab[order][:-1]
+        keep = np.sort(order[first])
+        rows, cols = rows[keep], cols[keep]
+    # separate equal maxima within one window of each other: keep the first (row-major)
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(np.column_stack([rows, cols])).query_pairs(radius_px, p=np.inf, output_type="ndarray")
+    if len(pairs):
+        drop = np.zeros(len(rows), bool)
+        for i, j in sorted(map(tuple, np.sort(pairs, axis=1).tolist())):
+            if not drop[i]:
+                drop[j] = True
+        rows, cols = rows[~drop], cols[~drop]
     return rows, cols
 
 

@@ -94,3 +94,22 @@ def test_border_is_respected(texture):
 
 def test_blank_image_has_no_corners():
     assert len(harris.detect(np.full((64, 64), 128, np.uint8))) == 0
+
+
+def test_one_dark_pixel_gives_one_corner_at_the_pixel():
+    # The response of a single dark pixel is a 3x3 plateau of equal values: NMS must keep
+    # one peak of a tie (the plateau's centre), not all nine.
+    img = np.full((64, 64), 200, np.uint8)
+    img[32, 27] = 0
+    c = harris.detect(img, harris.HarrisParams(grid=(1, 1), max_per_cell=100, border_px=2))
+    assert len(c) == 1
+    np.testing.assert_allclose(c.uv[0], [27.0, 32.0], atol=1e-9)
+
+
+def test_equal_peaks_within_the_nms_window_give_one_corner():
+    # two equal isolated maxima 2 px apart (not a connected plateau): one survives, the first in row-major order
+    R = np.zeros((40, 40), np.float32)
+    R[20, 18] = R[20, 20] = 1.0
+    R[5, 30] = 0.5  # a third, far away, stays
+    rows, cols = harris.nms_peaks(R, 3, 0.0, 2)
+    assert sorted(zip(rows.tolist(), cols.tolist())) == [(5, 30), (20, 18)]
