@@ -358,6 +358,12 @@ class Dataset:
             raise DataFormatError(meta, None, f"format {self.info.get('format')!r}, expected {FORMAT!r}")
         try:
             self.K = np.array(self.info["K"], float).reshape(3, 3)
+            self.dist_coeffs = np.array(self.info.get("dist_coeffs", [0.0] * 5), float).ravel()
+            if self.dist_coeffs.size not in (4, 5) or not np.isfinite(self.dist_coeffs).all():
+                raise ValueError
+            self.size_wh = (int(self.info["width_px"]), int(self.info["height_px"]))
+            if min(self.size_wh) < 1:
+                raise ValueError
             pairs = self.info["pairs"]
             if not all(isinstance(q, dict) and {"frame1", "frame2", "correspondences"} <= set(q)
                        and all(isinstance(q[k], str) for k in ("frame1", "frame2", "correspondences"))
@@ -366,8 +372,13 @@ class Dataset:
             if not np.isfinite(self.K).all():
                 raise ValueError
         except (KeyError, TypeError, ValueError):
-            raise DataFormatError(meta, None, "expected keys 'K' (3x3, finite) and 'pairs' (frame1, frame2, "
-                                  "correspondences), as written by oins dataset") from None
+            raise DataFormatError(meta, None, "expected keys 'K' (3x3, finite), 'dist_coeffs' (4 or 5, finite), "
+                                  "'width_px', 'height_px' and 'pairs' (frame1, frame2, correspondences), as written "
+                                  "by oins dataset") from None
+        from oins.render.camera import PinholeCamera
+
+        #: the camera of the frames (K and lens distortion of dataset.json)
+        self.camera = PinholeCamera(*self.size_wh, self.K, dist_coeffs=self.dist_coeffs)
         from oins.rotations import dcm_from_quat
 
         path = self.root / "mav0" / "cam0" / "poses.csv"
@@ -460,4 +471,4 @@ class Dataset:
         from oins.vision.evaluation import DepthWarp
 
         a, b = pair["frame1"], pair["frame2"]
-        return DepthWarp(self.depth(a), self.pose(a), self.depth(b), self.pose(b), self.K)
+        return DepthWarp(self.depth(a), self.pose(a), self.depth(b), self.pose(b), self.camera)

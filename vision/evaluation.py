@@ -30,8 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from oins.render.camera import sample_bilinear
-from oins.vision.geometry import project
+from oins.render.camera import PinholeCamera, sample_bilinear
+from oins.render.pose import world_to_pixel
 from oins.vision.matching import match
 
 MMA_THRESHOLDS_PX = (1.0, 3.0, 5.0)
@@ -69,27 +69,34 @@ class DepthWarp:
     """Correspondences between two rendered frames from their depth maps and poses.
 
     ``depth`` maps are (H, W) float m along the optical axis (z_c); poses are
-    ``cam_pos_w`` (3,) m and ``C_wc`` (3, 3) in one world frame (e.g. ECEF); ``K`` (3, 3).
-    A point is visible in the other frame when it projects inside it and the other
-    frame's depth there agrees within ``rel_tol`` (relative) -- otherwise it is occluded.
+    ``cam_pos_w`` (3,) m and ``C_wc`` (3, 3) in one world frame (e.g. ECEF); ``camera`` is
+    the :class:`oins.render.camera.PinholeCamera` that rendered both frames (pixels are
+    unprojected and projected through its lens distortion), or a bare (3, 3) ``K`` for an
+    ideal pinhole. A point is visible in the other frame when it projects inside it and
+    the other frame's depth there agrees within ``rel_tol`` (relative) -- otherwise it is
+    occluded.
     """
 
     depth1: np.ndarray
     pose1: tuple[np.ndarray, np.ndarray]
     depth2: np.ndarray
     pose2: tuple[np.ndarray, np.ndarray]
-    K: np.ndarray
+    camera: PinholeCamera | np.ndarray
     rel_tol: float = 0.01
+
+    def __post_init__(self):
+        if not isinstance(self.camera, PinholeCamera):
+            h, w = np.shape(self.depth1)
+            self.camera = PinholeCamera(w, h, np.asarray(self.camera, float))
 
     def _map(self, uv, d_src, pose_src, d_dst, pose_dst):
         uv = np.asarray(uv, float).reshape(-1, 2)
         z = sample_bilinear(d_src, uv)
-        Kinv = np.linalg.inv(self.K)
-        x_c = (np.column_stack([uv, np.ones(len(uv))]) @ Kinv.T) * z[:, None]
+        x_c = self.camera.pixel_rays(uv) * z[:, None]  # rays scaled to z = 1
         p_src, C_src = pose_src
         X = np.asarray(p_src, float) + x_c @ np.asarray(C_src, float).T
         p_dst, C_dst = pose_dst
-        uv2, z2 = project(X, p_dst, C_dst, self.K)
+        uv2, z2 = world_to_pixel(X, np.asarray(p_dst, float), np.asarray(C_dst, float), self.camera)
         zz = sample_bilinear(d_dst, uv2)
         valid = np.isfinite(z) & (z > 0) & np.isfinite(zz) & (z2 > 0)
         valid &= np.abs(zz - np.where(np.isfinite(z2), z2, np.inf)) <= self.rel_tol * np.abs(z2)

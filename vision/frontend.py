@@ -29,8 +29,8 @@ from typing import Any, Callable, Iterable, Protocol
 
 import numpy as np
 
-from oins.render.camera import sample_bilinear
-from oins.vision.geometry import project
+from oins.render.camera import PinholeCamera, sample_bilinear
+from oins.render.pose import world_to_pixel
 
 log = logging.getLogger(__name__)
 
@@ -79,11 +79,13 @@ class PlanePredictor:
     seen at the centre of frame j (at the range measured there, as a radar altimeter
     would) and projected into the current frame. Parallax of the relief is not modelled;
     at 4000 m it moves a point by a fraction of a pixel between frames.
+
+    ``camera`` is the camera the estimator assumes (a :class:`oins.render.camera.PinholeCamera`,
+    with its lens distortion).
     """
 
-    def __init__(self, K: np.ndarray):
-        self.K = np.asarray(K, float)
-        self.Kinv = np.linalg.inv(self.K)
+    def __init__(self, camera: PinholeCamera):
+        self.camera = camera
         self.poses: dict[float, FramePose] = {}
 
     def add(self, pose: FramePose) -> None:
@@ -101,12 +103,12 @@ class PlanePredictor:
                 if p is None or not np.isfinite(p.centre_range_m) or p.centre_range_m <= 0:
                     continue
                 sel = t_last == t
-                d = (np.column_stack([uv[sel], np.ones(sel.sum())]) @ self.Kinv.T) @ p.C_ec.T
+                d = self.camera.pixel_rays(uv[sel]) @ p.C_ec.T
                 centre = p.cam_pos_e_m + p.C_ec[:, 2] * p.centre_range_m
                 up = centre / np.linalg.norm(centre)
                 s = ((centre - p.cam_pos_e_m) @ up) / (d @ up)
                 X = p.cam_pos_e_m + s[:, None] * d
-                q, z = project(X, now.cam_pos_e_m, now.C_ec, self.K)
+                q, z = world_to_pixel(X, now.cam_pos_e_m, now.C_ec, self.camera)
                 good = np.isfinite(q).all(axis=1) & (z > 0) & (s > 0)
                 idx = np.nonzero(sel)[0]
                 out[idx[good]] = q[good]
@@ -202,7 +204,9 @@ class TruthCaster:
         ui = np.clip(np.rint(uv[:, 0]).astype(int), 0, w - 1)
         vi = np.clip(np.rint(uv[:, 1]).astype(int), 0, h - 1)
         hit = np.isfinite(z) & (z > 0) & (frame.depth_m[vi, ui] > 0)
-        rays = np.column_stack([uv, np.ones(len(uv))]) @ np.linalg.inv(frame.K).T
+        cam = self.camera if self.camera is not None else PinholeCamera(
+            frame.depth_m.shape[1], frame.depth_m.shape[0], frame.K, dist_coeffs=frame.dist_coeffs)
+        rays = cam.pixel_rays(uv)  # z = 1, through the lens distortion
         pts = frame.cam_pos_e_m + (rays * np.where(hit, z, np.nan)[:, None]) @ frame.C_ec.T
         return pts, hit
 
@@ -234,7 +238,7 @@ class FrontEndScorer:
     """
 
     def __init__(self, camera, truth_caster: TruthCaster, sigma_px: float = 0.3):
-        self.K = camera.K
+        self.camera = camera  # the TRUE camera (with its lens distortion): scoring is truth
         self.caster = truth_caster
         self.sigma_px = float(sigma_px)
         self.births: dict[int, np.ndarray] = {}  # track id -> ECEF point at birth
@@ -261,8 +265,8 @@ class FrontEndScorer:
             prev = np.stack([self.last_pt[i] for i in ids[seen].tolist()])
             born = np.stack([self.births[i] for i in ids[seen].tolist()])
             # scored against the TRUE camera pose (the navigation pose only steers the prediction)
-            q_prev, _ = project(prev, fr.cam_pos_e_m, fr.C_ec, self.K)
-            q_born, _ = project(born, fr.cam_pos_e_m, fr.C_ec, self.K)
+            q_prev, _ = world_to_pixel(prev, fr.cam_pos_e_m, fr.C_ec, self.camera)
+            q_born, _ = world_to_pixel(born, fr.cam_pos_e_m, fr.C_ec, self.camera)
             match_err[seen] = np.linalg.norm(uv[seen] - q_prev, axis=1)
             track_err[seen] = np.linalg.norm(uv[seen] - q_born, axis=1)
         for j, (i, p, h) in enumerate(zip(ids.tolist(), pts, hit)):
@@ -310,7 +314,8 @@ class FrontEndScorer:
 def run_frontend(frames: Iterable, frontend, camera, truth_caster: TruthCaster, sigma_px: float = 0.3,
                  predict: bool = True, progress: Callable[[float], None] | None = None,
                  n_frames: int | None = None, nav_pose: Callable[[float], tuple] | None = None,
-                 ground_range: Callable[[FramePose], float] | None = None) -> FrontEndResult:
+                 ground_range: Callable[[FramePose], float] | None = None,
+                 nominal_camera=None) -> FrontEndResult:
     """Run ``frontend`` over rendered frames and score it against the truth (open loop).
 
     Parameters
@@ -327,9 +332,10 @@ def run_frontend(frames: Iterable, frontend, camera, truth_caster: TruthCaster, 
         sensor or a map; None = the rendered depth at the centre (evaluation only: with a
         ``nav_pose`` give a sensor-based range). The closed navigation loop does not use this
         function (see :mod:`oins.scenarios.navigation`).
+    nominal_camera : the camera the estimator assumes, for the prediction (default ``camera``);
+        scoring always uses ``camera``.
     """
-    K = camera.K
-    predictor = PlanePredictor(K)
+    predictor = PlanePredictor(nominal_camera if nominal_camera is not None else camera)
     scorer = FrontEndScorer(camera, truth_caster, sigma_px)
     for k, fr in enumerate(frames):
         if nav_pose is None:
@@ -387,7 +393,8 @@ def run_scenario_frontend(scenario, truth, config=None, renderer=None, frontend=
         nav_pose = None if nav is None else NavPoses(nav, renderer.camera, truth.ellipsoid)
         ground = None if nav is None else MapGroundRange(renderer.terrain, scenario, truth.ellipsoid)
         res = run_frontend(frames, fe, renderer.camera, caster, sigma_px=cfg.sigma_px, predict=cfg.predict,
-                           progress=progress, n_frames=len(times), nav_pose=nav_pose, ground_range=ground)
+                           progress=progress, n_frames=len(times), nav_pose=nav_pose, ground_range=ground,
+                           nominal_camera=getattr(renderer, "nominal_camera", None))
         res.metrics["frame_rate_hz"] = float(rate)
         return res
     finally:
