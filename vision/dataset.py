@@ -9,11 +9,19 @@ Layout (``DIR/``)::
     mav0/cam0/poses.csv                       per frame: camera ECEF position and C_ec quaternion,
                                               body geodetic position and Euler angles
     mav0/imu0/data.csv                        ideal IMU (body axes), EuRoC columns
-    mav0/imu0/sensor.yaml                     T_BS = identity (the IMU frame is the body frame)
+    mav0/imu0/sensor.yaml                     T_BS = identity (the IMU frame is the body frame), rate,
+                                              noise densities of the scenario's IMU grade (datasheet)
     mav0/state_groundtruth_estimate0/data.csv body pose in the local ENU frame R at the first position
+    mav0/state_groundtruth_estimate0/sensor.yaml  T_BS = identity
     mav0/correspondences/<t1_ns>_<t2_ns>.csv  for chosen frame pairs: a pixel grid of frame 1 ray cast
                                               into the mesh and projected into frame 2, with visibility
     dataset.json                              what is inside (written last: its presence = complete)
+
+The ``sensor.yaml`` files are plain YAML (no ``%YAML:1.0`` directive, no ``!!opencv-matrix``
+tags): PyYAML's ``safe_load`` and OpenCV's ``FileStorage`` read them, with EuRoC's keys
+(``T_BS`` as ``cols, rows, data``; integer ``rate_hz``; ``intrinsics`` fu, fv, cu, cv;
+``distortion_model: radial-tangential`` with EuRoC's four coefficients k1, k2, p1, p2).
+A lens with a nonzero k3, a non-integer frame rate or IMU rate is refused before any work.
 
 Timestamps are nanoseconds of UTC (the scenario's ``start_time_utc`` + t). Frames: body
 ``b`` = (x right wing, y nose, z up) is EuRoC's sensor frame ``S`` of imu0 and of the
@@ -61,51 +69,98 @@ def _write_bytes(path: Path, data: bytes) -> None:
         tmp.write_bytes(data)
 
 
-def _yaml_matrix(M) -> str:
-    rows = np.asarray(M, float).ravel()
-    return "[" + ", ".join(f"{x:.17g}" for x in rows) + "]"
+def _yaml_list(values) -> str:
+    return "[" + ", ".join(f"{float(x):.17g}" for x in np.asarray(values, float).ravel()) + "]"
 
 
-def _cam_yaml(camera, rate_hz: float) -> str:
+def _yaml_T_BS(T) -> str:
+    # EuRoC's layout of a 4x4 matrix: a plain map (no ``!!opencv-matrix`` tag, so that
+    # PyYAML's safe_load reads it too); OpenCV's FileStorage reads ``data`` as a sequence.
+    return f"T_BS:\n  cols: 4\n  rows: 4\n  data: {_yaml_list(T)}\n"
+
+
+def integer_rate_hz(rate_hz: float, key: str) -> int:
+    """``rate_hz`` as the integer EuRoC's ``sensor.yaml`` states; raises unless it is one."""
+    n = int(round(rate_hz))
+    if n < 1 or abs(rate_hz - n) > 1e-9 * max(1.0, rate_hz):
+        raise InputError(f"{key}: EuRoC's sensor.yaml states an integer rate_hz, got {rate_hz!r} Hz "
+                         "(choose an integer rate for a dataset)")
+    return n
+
+
+def check_radtan(dist_coeffs, key: str = "camera.dist_coeffs") -> None:
+    """Refuse a lens EuRoC's ``radial-tangential`` model (k1, k2, p1, p2) cannot state: a nonzero k3."""
+    d = np.asarray(dist_coeffs, float).ravel()
+    if d.size > 4 and d[4] != 0.0:
+        raise InputError(f"{key}: k3 = {d[4]!r} (with its calibration error): EuRoC's radial-tangential "
+                         "model has four coefficients (k1, k2, p1, p2); a dataset needs k3 = 0")
+
+
+def _cam_yaml(camera, rate_hz: int) -> str:
     T = np.eye(4)
     T[:3, :3] = camera.C_bc
     T[:3, 3] = camera.lever_arm_b_m
     K = camera.K
     d = camera.dist_coeffs
     return (
-        "%YAML:1.0\n"
-        "# oins rendered camera: OpenCV pinhole, pixel centres at integer coordinates.\n"
+        "# oins rendered camera (EuRoC / ASL sensor.yaml; plain YAML 1.1, no directive, no tags).\n"
+        "# OpenCV pinhole, pixel centres at integer coordinates; frames rendered through the lens below.\n"
         "# T_BS: camera (OpenCV x right, y down, z optical axis) -> body (x right wing, y nose, z up).\n"
         "sensor_type: camera\n"
         "comment: oins down-looking camera (rendered)\n"
-        "T_BS:\n"
-        "  rows: 4\n  cols: 4\n  dt: d\n"
-        f"  data: {_yaml_matrix(T)}\n"
-        f"rate_hz: {rate_hz:.17g}\n"
+        + _yaml_T_BS(T)
+        + f"rate_hz: {int(rate_hz)}\n"
         f"resolution: [{camera.width_px}, {camera.height_px}]\n"
         "camera_model: pinhole\n"
-        f"intrinsics: [{K[0, 0]:.17g}, {K[1, 1]:.17g}, {K[0, 2]:.17g}, {K[1, 2]:.17g}]\n"
+        f"intrinsics: {_yaml_list([K[0, 0], K[1, 1], K[0, 2], K[1, 2]])}  # fu, fv, cu, cv [px]\n"
         "distortion_model: radial-tangential\n"
-        f"distortion_coefficients: [{d[0]:.17g}, {d[1]:.17g}, {d[2]:.17g}, {d[3]:.17g}]\n"
-        f"distortion_k3: {d[4]:.17g}\n"
-        "camera_matrix: !!opencv-matrix\n  rows: 3\n  cols: 3\n  dt: d\n"
-        f"  data: {_yaml_matrix(K)}\n"
-        "dist_coeffs: !!opencv-matrix\n  rows: 1\n  cols: 5\n  dt: d\n"
-        f"  data: {_yaml_matrix(d)}\n"
+        f"distortion_coefficients: {_yaml_list(d[:4])}  # k1, k2, p1, p2 (OpenCV; k3 = 0)\n"
     )
 
 
-def _imu_yaml(rate_hz: float) -> str:
+def imu_noise_densities(grade) -> dict[str, float]:
+    """EuRoC's four IMU noise figures of an IMU grade's datasheet (one sigma, largest axis).
+
+    ``grade`` is a :class:`oins.sensors.imu.ImuGrade` or a preset name. Noise densities are
+    the angle / velocity random walks (rad/s/sqrt(Hz), m/s^2/sqrt(Hz)); the random walks are
+    those of the first-order Gauss-Markov bias instability ``sigma`` with correlation time
+    ``tau`` over times short against ``tau``: ``sigma sqrt(2 / tau)`` (rad/s^2/sqrt(Hz),
+    m/s^3/sqrt(Hz)).
+    """
+    from oins.sensors import imu
+
+    g = imu.GRADES[grade] if isinstance(grade, str) else grade
+    return {
+        "gyroscope_noise_density": float(np.max(g.gyro_arw_rad_sqrts)),
+        "gyroscope_random_walk": float(np.max(g.gyro_gm_sigma_radps * np.sqrt(2.0 / g.gyro_gm_tau_s))),
+        "accelerometer_noise_density": float(np.max(g.accel_vrw_mps_sqrts)),
+        "accelerometer_random_walk": float(np.max(g.accel_gm_sigma_mps2 * np.sqrt(2.0 / g.accel_gm_tau_s))),
+    }
+
+
+def _imu_yaml(rate_hz: int, grade_name: str) -> str:
+    n = imu_noise_densities(grade_name)
     return (
-        "%YAML:1.0\n"
-        "# ideal IMU of the oins truth trajectory; the IMU frame is the body frame (x right wing, y nose, z up)\n"
+        "# oins IMU; the IMU frame is the body frame (x right wing, y nose, z up).\n"
+        "# data.csv holds the IDEAL rates of the truth trajectory (no errors); the noise figures\n"
+        f"# below are the datasheet values of the scenario's IMU grade ({grade_name!r}), for an estimator.\n"
         "sensor_type: imu\n"
-        "comment: oins ideal IMU (no errors)\n"
-        "T_BS:\n  rows: 4\n  cols: 4\n  dt: d\n"
-        f"  data: {_yaml_matrix(np.eye(4))}\n"
-        f"rate_hz: {rate_hz:.17g}\n"
-        "gyroscope_noise_density: 0.0\ngyroscope_random_walk: 0.0\n"
-        "accelerometer_noise_density: 0.0\naccelerometer_random_walk: 0.0\n"
+        f"comment: oins ideal IMU rates; noise figures of the {grade_name} grade datasheet\n"
+        + _yaml_T_BS(np.eye(4))
+        + f"rate_hz: {int(rate_hz)}\n"
+        f"gyroscope_noise_density: {n['gyroscope_noise_density']:.17g}  # [rad / s / sqrt(Hz)]\n"
+        f"gyroscope_random_walk: {n['gyroscope_random_walk']:.17g}  # [rad / s^2 / sqrt(Hz)]\n"
+        f"accelerometer_noise_density: {n['accelerometer_noise_density']:.17g}  # [m / s^2 / sqrt(Hz)]\n"
+        f"accelerometer_random_walk: {n['accelerometer_random_walk']:.17g}  # [m / s^3 / sqrt(Hz)]\n"
+    )
+
+
+def _truth_yaml() -> str:
+    return (
+        "# oins ground truth: the body pose (x right wing, y nose, z up) in ENU at the first body position.\n"
+        "sensor_type: visual-inertial\n"
+        "comment: oins truth trajectory (exact, from the route generator); S = the body frame = imu0\n"
+        + _yaml_T_BS(np.eye(4))
     )
 
 
@@ -175,6 +230,15 @@ def generate_dataset(scenario, out_dir, duration_s: float | None = None, seed: i
     root = Path(out_dir)
     mav = root / "mav0"
     check_scenario(scenario, "dataset", duration_s)  # every input and the output before any work
+    from oins.render.camera import PinholeCamera
+    from oins.render.config import CameraConfig
+
+    cam_cfg = renderer.camera_config if renderer is not None else (getattr(scenario, "camera", None) or CameraConfig())
+    true_cam = renderer.camera if renderer is not None else PinholeCamera.true_from_config(cam_cfg)
+    check_radtan(true_cam.dist_coeffs)
+    cam_rate_hz = integer_rate_hz(cam_cfg.frame_rate_hz, "camera.frame_rate_hz")
+    imu_rate_hz = integer_rate_hz(1.0 / scenario.route.time_step_s, "route.time_step_s (IMU rate 1 / time_step_s)")
+    imu_grade = getattr(getattr(scenario, "imu", None), "grade", None) or "tactical"
     io.check_output(root, "--out", "folder")
     root.mkdir(parents=True, exist_ok=True)
     _clean_stale(root)
@@ -250,7 +314,7 @@ def generate_dataset(scenario, out_dir, duration_s: float | None = None, seed: i
         # tables (cheap, rewritten every time, deterministic)
         io.write_text_atomic(mav / "cam0" / "data.csv",
                              "#timestamp [ns],filename\n" + "".join(f"{s},{s}.png\n" for s in t_ns))
-        io.write_text_atomic(mav / "cam0" / "sensor.yaml", _cam_yaml(camera, rate))
+        io.write_text_atomic(mav / "cam0" / "sensor.yaml", _cam_yaml(camera, cam_rate_hz))
         rows = []
         for k, t in enumerate(times):
             pos, C_ec = poses[k]
@@ -262,7 +326,7 @@ def generate_dataset(scenario, out_dir, duration_s: float | None = None, seed: i
                          np.degrees(truth.heading_rad[i])])
         io.write_csv(mav / "cam0" / "poses.csv", POSE_COLUMNS, np.array(rows, dtype=object),
                      fmt=["%d"] + ["%.9f"] + ["%.4f"] * 3 + ["%.12f"] * 4 + ["%.10f"] * 2 + ["%.4f"] + ["%.6f"] * 3)
-        _write_imu_and_truth(mav, truth, start)
+        _write_imu_and_truth(mav, truth, start, imu_rate_hz, imu_grade)
         info = {
             "format": FORMAT,
             "scenario": scenario.name,
@@ -288,7 +352,7 @@ def generate_dataset(scenario, out_dir, duration_s: float | None = None, seed: i
             renderer.close()
 
 
-def _write_imu_and_truth(mav: Path, truth, start) -> None:
+def _write_imu_and_truth(mav: Path, truth, start, rate_hz: int, grade_name: str) -> None:
     ell = truth.ellipsoid
     ts = timestamps_ns(start, truth.t_s)
     imu = "#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1]," \
@@ -298,8 +362,7 @@ def _write_imu_and_truth(mav: Path, truth, start) -> None:
     imu += "".join(f"{t},{a:.12g},{b:.12g},{c:.12g},{d:.12g},{e:.12g},{g:.12g}\n"
                    for t, (a, b, c), (d, e, g) in zip(ts.tolist(), w.tolist(), f.tolist()))
     io.write_text_atomic(mav / "imu0" / "data.csv", imu)
-    dt_s = float(np.median(np.diff(truth.t_s))) if len(truth.t_s) > 1 else 1.0
-    io.write_text_atomic(mav / "imu0" / "sensor.yaml", _imu_yaml(1.0 / dt_s))
+    io.write_text_atomic(mav / "imu0" / "sensor.yaml", _imu_yaml(rate_hz, grade_name))
     r = np.array(earth.geodetic_to_ecef(truth.lat_rad, truth.lon_rad, truth.h_m, ell)).T.reshape(-1, 3)
     C_en0 = earth.C_en(truth.lat_rad[0], truth.lon_rad[0])
     p_R = (r - r[0]) @ C_en0  # rows: C_ne0 (r - r0)
@@ -316,6 +379,7 @@ def _write_imu_and_truth(mav: Path, truth, start) -> None:
         f"{v[0]:.9f},{v[1]:.9f},{v[2]:.9f},0,0,0,0,0,0\n"
         for t, p, qq, v in zip(ts.tolist(), p_R.tolist(), q.tolist(), v_R.tolist()))
     io.write_text_atomic(mav / "state_groundtruth_estimate0" / "data.csv", head + body)
+    io.write_text_atomic(mav / "state_groundtruth_estimate0" / "sensor.yaml", _truth_yaml())
 
 
 # -- reading -----------------------------------------------------------------------------------

@@ -92,8 +92,7 @@ def test_opencv_reads_images_and_intrinsics(work):
     img = cv2.imread(str(full / "mav0" / "cam0" / "data" / name), cv2.IMREAD_COLOR)
     assert img.shape == (240, 320, 3) and img.dtype == np.uint8
     fs = cv2.FileStorage(str(full / "mav0" / "cam0" / "sensor.yaml"), cv2.FILE_STORAGE_READ)
-    K = fs.getNode("camera_matrix").mat()
-    np.testing.assert_allclose(K, np.array(info["K"]))
+    K = np.array(info["K"])
     intr = [fs.getNode("intrinsics").at(i).real() for i in range(4)]
     np.testing.assert_allclose(intr, [K[0, 0], K[1, 1], K[0, 2], K[1, 2]])
     T = np.array([fs.getNode("T_BS").getNode("data").at(i).real() for i in range(16)]).reshape(4, 4)
@@ -101,6 +100,61 @@ def test_opencv_reads_images_and_intrinsics(work):
     assert fs.getNode("resolution").at(0).real() == 320
     depth = ds.depth(name)
     assert depth.dtype == np.float32 and 3000 < np.median(depth) < 4000
+
+
+def test_sensor_yaml_loads_with_pyyaml_and_opencv_with_euroc_keys(work):
+    """Every sensor.yaml: PyYAML safe_load and OpenCV FileStorage read the same EuRoC keys."""
+    import yaml
+
+    from oins.sensors.imu import GRADES
+
+    _, _, full, info = work
+    mav = full / "mav0"
+    want = {
+        "cam0": {"sensor_type", "comment", "T_BS", "rate_hz", "resolution", "camera_model", "intrinsics",
+                 "distortion_model", "distortion_coefficients"},
+        "imu0": {"sensor_type", "comment", "T_BS", "rate_hz", "gyroscope_noise_density", "gyroscope_random_walk",
+                 "accelerometer_noise_density", "accelerometer_random_walk"},
+        "state_groundtruth_estimate0": {"sensor_type", "comment", "T_BS"},
+    }
+    docs = {}
+    for sensor, keys in want.items():
+        path = mav / sensor / "sensor.yaml"
+        doc = yaml.safe_load(path.read_text())
+        docs[sensor] = doc
+        assert keys <= set(doc), (sensor, keys - set(doc))
+        T = np.array(doc["T_BS"]["data"], float).reshape(doc["T_BS"]["rows"], doc["T_BS"]["cols"])
+        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
+        assert fs.isOpened()
+        T_cv = np.array([fs.getNode("T_BS").getNode("data").at(i).real() for i in range(16)]).reshape(4, 4)
+        np.testing.assert_array_equal(T, T_cv)
+        assert fs.getNode("sensor_type").string() == doc["sensor_type"]
+        fs.release()
+    cam, imu = docs["cam0"], docs["imu0"]
+    assert isinstance(cam["rate_hz"], int) and cam["rate_hz"] == 2
+    assert isinstance(imu["rate_hz"], int) and imu["rate_hz"] == 100
+    assert cam["resolution"] == [320, 240] and cam["camera_model"] == "pinhole"
+    assert cam["distortion_model"] == "radial-tangential" and len(cam["distortion_coefficients"]) == 4
+    K = np.array(info["K"])
+    np.testing.assert_allclose(cam["intrinsics"], [K[0, 0], K[1, 1], K[0, 2], K[1, 2]], rtol=1e-15)
+    g = GRADES["tactical"]  # the scenario has no [imu]: the section's default grade
+    assert imu["gyroscope_noise_density"] == pytest.approx(g.gyro_arw_rad_sqrts[0]) and g.gyro_arw_rad_sqrts[0] > 0
+    assert imu["accelerometer_noise_density"] == pytest.approx(g.accel_vrw_mps_sqrts[0]) and g.accel_vrw_mps_sqrts[0] > 0
+    assert imu["gyroscope_random_walk"] == pytest.approx(g.gyro_gm_sigma_radps[0] * np.sqrt(2 / g.gyro_gm_tau_s[0]))
+    assert imu["accelerometer_random_walk"] > 0
+
+
+@pytest.mark.parametrize("extra,key", [("dist_coeffs = [-0.1, 0.0, 0.0, 0.0, 0.01]", "camera.dist_coeffs"),
+                                       ("frame_rate_hz = 2.5", "camera.frame_rate_hz")])
+def test_dataset_refuses_what_euroc_cannot_state(tmp_path, capsys, extra, key):
+    toml = _toml(tmp_path / "sc.toml")
+    text = toml.read_text().replace('frame_rate_hz = 2.0', "" if "frame_rate" in extra else 'frame_rate_hz = 2.0')
+    toml.write_text(text.replace("[camera]", "[camera]\n" + extra))
+    out = tmp_path / "ds"
+    assert main(["dataset", str(toml), "--out", str(out), "--duration", "1"]) == 2
+    err = capsys.readouterr().err
+    assert key in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
 
 
 def test_mesh_correspondences_agree_with_depth_maps(work):
