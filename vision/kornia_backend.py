@@ -5,8 +5,10 @@ gradients scaled as OpenCV, unnormalised box window, reflect-101 borders, ``R = 
 k trace^2 M``), computed for a batch of images at once; thresholding, NMS, bucketing and
 sub-pixel refinement then run per image with :func:`oins.vision.harris.detect_from_response`,
 so the keypoints agree with the OpenCV backend (tested: >= 95 % of the keypoints within
-0.1 px). Descriptors: kornia's SIFT descriptor (128 floats) on 32x32 patches at the
-corners, batched; match them with L2 (:func:`oins.vision.matching.match`).
+0.1 px). Descriptors: kornia's SIFT descriptor (128 floats, RootSIFT) on upright 32x32
+patches at the corners, batched; match them with L2 (:func:`oins.vision.matching.match`).
+They are not OpenCV's SIFT descriptors (other sampling, weighting and normalisation: a
+median cosine of about 0.6 between the two at the same corners): never mix the two.
 
 Install with ``pip install "oins[kornia]"`` (``torch==2.13.0`` is a CPU build on the
 project's machines). On a 2-core CPU this backend is slower than OpenCV; it exists for

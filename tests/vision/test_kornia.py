@@ -1,4 +1,5 @@
-"""kornia backend (extra oins[kornia]): agrees with the OpenCV backend."""
+"""kornia backend (extra oins[kornia]): its Harris keypoints agree with the OpenCV backend; its SIFT
+descriptors are kornia's own, not OpenCV's (the README says so)."""
 
 from __future__ import annotations
 
@@ -52,3 +53,22 @@ def test_keypoint_sets_overlap_on_rendered_frames():
         c = harris.detect(img)
         d = np.linalg.norm(c.uv[:, None] - ck.uv[None], axis=2).min(axis=1)
         assert len(c) > 100 and np.mean(d < 0.1) >= 0.95
+
+
+def test_sift_descriptors_are_not_opencvs(oins_texture):
+    """The README states that kornia's descriptors differ from OpenCV's SIFT at the same corners:
+    keep that statement true (measured: median cosine 0.59, no mutual nearest neighbour on its own point)."""
+    from oins.vision.descriptors import DescriptorParams, Describer
+
+    a = oins_texture[60:300, 80:400]
+    uv = harris.detect(a).uv
+    dk, kk = kb.sift_descriptors(a, uv)
+    dc, kc = Describer(DescriptorParams("sift", patch_px=32)).compute(a, uv)
+    common = np.intersect1d(kk, kc)
+    A = dk[np.searchsorted(kk, common)].astype(np.float64)
+    B = dc[np.searchsorted(kc, common)].astype(np.float64)
+    cos = np.sum(A * B, axis=1) / (np.linalg.norm(A, axis=1) * np.linalg.norm(B, axis=1))
+    assert len(common) > 50
+    assert np.median(cos) < 0.8  # the same descriptor would give > 0.99
+    m = match(A.astype(np.float32), B.astype(np.float32), ratio=1.0, mutual=True)
+    assert np.mean(m.i1 == m.i2) < 0.5
