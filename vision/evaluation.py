@@ -18,6 +18,17 @@ for rendered frames with depth and poses)::
                by the mean number of shared keypoints, (N1_shared + N2_shared) / 2
     MMA@t      mean matching accuracy: share of the mutual-NN matches whose error is <= t px
                (t = 1, 3, 5; Dusmanu et al. 2019)
+    mAP        mean average precision of descriptor matching (HPatches, Balntas et al. 2017;
+               SuperPoint's "NN mAP"): every shared keypoint is matched to its nearest
+               neighbour in descriptor space among the other image's shared keypoints; a
+               match is correct when it lies within ``eps_px`` of the true correspondence;
+               matches ranked by descriptor distance give a precision-recall curve whose
+               recall is relative to the keypoints that HAVE a correct partner (repeated
+               ones), AP = sum_k (R_k - R_k-1) P_k over the distinct distance thresholds
+               (ties counted together, as scikit-learn's average_precision_score); the pair's
+               value is the mean of both directions
+    kp1, kp2   keypoints each detector returned (before the shared filter): with a budget
+               ``n_max`` the comparison is fair only where they reach it
 
 Over a dataset, each metric is averaged over the pairs (pairs without shared keypoints
 are skipped for that metric).
@@ -27,6 +38,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -109,6 +121,55 @@ class DepthWarp:
         return self._map(uv2, self.depth2, self.pose2, self.depth1, self.pose1)
 
 
+def average_precision(distance: np.ndarray, correct: np.ndarray, n_positive: int) -> float:
+    """Average precision of matches ranked by ascending ``distance`` (N,), labels ``correct`` (N,) bool.
+
+    ``AP = sum_k (R_k - R_{k-1}) P_k`` over the distinct distance values (a group of equal
+    distances enters at once), ``R = TP / n_positive``, ``P = TP / (TP + FP)``; NaN when
+    ``n_positive`` is 0. Equals scikit-learn's ``average_precision_score(correct, -distance)``
+    when ``n_positive`` = number of correct matches.
+    """
+    if n_positive <= 0:
+        return float("nan")
+    d = np.asarray(distance, float)
+    c = np.asarray(correct, bool)
+    if len(d) == 0:
+        return 0.0
+    order = np.argsort(d, kind="stable")
+    d, c = d[order], c[order]
+    last = np.r_[d[1:] != d[:-1], True]  # end of each group of equal distances
+    tp = np.cumsum(c)[last].astype(float)
+    fp = np.cumsum(~c)[last].astype(float)
+    precision = tp / (tp + fp)
+    recall = tp / float(n_positive)
+    return float(np.sum(np.diff(np.r_[0.0, recall]) * precision))
+
+
+def _nn_matches(d1: np.ndarray, d2: np.ndarray):
+    """Nearest neighbour in ``d2`` of each row of ``d1``: (j (N1,), distance (N1,)); Hamming for uint8, else L2."""
+    if len(d1) == 0 or len(d2) == 0:
+        return np.full(len(d1), -1, np.int64), np.full(len(d1), np.inf)
+    norm = cv2.NORM_HAMMING if d1.dtype == np.uint8 else cv2.NORM_L2
+    a = d1 if d1.dtype == np.uint8 else d1.astype(np.float32)
+    b = d2 if d2.dtype == np.uint8 else d2.astype(np.float32)
+    m = cv2.BFMatcher(norm).match(np.ascontiguousarray(a), np.ascontiguousarray(b))
+    j = np.full(len(d1), -1, np.int64)
+    dist = np.full(len(d1), np.inf)
+    for x in m:
+        j[x.queryIdx] = x.trainIdx
+        dist[x.queryIdx] = x.distance
+    return j, dist
+
+
+def _direction_ap(desc_a, desc_b, true_ab, kp_b, repeated_a, eps_px):
+    """AP of the NN matches of shared keypoints a -> b (arrays already restricted to shared keypoints)."""
+    j, dist = _nn_matches(desc_a, desc_b)
+    ok = j >= 0
+    err = np.full(len(j), np.inf)
+    err[ok] = np.linalg.norm(true_ab[ok] - kp_b[j[ok]], axis=1)
+    return average_precision(dist[ok], err[ok] <= eps_px, int(np.sum(repeated_a)))
+
+
 def _nn(src_true: np.ndarray, dst: np.ndarray):
     if len(dst) == 0 or len(src_true) == 0:
         return np.full(len(src_true), np.inf), np.full(len(src_true), -1)
@@ -137,6 +198,7 @@ def evaluate_pair(kp1: np.ndarray, kp2: np.ndarray, warp, desc1: np.ndarray | No
     rep2 = d21 <= eps_px
     n_shared = len(s1) + len(s2)
     out = {
+        "kp1": int(len(kp1)), "kp2": int(len(kp2)),
         "n1": int(len(s1)), "n2": int(len(s2)),
         "repeatability": float((rep1.sum() + rep2.sum()) / n_shared) if n_shared else float("nan"),
         "localization_error_px": float(np.concatenate([d12[rep1], d21[rep2]]).mean())
@@ -153,6 +215,10 @@ def evaluate_pair(kp1: np.ndarray, kp2: np.ndarray, warp, desc1: np.ndarray | No
         out["n_matches"] = int(len(err))
         out["matching_score"] = float((err <= eps_px).sum() / (0.5 * n_shared)) if n_shared else float("nan")
         out["mma"] = {f"{t:g}": (float((err <= t).mean()) if len(err) else float("nan")) for t in mma_thresholds_px}
+        ap = [_direction_ap(desc1[s1], desc2[s2], w12[s1], kp2[s2], rep1, eps_px) if len(s1) else float("nan"),
+              _direction_ap(desc2[s2], desc1[s1], w21[s2], kp1[s1], rep2, eps_px) if len(s2) else float("nan")]
+        ap = [a for a in ap if np.isfinite(a)]
+        out["map"] = float(np.mean(ap)) if ap else float("nan")
     return out
 
 
@@ -161,7 +227,8 @@ def aggregate(results: list[dict]) -> dict:
     out: dict = {"pairs": len(results)}
     if not results:
         return out
-    for key in ("repeatability", "localization_error_px", "matching_score", "n1", "n2", "n_matches"):
+    for key in ("repeatability", "localization_error_px", "matching_score", "map", "kp1", "kp2", "n1", "n2",
+                "n_matches"):
         vals = np.array([r[key] for r in results if key in r], float)
         if len(vals):
             vals = vals[np.isfinite(vals)]

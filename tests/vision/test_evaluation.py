@@ -83,3 +83,59 @@ def test_all_detectors_run_and_harris_is_repeatable_under_a_warp(oins_texture):
     assert res["harris"]["mma"]["3"] > 0.8
     with pytest.raises(ValidationError, match="detectors"):
         detectors.parse_list("harris,surf")
+
+
+def test_average_precision_known_answers():
+    from oins.vision.evaluation import average_precision
+
+    # ranked: correct, wrong, correct, correct; 4 keypoints have a correct partner
+    assert average_precision([0, 1, 2, 3], [True, False, True, True], 4) == pytest.approx((1 + 2 / 3 + 3 / 4) / 4)
+    # order of the input does not matter, only the distances
+    assert average_precision([3, 1, 0, 2], [True, False, True, True], 4) == pytest.approx((1 + 2 / 3 + 3 / 4) / 4)
+    # equal distances enter together: P = 1/2 at R = 1/2, then P = 2/3 at R = 1
+    assert average_precision([1, 1, 2], [True, False, True], 2) == pytest.approx(0.5 * 0.5 + 0.5 * 2 / 3)
+    assert average_precision([1, 2], [True, True], 2) == 1.0
+    assert average_precision([1, 2], [False, False], 2) == 0.0
+    assert np.isnan(average_precision([], [], 0))
+
+
+def test_map_of_a_constructed_pair():
+    """Nearest-neighbour matching of 1-D float descriptors with a known ranking, both directions."""
+    warp = HomographyWarp(SHIFT, (100, 100), (100, 100))
+    kp1 = np.array([[20.0, 20], [40, 40], [60, 60], [20, 80]])
+    kp2 = kp1 + [10.0, 0.0]  # every keypoint has its partner exactly
+    d1 = np.zeros((4, 128), np.float32)
+    d2 = np.zeros((4, 128), np.float32)
+    d1[:, 0] = [0, 10, 20, 30]
+    d2[:, 0] = [0, 14, 11, 33]
+    # 1 -> 2: NN (0,0) d0 ok, (1,2) d1 wrong, (3,3) d3 ok, (2,1) d6 wrong: AP = (1 + 2/3) / 4
+    # 2 -> 1: NN (0,0) d0 ok, (2,1) d1 wrong, (3,3) d3 ok, (1,1) d4 ok:   AP = (1 + 2/3 + 3/4) / 4
+    r = evaluate_pair(kp1, kp2, warp, d1, d2)
+    assert r["repeatability"] == 1.0 and (r["kp1"], r["kp2"]) == (4, 4)
+    assert r["map"] == pytest.approx(0.5 * ((1 + 2 / 3) / 4 + (1 + 2 / 3 + 3 / 4) / 4))
+    # perfect descriptors give 1, and aggregate averages it
+    assert evaluate_pair(kp1, kp2, warp, d1, d1)["map"] == 1.0
+    assert aggregate([r, evaluate_pair(kp1, kp2, warp, d1, d1)])["map"] == pytest.approx(0.5 * (r["map"] + 1.0))
+
+
+@pytest.mark.parametrize("budget", [300, 1000])
+def test_every_detector_honours_and_reaches_the_budget(oins_texture, budget):
+    """Equal keypoint budgets (SuperPoint protocol): at most k, and k where the image allows
+    (the 800x600 texture has thousands of corners; before the adaptive threshold Harris gave 411 of 1000)."""
+    for name in detectors.DETECTORS:
+        if not detectors.available(name):
+            continue
+        uv, desc = detectors.get(name)(oins_texture, budget)
+        assert len(uv) == budget and len(desc) == budget, name
+
+
+def test_budget_is_a_cap_on_a_poor_image():
+    """A frame with a handful of corners: every detector returns what it finds, never more than k."""
+    img = np.full((240, 320), 100, np.uint8)
+    img[60:120, 80:160] = 180
+    img[150:200, 200:260] = 30
+    for name in detectors.DETECTORS:
+        if not detectors.available(name):
+            continue
+        uv, desc = detectors.get(name)(img, 300)
+        assert len(uv) == len(desc) < 300, name
