@@ -35,6 +35,30 @@ except ImportError:  # pragma: no cover - the helpers work without pytest, only 
     pytest = None
 
 
+def small_demo_toml(path, width_px: int = 320, height_px: int = 240):
+    """Write a scenario file with the built-in ``demo`` route and seed and a small ``[camera]``
+    (``width_px`` x ``height_px`` at 2 Hz, no previews; the other sections at their defaults):
+    a quick scenario for dataset tests. Returns ``path`` (a :class:`pathlib.Path`)."""
+    import json
+    import tomllib
+    from importlib import resources
+    from pathlib import Path
+
+    path = Path(path)
+    data = tomllib.loads(resources.files("oins.scenarios").joinpath("builtin", "demo.toml").read_text())
+    lines = ['name = "dataset-test"', f"seed = {data['seed']}", "", "[route]"]
+    r = data["route"]
+    for k in ("ellipsoid", "ground_speed_kmh", "max_bank_deg", "time_step_s"):
+        lines.append(f"{k} = {json.dumps(r[k])}")
+    lines.append("waypoints = [" + ", ".join(
+        "{ lat_deg = %r, lon_deg = %r, h_m = %r }" % (w["lat_deg"], w["lon_deg"], w["h_m"]) for w in r["waypoints"])
+        + "]")
+    lines += ["", "[camera]", f"width_px = {int(width_px)}", f"height_px = {int(height_px)}", "frame_rate_hz = 2.0",
+              "preview_frames = 0"]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
 def make_texture(rng: np.random.Generator, shape_hw=(600, 800)) -> np.ndarray:
     """Multi-octave value noise plus sharp-edged patches (fields, roads): (H, W) uint8."""
     h, w = shape_hw

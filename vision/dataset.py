@@ -39,6 +39,7 @@ from __future__ import annotations
 import contextlib
 import datetime as dt
 import json
+import math
 import logging
 from pathlib import Path
 from typing import Callable
@@ -205,16 +206,19 @@ def parse_pairs(text: str) -> tuple[int, ...]:
 def generate_dataset(scenario, out_dir, duration_s: float | None = None, seed: int | None = None,
                      pair_gaps: tuple[int, ...] = (1, 2), grid_step_px: int = 16, max_frames: int = 0,
                      progress: Callable[[float], None] | None = None, renderer=None,
-                     stop_after: int | None = None) -> dict:
+                     stop_after: int | None = None, split: str = "sequence") -> dict:
     """Render ``scenario`` into a dataset in ``out_dir`` (see the module docstring).
 
     Parameters
     ----------
     duration_s : fly only this long (default: the whole route)
-    pair_gaps : correspondences between frames k and k + gap for each gap
+    pair_gaps : correspondences between frames k and k + gap for each gap (``split="sequence"``)
     grid_step_px : pixel grid spacing of the correspondences
-    max_frames : at most this many frames (0 = all)
+    max_frames : at most this many frames (0 = all); with a split: reference frames
     stop_after : testing aid: return after rendering this many new frames (as if interrupted)
+    split : ``"sequence"`` (frames along the route, pairs ``pair_gaps`` apart), ``"viewpoint"`` or
+        ``"illumination"`` (each route frame a reference, paired with its variants, see
+        :mod:`oins.vision.splits`)
 
     Returns
     -------
@@ -223,12 +227,14 @@ def generate_dataset(scenario, out_dir, duration_s: float | None = None, seed: i
     from oins.render.renderer import ScenarioRenderer
     from oins.scenarios.trajectory import generate
     from oins.terrain.raycast import TerrainRaycaster
+    from oins.vision import splits
     from oins.vision.frontend import frame_times
 
     from oins.scenarios.preflight import check_scenario
 
     root = Path(out_dir)
     mav = root / "mav0"
+    splits.check_split(split)
     check_scenario(scenario, "dataset", duration_s)  # every input and the output before any work
     from oins.render.camera import PinholeCamera
     from oins.render.config import CameraConfig
@@ -244,36 +250,78 @@ def generate_dataset(scenario, out_dir, duration_s: float | None = None, seed: i
     _clean_stale(root)
     spec = scenario.route.spec()
     truth = generate(spec, duration_s=duration_s)
-    _claim_folder(root, {
+    params = {
         "scenario": scenario.model_dump(mode="json"), "seed": scenario.seed if seed is None else seed,
         "duration_s": float(truth.t_s[-1]), "pair_gaps": list(pair_gaps), "grid_step_px": grid_step_px,
-        "max_frames": max_frames})
+        "max_frames": max_frames}
+    if split != "sequence":  # (a sequence dataset keeps the settings file of earlier versions)
+        params["split"] = split
+    _claim_folder(root, params)
     own = renderer is None
     if own:
         renderer = ScenarioRenderer(scenario, seed=seed)
+    renderers = {"": renderer}
     try:
         camera = renderer.camera
         rate = renderer.camera_config.frame_rate_hz
         times = frame_times(truth, rate, max_frames)
         start = scenario.route.start_time_utc
-        t_ns = timestamps_ns(start, times)
-        n = len(times)
-        pairs = [(k, k + g) for k in range(n) for g in pair_gaps if k + g < n]
+        ell = truth.ellipsoid
+        rc = TerrainRaycaster(renderer.terrain)
+        from oins.render.pose import body_pose, camera_pose_from_body, world_to_pixel
+
+        # -- the views: (t_ns, t_s, body pose, renderer key), and the pairs (a, b, variant name)
+        views = []
+        pairs = []
+        for k, t in enumerate(times):
+            r, C_eb = body_pose(truth, float(t))
+            views.append((int(timestamps_ns(start, [t])[0]), float(t), splits.BodyPose(r, C_eb), ""))
+        n_ref = len(views)
+        if split == "sequence":
+            pairs = [(k, k + g, f"gap {g}") for k in range(n_ref) for g in pair_gaps if k + g < n_ref]
+        elif split == "viewpoint":
+            centre = np.array([[0.5 * (camera.width_px - 1), 0.5 * (camera.height_px - 1)]])
+            for k in range(n_ref):
+                t_ns_ref, t, body, _ = views[k]
+                pos, C_ec = camera_pose_from_body(body.r_e_m, body.C_eb, camera)
+                X, hit = rc.cast(pos, C_ec, centre, camera)
+                if not hit[0]:
+                    raise InputError(f"viewpoint split: no terrain at the image centre of the frame at t = {t:.3f} s")
+                for j, (name, kind, value) in enumerate(splits.VIEWPOINT_VARIANTS, start=1):
+                    v = splits.viewpoint_pose(body, X[0], camera, ell, kind, value)
+                    views.append((t_ns_ref + j, t, v, ""))  # same instant, +j ns: unique names
+                    pairs.append((k, len(views) - 1, name))
+        else:  # illumination
+            lon0 = math.degrees(float(truth.lon_rad[0]))
+            for j, (name, kind, value) in enumerate(splits.ILLUMINATION_VARIANTS):
+                start_v = splits.illumination_start(start, lon0, kind, value)
+                if start_v == start:
+                    continue
+                key = f"illumination {j}"
+                sc_v = scenario.model_copy(update={"route": scenario.route.model_copy(
+                    update={"start_time_utc": start_v})})
+                renderers[key] = ScenarioRenderer(sc_v, seed=seed, camera=renderer.camera,
+                                                  nominal_camera=renderer.nominal_camera, terrain=renderer.terrain)
+                for k in range(n_ref):
+                    _, t, body, _ = views[k]
+                    views.append((int(timestamps_ns(start_v, [t])[0]), t, body, key))
+                    pairs.append((k, len(views) - 1, name))
+        t_ns = np.array([v[0] for v in views], np.int64)
+        if len(np.unique(t_ns)) != len(t_ns):
+            raise InputError(f"split {split!r}: two views share a timestamp (a variant equals a reference)")
+        poses = [camera_pose_from_body(v[2].r_e_m, v[2].C_eb, camera) for v in views]
+        n = len(views)
         total = n + len(pairs)
         done = 0
         new = 0
-        poses = []
-        from oins.render.pose import body_pose, camera_pose
-
-        for k, t in enumerate(times):
-            pos, C_ec = camera_pose(truth, float(t), camera)
-            poses.append((pos, C_ec))
-            png = mav / "cam0" / "data" / f"{t_ns[k]}.png"
-            tif = mav / "cam0" / "depth" / f"{t_ns[k]}.tiff"
+        for k, (ts_ns, t, _, key) in enumerate(views):
+            pos, C_ec = poses[k]
+            png = mav / "cam0" / "data" / f"{ts_ns}.png"
+            tif = mav / "cam0" / "depth" / f"{ts_ns}.tiff"
             if not (png.exists() and tif.exists()):
                 if stop_after is not None and new >= stop_after:
                     return {"complete": False, "frames_written": new}
-                fr = renderer.render(pos, C_ec, t_s=float(t))
+                fr = renderers[key].render(pos, C_ec, t_s=float(t))
                 ok1, dbuf = cv2.imencode(".tiff", np.ascontiguousarray(fr.depth_m, np.float32))
                 ok2, ibuf = cv2.imencode(".png", np.ascontiguousarray(fr.rgb[:, :, ::-1]))
                 if not (ok1 and ok2):
@@ -285,16 +333,13 @@ def generate_dataset(scenario, out_dir, duration_s: float | None = None, seed: i
             if progress:
                 progress(done / total)
         # correspondences from the mesh, with visibility
-        rc = TerrainRaycaster(renderer.terrain)
         W, H = camera.width_px, camera.height_px
         g = np.arange(grid_step_px / 2.0 - 0.5, W - 0.5, grid_step_px)
         h = np.arange(grid_step_px / 2.0 - 0.5, H - 0.5, grid_step_px)
         uu, vv = np.meshgrid(g, h)
         grid = np.column_stack([uu.ravel(), vv.ravel()])
-        from oins.render.pose import world_to_pixel
-
         pair_files = []
-        for a, b in pairs:
+        for a, b, _ in pairs:
             name = f"{t_ns[a]}_{t_ns[b]}.csv"
             pair_files.append(name)
             path = mav / "correspondences" / name
@@ -311,19 +356,18 @@ def generate_dataset(scenario, out_dir, duration_s: float | None = None, seed: i
             done += 1
             if progress:
                 progress(done / total)
-        # tables (cheap, rewritten every time, deterministic)
+        # tables (cheap, rewritten every time, deterministic), in timestamp order
+        order = np.argsort(t_ns, kind="stable")
         io.write_text_atomic(mav / "cam0" / "data.csv",
-                             "#timestamp [ns],filename\n" + "".join(f"{s},{s}.png\n" for s in t_ns))
+                             "#timestamp [ns],filename\n" + "".join(f"{t_ns[k]},{t_ns[k]}.png\n" for k in order))
         io.write_text_atomic(mav / "cam0" / "sensor.yaml", _cam_yaml(camera, cam_rate_hz))
         rows = []
-        for k, t in enumerate(times):
+        for k in order:
+            ts_ns, t, body, _ = views[k]
             pos, C_ec = poses[k]
-            rb, _ = body_pose(truth, float(t))
-            lat, lon, hh = earth.ecef_to_geodetic(*rb, truth.ellipsoid)
-            i = int(np.clip(np.searchsorted(truth.t_s, t), 0, len(truth.t_s) - 1))
-            rows.append([t_ns[k], t, *pos, *quat_from_dcm(C_ec), np.degrees(lat), np.degrees(lon), hh,
-                         np.degrees(truth.roll_rad[i]), np.degrees(truth.pitch_rad[i]),
-                         np.degrees(truth.heading_rad[i])])
+            lat, lon, hh, roll, pitch, heading = body.geodetic_and_euler(ell)
+            rows.append([ts_ns, t, *pos, *quat_from_dcm(C_ec), np.degrees(lat), np.degrees(lon), hh,
+                         np.degrees(roll), np.degrees(pitch), np.degrees(heading) % 360.0])
         io.write_csv(mav / "cam0" / "poses.csv", POSE_COLUMNS, np.array(rows, dtype=object),
                      fmt=["%d"] + ["%.9f"] + ["%.4f"] * 3 + ["%.12f"] * 4 + ["%.10f"] * 2 + ["%.4f"] + ["%.6f"] * 3)
         _write_imu_and_truth(mav, truth, start, imu_rate_hz, imu_grade)
@@ -331,6 +375,7 @@ def generate_dataset(scenario, out_dir, duration_s: float | None = None, seed: i
             "format": FORMAT,
             "scenario": scenario.name,
             "seed": renderer.seed,
+            "split": split,
             "frames": n,
             "frame_rate_hz": rate,
             "width_px": camera.width_px,
@@ -338,18 +383,24 @@ def generate_dataset(scenario, out_dir, duration_s: float | None = None, seed: i
             "K": camera.K.tolist(),
             "dist_coeffs": camera.dist_coeffs.tolist(),
             "start_time_utc": start.isoformat(),
-            "pairs": [{"frame1": f"{t_ns[a]}.png", "frame2": f"{t_ns[b]}.png", "correspondences": name}
-                      for (a, b), name in zip(pairs, pair_files)],
+            "pairs": [{"frame1": f"{t_ns[a]}.png", "frame2": f"{t_ns[b]}.png", "correspondences": name,
+                       "split": split, "variant": variant}
+                      for (a, b, variant), name in zip(pairs, pair_files)],
             "grid_step_px": grid_step_px,
             "world_frame": "ECEF (poses.csv, correspondences); ground truth: ENU at the first body position",
         }
+        if split == "illumination":
+            info["variants_start_time_utc"] = {
+                name: splits.illumination_start(start, math.degrees(float(truth.lon_rad[0])), kind, value).isoformat()
+                for name, kind, value in splits.ILLUMINATION_VARIANTS}
         io.write_json(root / "dataset.json", info)
         if progress:
             progress(1.0)
         return info
     finally:
-        if own:
-            renderer.close()
+        for key, r in renderers.items():
+            if key or own:
+                r.close()
 
 
 def _write_imu_and_truth(mav: Path, truth, start, rate_hz: int, grade_name: str) -> None:

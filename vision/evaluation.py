@@ -242,21 +242,31 @@ def aggregate(results: list[dict]) -> dict:
     return out
 
 
-def evaluate_dataset(dataset, names: list[str], n_max: int = 500, eps_px: float = 3.0,
-                     progress=None) -> dict:
-    """Evaluate detectors over every pair of a :class:`oins.vision.dataset.Dataset`.
+def evaluate_dataset(dataset, names: list[str], budgets=(300, 1000), eps_px: float = 3.0,
+                     progress=None, n_max: int | None = None) -> dict:
+    """Evaluate detectors over every pair of a :class:`oins.vision.dataset.Dataset` at equal keypoint budgets.
 
+    Each detector gives at most ``k`` keypoints per image for each budget ``k`` of ``budgets``
+    (top-k by its response, its threshold relaxed until it reaches ``k`` where the image
+    allows, :mod:`oins.vision.detectors`); ``kp1``/``kp2`` in the results say how many it
+    actually returned. Pairs are grouped by their ``split`` (``oins dataset --split``; a
+    plain dataset is one ``"sequence"`` split) and, inside a split, by ``variant``.
     Correspondences come from the dataset's depth maps and poses (:class:`DepthWarp`);
     ``correspondence_check_px`` reports how well those agree with the mesh ray-cast
     correspondences stored for each pair (median distance, visible grid points).
+    ``n_max`` (older callers) is the same as ``budgets=(n_max,)``.
 
-    Returns ``{"detectors": {name: aggregate}, "ranking": [names by repeatability],
-    "skipped": {name: reason}, "correspondence_check_px": float, "pairs": int}``.
+    Returns ``{"splits": {split: {"k": {"detectors": {name: aggregate}, "ranking": [names by
+    repeatability], "variants": {variant: {name: aggregate}}}}}, "detectors"/"ranking": those
+    of all pairs at the first budget, "budgets", "skipped": {name: reason},
+    "correspondence_check_px", "pairs"}``.
     """
     from oins.vision import detectors as det
 
+    if n_max is not None:
+        budgets = (n_max,)
+    budgets = tuple(int(k) for k in budgets)
     pairs = dataset.pairs
-    results: dict[str, list] = {n: [] for n in names}
     skipped = {}
     usable = []
     for n in names:
@@ -264,8 +274,9 @@ def evaluate_dataset(dataset, names: list[str], n_max: int = 500, eps_px: float 
             usable.append(n)
         else:
             skipped[n] = "not in this OpenCV build"
+    results: dict[tuple, list] = {}  # (budget, name) -> [(split, variant, metrics)]
     checks = []
-    cache: dict[str, dict] = {}
+    cache: dict[str, tuple] = {}
     total = max(len(pairs), 1)
     for k, pair in enumerate(pairs):
         warp = dataset.warp(pair)
@@ -276,30 +287,52 @@ def evaluate_dataset(dataset, names: list[str], n_max: int = 500, eps_px: float 
             d = np.linalg.norm(uv2[ok] - corr[vis][ok, 2:4], axis=1)
             if len(d):
                 checks.append(np.median(d))
-        for name in usable:
-            feats = []
-            for fr in (pair["frame1"], pair["frame2"]):
-                key = f"{name}:{fr}"
-                if key not in cache:
-                    cache[key] = det.get(name)(dataset.image(fr), n_max)
-                feats.append(cache[key])
-            (uv1, d1), (uv2_, d2) = feats
-            results[name].append(evaluate_pair(uv1, uv2_, warp, d1, d2, eps_px=eps_px))
-        # frames are used by at most the next few pairs: keep the cache small
-        if len(cache) > 8 * max(len(usable), 1):
+        group = (pair.get("split", "sequence"), pair.get("variant", ""))
+        for budget in budgets:
+            for name in usable:
+                feats = []
+                for fr in (pair["frame1"], pair["frame2"]):
+                    key = f"{name}:{budget}:{fr}"
+                    if key not in cache:
+                        cache[key] = det.get(name)(dataset.image(fr), budget)
+                    feats.append(cache[key])
+                (uv1, d1), (uv2_, d2) = feats
+                results.setdefault((budget, name), []).append(
+                    (*group, evaluate_pair(uv1, uv2_, warp, d1, d2, eps_px=eps_px)))
+        # a frame is used by a few neighbouring pairs (a reference by its variants): keep the cache small
+        if len(cache) > 16 * max(len(usable), 1) * len(budgets):
             for key in list(cache)[: len(cache) // 2]:
                 del cache[key]
         if progress:
             progress((k + 1) / total)
-    agg = {n: aggregate(results[n]) for n in usable}
-    ranking = sorted(usable, key=lambda n: -(agg[n].get("repeatability") or 0.0))
+
+    def rank(agg):
+        return sorted(agg, key=lambda n: -(agg[n].get("repeatability") or 0.0))
+
+    split_names = list(dict.fromkeys(p.get("split", "sequence") for p in pairs))
+    out_splits: dict = {}
+    for sp in split_names:
+        out_splits[sp] = {}
+        for budget in budgets:
+            agg = {n: aggregate([r for s_, _, r in results.get((budget, n), []) if s_ == sp]) for n in usable}
+            variants = list(dict.fromkeys(v for s_, v, _ in results.get((budget, usable[0]), []) if s_ == sp)) \
+                if usable else []
+            out_splits[sp][str(budget)] = {
+                "detectors": agg,
+                "ranking": rank(agg),
+                "variants": {v: {n: aggregate([r for s_, v_, r in results.get((budget, n), []) if s_ == sp and v_ == v])
+                                 for n in usable} for v in variants},
+            }
+    first = {n: aggregate([r for _, _, r in results.get((budgets[0], n), [])]) for n in usable}
     return {
         "pairs": len(pairs),
         "eps_px": eps_px,
-        "max_keypoints": n_max,
+        "budgets": list(budgets),
+        "max_keypoints": budgets[0],
         "correspondences": "depth maps + poses (DepthWarp)",
         "correspondence_check_px": float(np.median(checks)) if checks else None,
-        "detectors": agg,
-        "ranking": ranking,
+        "splits": out_splits,
+        "detectors": first,
+        "ranking": rank(first),
         "skipped": skipped,
     }

@@ -9,8 +9,6 @@ import signal
 import subprocess
 import sys
 import time
-import tomllib
-from importlib import resources
 from pathlib import Path
 
 import cv2
@@ -18,6 +16,7 @@ import numpy as np
 import pytest
 
 from oins.cli import main
+from oins.testing import small_demo_toml
 from oins.scenarios.schema import load_scenario
 from oins.vision.dataset import Dataset, generate_dataset
 from oins.vision.evaluation import evaluate_dataset
@@ -28,17 +27,7 @@ DURATION = "9.5"  # 20 frames at 2 Hz
 
 
 def _toml(path: Path) -> Path:
-    data = tomllib.loads(resources.files("oins.scenarios").joinpath("builtin", "demo.toml").read_text())
-    lines = [f'name = "dataset-test"', f"seed = {data['seed']}", "", "[route]"]
-    r = data["route"]
-    for k in ("ellipsoid", "ground_speed_kmh", "max_bank_deg", "time_step_s"):
-        lines.append(f"{k} = {json.dumps(r[k])}")
-    lines.append("waypoints = [" + ", ".join(
-        "{ lat_deg = %r, lon_deg = %r, h_m = %r }" % (w["lat_deg"], w["lon_deg"], w["h_m"]) for w in r["waypoints"])
-        + "]")
-    lines += ["", "[camera]", "width_px = 320", "height_px = 240", "frame_rate_hz = 2.0", "preview_frames = 0"]
-    path.write_text("\n".join(lines) + "\n")
-    return path
+    return small_demo_toml(path)
 
 
 def _hashes(root: Path) -> dict:
