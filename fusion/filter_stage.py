@@ -68,9 +68,28 @@ def imu_process_psd(grade: imu_model.ImuGrade, scale: float = 1.0) -> np.ndarray
     return em.noise_psd(grade) * scale
 
 
-def run_scenario_filter(scenario, truth, products, rng, progress=None, aiding=()):
+def initial_state(scenario, truth, rng):
+    """The filter's initial navigation state (:class:`~oins.fusion.strapdown.NavState`): the
+    truth at t = 0 with the simulated alignment errors (``[imu]`` attitude errors; position
+    and velocity errors drawn from the ``[filter]`` initial sigmas, stream ``"filter.init"``,
+    when ``seed_initial_errors``). Simulator side: a run records it (``replay.json``) so that
+    a replay starts from the same state without the truth."""
+    roll_e, pitch_e, head_e = scenario.imu.initial_attitude_error_rad()
+    if scenario.filter.seed_initial_errors:
+        # the simulated initial error: drawn from the configured (unscaled) sigmas
+        r = rng("filter.init")
+        dp = r.standard_normal(3) * scenario.filter.initial_position_sigma_m
+        dv = r.standard_normal(3) * scenario.filter.initial_velocity_sigma_mps
+    else:
+        dp = dv = np.zeros(3)
+    return state_from_truth(truth, 0, (roll_e, pitch_e, head_e), dv, dp)
+
+
+def run_scenario_filter(scenario, truth, products, rng, progress=None, aiding=(), nav0=None):
     """Set up and run the filter of ``scenario`` on the products of the earlier stages.
 
+    ``nav0``: the initial state (default :func:`initial_state`; a replay passes the recorded one).
+    ``truth`` scores the solution (errors, NEES) and, without ``nav0``, gives the initial state.
     Returns ``(result, errors dict of errors_against_truth, nees (N,), stride)``.
     """
     from oins.sensors.gnss import clock as gnss_clock
@@ -79,23 +98,15 @@ def run_scenario_filter(scenario, truth, products, rng, progress=None, aiding=()
     cfg = scenario.filter.with_noise_scaled()
     if scenario.imu is None or "imu" not in products or "gnss" not in products:
         raise ScenarioError("[filter] needs the [imu] and [gnss] sections (the inertial and gnss stages)")
-    imu_cfg = scenario.imu
     data = products["imu"]
     meas = products["gnss"]
-    grade = imu_model.GRADES[imu_cfg.grade]
+    grade = imu_model.GRADES[scenario.imu.grade]
     # the simulated alignment errors set the initial state; the filter's sigmas are its own
-    roll_e, pitch_e, head_e = imu_cfg.initial_attitude_error_rad()
     P0 = initial_covariance(cfg, grade, math.radians(cfg.initial_tilt_sigma_deg),
                             math.radians(cfg.initial_heading_sigma_deg), *common_model_sigmas(cfg))
     P0[7:19, 7:19] *= k_noise**2  # the grade's sensor-error sigmas are assumptions too
-    if cfg.seed_initial_errors:
-        # the simulated initial error: drawn from the configured (unscaled) sigmas
-        r = rng("filter.init")
-        dp = r.standard_normal(3) * scenario.filter.initial_position_sigma_m
-        dv = r.standard_normal(3) * scenario.filter.initial_velocity_sigma_mps
-    else:
-        dp = dv = np.zeros(3)
-    nav0 = state_from_truth(truth, 0, (roll_e, pitch_e, head_e), dv, dp)
+    if nav0 is None:
+        nav0 = initial_state(scenario, truth, rng)
     osc = gnss_clock.OSCILLATORS[cfg.oscillator]  # the receiver's datasheet, not the simulated clock
     baro = products.get("baro") if cfg.baro else None
     res = run_filter(data, meas, nav0, truth.ellipsoid, cfg, P0, imu_process_psd(grade, cfg.process_noise_scale),

@@ -26,9 +26,19 @@ log = logging.getLogger("oins")
 
 
 def _cmd_scenarios(args) -> int:
-    from oins.scenarios.schema import builtin_names, load_scenario
+    from oins.errors import ScenarioError
+    from oins.scenarios.schema import builtin_names, builtin_text, load_scenario
 
     names = builtin_names()
+    if args.action == "show":
+        if args.name is None:
+            raise ScenarioError(f"oins scenarios show: name a built-in scenario ({', '.join(names)})")
+        if args.name not in names:
+            raise ScenarioError(f"oins scenarios show: no built-in scenario '{args.name}' (built-ins: {', '.join(names)})")
+        sys.stdout.write(builtin_text(args.name))
+        return 0
+    if args.name is not None:
+        raise ScenarioError(f"oins scenarios: unexpected {args.name!r} (oins scenarios show NAME prints one)")
     width = max(len(n) for n in names)
     for name in names:
         sc = load_scenario(name)
@@ -50,6 +60,21 @@ def _cmd_trajectory(args) -> int:
     tr = generate(spec, duration_s=args.duration, progress=_tqdm_progress("trajectory"))
     io.write_csv(args.out, TRUTH_COLUMNS, tr.table(every))
     print(f"wrote {args.out}: {len(tr.t_s[::every])} rows, {tr.t_s[-1]:.1f} s, {tr.distance_m() / 1000:.3f} km")
+    return 0
+
+
+def _cmd_validate(args) -> int:
+    from oins.scenarios.preflight import check_scenario
+    from oins.scenarios.schema import load_scenario
+
+    sc = load_scenario(args.file, args.set)
+    duration = sc.route.run_duration_s(args.duration)
+    est = check_scenario(sc, "fly", duration)
+    sections = [k for k in ("imu", "gnss", "baro", "radar_altimeter", "terrain", "camera", "vision", "filter")
+                if getattr(sc, k, None) is not None]
+    print(f"{args.file}: valid scenario '{sc.name}' ({', '.join(sections) or 'route only'}); "
+          f"a run of {'the whole route' if duration is None else f'{duration:g} s'} would write about "
+          f"{est.output_bytes / 1e6:.0f} MB")
     return 0
 
 
@@ -98,8 +123,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
 
-    s = sub.add_parser("scenarios", help="list the built-in scenarios")
+    s = sub.add_parser("scenarios", help="list the built-in scenarios, or print one (show NAME)")
+    s.add_argument("action", nargs="?", choices=("show",), help="show: print a built-in scenario's TOML")
+    s.add_argument("name", nargs="?", default=None, help="built-in scenario name (with show)")
     s.set_defaults(func=_cmd_scenarios)
+
+    s = sub.add_parser("validate", help="check a scenario file and the files it names, without flying")
+    s.add_argument("file", help="scenario TOML file (or a built-in name)")
+    s.add_argument("--duration", type=_positive_float, default=None, help="check a run of S seconds (default: "
+                   "the route's)")
+    add_set_option(s)
+    s.set_defaults(func=_cmd_validate)
 
     s = sub.add_parser("trajectory", help="write the truth trajectory of a scenario")
     s.add_argument("scenario", help="built-in scenario name or path to a TOML file")
@@ -132,7 +166,59 @@ def build_parser() -> argparse.ArgumentParser:
 
     for register in EXTRA_COMMANDS:
         register(sub)
+    for name, sp in sub.choices.items():
+        # `oins fly demo -v`: the option after the sub-command too (SUPPRESS keeps the top-level count)
+        sp.add_argument("-v", "--verbose", action="count", default=argparse.SUPPRESS,
+                        help="more log output (-vv for debug)")
+        desc, epilog = HELP.get(name, (None, None))
+        if sp.description is None and desc is not None:
+            sp.description = desc
+        if sp.epilog is None and epilog is not None:
+            sp.epilog = epilog
+        sp.formatter_class = argparse.RawDescriptionHelpFormatter
     return p
+
+
+#: Description and epilog (examples, files written) of the sub-commands that do not set their own.
+HELP: dict[str, tuple[str, str]] = {
+    "scenarios": ("List the built-in scenarios with what each tests, or print one's TOML (a starting point for "
+                  "your own scenario file).",
+                  "examples:\n  oins scenarios\n  oins scenarios show demo > my-flight.toml\n"
+                  "writes: nothing (prints to stdout)"),
+    "validate": ("Check a scenario file as `oins fly` would before any work: every key and type, almanacs, DEM and "
+                 "orthophoto files, start time against the almanacs, memory, time and disk estimates. Prints one "
+                 "line; bad input gives one line naming the file and key, exit 2.",
+                 "examples:\n  oins validate my-flight.toml\n  oins validate my-flight.toml --set imu.grade=mems "
+                 "--duration 600\nwrites: nothing"),
+    "trajectory": ("Fly a scenario's route with the waypoint generator and write the truth trajectory (time, "
+                   "position, velocity, attitude, specific force and rates) as CSV.",
+                   "example:\n  oins trajectory seed-male --out truth.csv --rate 10\n"
+                   "writes: the CSV given by --out (columns oins.scenarios.trajectory.TRUTH_COLUMNS)"),
+    "fly": ("Run the whole pipeline on a scenario: truth, IMU, GNSS, baro, radar altimeter, rendered frames, the "
+            "front end and the tightly coupled filter in one time-ordered loop; ends with a table of the main "
+            "figures.",
+            "examples:\n  oins fly demo --out out/demo\n  oins fly demo --out out/d --duration 60 --seed 3 --set "
+            "imu.grade=mems\n  oins fly demo --out out/t --trajectory flight.csv\n"
+            "writes into --out: metrics.json, manifest.json, report.html, truth.csv, scenario.json, replay.json,\n"
+            "  imu/gnss/baro/radalt/features.parquet, free_inertial.csv, gnss_truth.csv, spp.csv, "
+            "ins_minus_gnss.csv,\n  nav.csv, filter_rejections.csv, estimate.tum, truth.tum, track.geojson, "
+            "track.kml, frames/ (previews)"),
+    "render": ("Render one camera frame of a scenario at a scenario time from the true pose (off-screen, "
+               "OSMesa), optionally with its z-depth.",
+               "examples:\n  oins render demo --time 120 --out frame.png --depth depth.npy\n"
+               "  oins render demo --time 120 --width 1920 --height 1280 --out tv.png\n"
+               "writes: the image given by --out (.png/.jpg) and, with --depth, a float32 .npy (m, 0 = sky)"),
+    "dataset": ("Render a scenario into an EuRoC/ASL dataset with exact ground truth (frames, depth maps, "
+                "poses, ideal IMU, pixel correspondences between frame pairs); an interrupted run resumes.",
+                "example:\n  oins dataset demo --out DS --duration 10\n"
+                "writes into --out: mav0/cam0/{data/*.png, depth/*.tiff, data.csv, sensor.yaml, poses.csv}, "
+                "mav0/imu0/data.csv,\n  mav0/state_groundtruth_estimate0/data.csv, correspondences/*.csv, "
+                "dataset.json (last)"),
+    "detectors": ("Score keypoint detectors on a dataset made by `oins dataset`: repeatability, localization "
+                  "error, matching score and mean matching accuracy at 1/3/5 px; prints a ranked table.",
+                  "example:\n  oins detectors DS --detectors harris,orb,sift --out report\n"
+                  "writes into --out: detectors.json, detectors.png"),
+}
 
 
 #: Functions ``register(subparsers)`` that add further sub-commands (render, dataset, ...).

@@ -1,4 +1,5 @@
-"""Sub-commands that read or multiply runs: ``oins report``, ``oins export``, ``oins campaign``.
+"""Sub-commands that read or multiply runs: ``oins report``, ``oins export``, ``oins campaign``,
+``oins replay``.
 
 Registered into :mod:`oins.cli` through its ``EXTRA_COMMANDS`` (each a separate function).
 """
@@ -171,4 +172,153 @@ def register_campaign(sub) -> None:
     g.add_argument("--no-frame-cache", action="store_true", help="render every frame of every run")
 
 
-REGISTER = [register_report, register_export, register_campaign]
+# --- oins replay ---------------------------------------------------------------------------
+
+def _cmd_replay(args) -> int:
+    from oins.cliargs import tqdm_progress
+    from oins.scenarios.replay import comparison_table, replay
+    from oins.scenarios.runfiles import RunFolder
+
+    old = RunFolder(args.run_dir).metrics if (args.run_dir / "metrics.json").is_file() else {}
+    new = replay(args.run_dir, args.set, args.out, progress=tqdm_progress)
+    out = args.out if args.out is not None else args.run_dir / "replay"
+    t = new["timing"]
+    orig = t.get("original_wall_s")
+    print(f"replayed {args.run_dir} ({new['duration_s']:.1f} s of flight) in {t['wall_s']:.1f} s wall"
+          + (f" (the run took {orig:.1f} s)" if orig else "")
+          + (f", with {' '.join(args.set)}" if args.set else ", nothing changed"))
+    print(comparison_table(old, new))
+    print(f"wrote {out / 'metrics.json'} and the new estimate ({out / 'nav.csv'}, {out / 'estimate.tum'})")
+    return 0
+
+
+def register_replay(sub) -> None:
+    from oins.cliargs import out_path
+
+    s = _add_parser(
+        sub, "replay", help="run the estimator again on a finished run's sensor logs", func=_cmd_replay,
+        description="Run the filter again on the sensor logs a finished run recorded (imu, gnss, baro, radalt "
+                    "and the front end's pixel measurements in features.parquet; scenario.json; replay.json), "
+                    "without simulating or rendering. With nothing changed it reproduces the run's filter "
+                    "figures bit for bit; with --set filter.KEY=VALUE it writes a new estimate and metrics and "
+                    "prints old, new and delta of the main figures. The pixel tracks are those the original "
+                    "filter steered (the front end is not rerun); the truth is regenerated for scoring only.",
+        epilog="examples:\n  oins replay out/demo\n  oins replay out/demo --set filter.camera=false\n"
+               "  oins replay out/demo --set filter.noise_assumption_scale=2 --out out/demo-k2\n"
+               "writes into OUT (default RUN_DIR/replay/): metrics.json, manifest.json, nav.csv, "
+               "filter_rejections.csv,\n  estimate.tum, truth.tum, track.geojson, track.kml, scenario.json")
+    s.add_argument("run_dir", type=Path, help="finished run folder (holds metrics.json and the logs)")
+    s.add_argument("--set", action="append", default=[], metavar="filter.KEY=VALUE",
+                   help="override a [filter] key of the run's scenario (repeatable), e.g. --set filter.camera=false")
+    s.add_argument("--out", type=out_path, default=None, help="output folder (default RUN_DIR/replay)")
+
+
+# --- oins regress --------------------------------------------------------------------------
+
+def _nav_seeds(text: str) -> list[int]:
+    """``--nav-seeds``: ``none`` (no navigation runs) or seeds like ``0,1,2`` / ``0-4``."""
+    return [] if text.strip().lower() == "none" else _seed_list(text)
+
+
+def _cmd_regress(args) -> int:
+    import json
+    import sys
+
+    from oins import io
+    from oins.cliargs import tqdm_progress
+    from oins.render.cache import FrameCache, resolve_cache_dir
+    from oins.scenarios import regress as nav
+    from oins.scenarios.preflight import check_scenario
+    from oins.scenarios.schema import load_scenario
+    from oins.vision import regress
+
+    texts = args.set or []
+    filt = [t for t in texts if t.strip().startswith("filter.")]
+    sc = load_scenario(args.scenario)
+    overrides = regress.parse_overrides([t for t in texts if t not in filt])
+    regress.vision_config(sc, overrides)  # a bad --set is refused before any work
+
+    def nav_scenario(vision_overrides: dict):
+        sets = [f"vision.{k}={json.dumps(v)}" for k, v in vision_overrides.items()] + filt
+        return load_scenario(args.scenario, sets)  # a bad filter.KEY is refused here, before any work
+
+    cache_dir = resolve_cache_dir(None)
+    cache = FrameCache(cache_dir) if cache_dir is not None else None
+    if args.action == "record":
+        seeds = list(nav.DEFAULT_SEEDS) if args.nav_seeds is None else args.nav_seeds
+        dur = args.duration or 10.0
+        nsc = nav_scenario(overrides) if seeds else None
+        if nsc is not None and (nsc.filter is None or nsc.camera is None or not nsc.filter.camera):
+            from oins.errors import InputError
+
+            raise InputError(f"scenario '{sc.name}': the navigation regression needs [camera] and [filter] with "
+                             f"camera = true (or --nav-seeds none for the front end only)")
+        check_scenario(sc, "regress", dur)
+        io.check_output(args.baseline, "--baseline", "file")
+        extra = {}
+        if seeds:
+            extra["navigation"] = nav.record(nsc, seeds, dur, cache, tqdm_progress(f"navigation, {len(seeds)} seeds"))
+        content = regress.record(sc, args.baseline, duration_s=dur, overrides=overrides, seed=args.seed,
+                                 progress=tqdm_progress("front end"), extra=extra)
+        print(f"recorded {args.baseline}: " + json.dumps(content["scores"]))
+        if seeds:
+            s = content["navigation"]["scores"]
+            print("navigation over seeds " + ",".join(map(str, seeds)) + ": "
+                  + ", ".join(f"{k} {v['mean']:.4g} +- {v['std']:.2g}" for k, v in s.items() if v["mean"] is not None))
+        return 0
+    base = regress.load_baseline(args.baseline)
+    nav_base = base.get("navigation")
+    if nav_base is not None:
+        nav.check_baseline_section(nav_base, args.baseline)
+        ov = dict(base.get("overrides") or {})
+        ov.update(overrides)
+        nsc = nav_scenario(ov)
+    ok, text, _ = regress.check(sc, args.baseline, overrides=overrides, duration_s=args.duration, seed=args.seed,
+                                progress=tqdm_progress("front end"))
+    if nav_base is not None:
+        cur = nav.fly_scores(nsc, nav_base["seeds"], float(nav_base["duration_s"]), cache,
+                             tqdm_progress(f"navigation, {len(nav_base['seeds'])} seeds"))
+        checks = nav.compare(nav_base, cur["values"])
+        text += (f"\nnavigation: seeds {','.join(map(str, nav_base['seeds']))}, {nav_base['duration_s']:g} s, "
+                 f"mean over seeds vs baseline +- {nav_base.get('k_sigma', nav.K_SIGMA):g} x std x sqrt(2/n)"
+                 + (f", {' '.join(filt)}" if filt else "") + "\n" + regress.format_report(checks))
+        ok = ok and all(c.ok for c in checks)
+    else:
+        text += "\nnavigation: not in this baseline (recorded with --nav-seeds none or by an older oins)"
+    print(text, file=sys.stdout if ok else sys.stderr)
+    return 0 if ok else 1
+
+
+def register_regress(sub) -> None:
+    from oins.cliargs import nonneg_int, out_path
+
+    s = _add_parser(
+        sub, "regress", help="end-to-end regression: record a baseline of front-end and navigation scores, "
+                             "or check one", func=_cmd_regress,
+        description="record: render a short segment of the scenario and score the front end (tracks per frame, "
+                    "match precision, track error, track length), and fly the whole pipeline (rendered frames, "
+                    "the front end in the loop, the filter with camera rows) on a few seeds, storing each "
+                    "navigation score's values, mean and seed-to-seed standard deviation. check: rerun both with "
+                    "the baseline's settings plus --set, and exit 1 naming every score that regressed: the front "
+                    "end against fixed tolerances, the navigation (mean over the same seeds) against "
+                    "baseline mean + 3 std sqrt(2/n) (NEES on both sides).",
+        epilog="examples:\n  oins regress record demo --baseline demo.json --duration 10\n"
+               "  oins regress check demo --baseline demo.json --set max_per_cell=6\n"
+               "  oins regress check demo --baseline demo.json --set filter.pixel_sigma_px=2\n"
+               "writes: record writes the baseline JSON (--baseline); check writes nothing (runs in a temporary "
+               "folder)")
+    s.add_argument("action", choices=("record", "check"))
+    s.add_argument("scenario", help="built-in scenario name or path to a TOML file")
+    s.add_argument("--baseline", required=True, type=out_path, help="baseline JSON file")
+    s.add_argument("--duration", type=positive_float, default=None,
+                   help="seconds rendered and flown (record: default 10; check: the baseline's)")
+    s.add_argument("--seed", type=nonneg_int, default=None,
+                   help="seed of the front end's segment (default: the scenario's / the baseline's)")
+    s.add_argument("--nav-seeds", type=_nav_seeds, default=None, metavar="SEEDS",
+                   help="record: seeds of the navigation runs (default 0,1,2; 'none' for the front end only)")
+    s.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a [vision] key (repeatable), e.g. --set max_per_cell=6, or a [filter] key of "
+                        "the navigation runs, --set filter.pixel_sigma_px=2")
+
+
+REGISTER = [register_report, register_export, register_campaign, register_replay, register_regress]

@@ -278,7 +278,10 @@ def read_table(path: str | os.PathLike) -> tuple[list[str], np.ndarray]:
     import pyarrow.parquet as pq
 
     try:
-        table = pq.read_table(p)
+        # ParquetFile.read, not pq.read_table: the latter goes through pyarrow.dataset, which
+        # imports pandas (4 s on the shared machine, for a 1 MB log read in 20 ms)
+        with pq.ParquetFile(p) as pf:
+            table = pf.read()
     except (pa.ArrowInvalid, OSError) as exc:
         from oins.errors import DataFormatError
 

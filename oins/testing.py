@@ -92,13 +92,15 @@ _SEGMENT_CACHE_SIZE = 2
 
 
 def render_segment(scenario, duration_s: float = 3.0, seed: int | None = None,
-                   frame_rate_hz: float | None = None, cache: bool = True) -> Segment:
+                   frame_rate_hz: float | None = None, cache: bool = True,
+                   progress: Callable[[float], None] | None = None) -> Segment:
     """Render ``duration_s`` of a scenario (name, path or Scenario) from its start.
 
     Frames at ``frame_rate_hz`` (default the ``[camera]`` rate, 2 Hz if there is no
     ``[camera]`` section: camera and terrain take their defaults when absent). With
     ``cache``, the last two segments rendered in this process are reused (rendering is
     deterministic, so a rerun would give the same frames); treat them as read-only.
+    ``progress``: called with the fraction of frames rendered (0..1).
     """
     from oins.scenarios.schema import load_scenario
 
@@ -106,7 +108,7 @@ def render_segment(scenario, duration_s: float = 3.0, seed: int | None = None,
     key = (sc.model_dump_json(), float(duration_s), seed, frame_rate_hz)
     if cache and key in _SEGMENTS:
         return _SEGMENTS[key]
-    seg = _render_segment(sc, duration_s, seed, frame_rate_hz)
+    seg = _render_segment(sc, duration_s, seed, frame_rate_hz, progress)
     if cache:
         while len(_SEGMENTS) >= _SEGMENT_CACHE_SIZE:
             del _SEGMENTS[next(iter(_SEGMENTS))]
@@ -114,7 +116,7 @@ def render_segment(scenario, duration_s: float = 3.0, seed: int | None = None,
     return seg
 
 
-def _render_segment(sc, duration_s, seed, frame_rate_hz) -> Segment:
+def _render_segment(sc, duration_s, seed, frame_rate_hz, progress=None) -> Segment:
     from oins.render.renderer import ScenarioRenderer
     from oins.scenarios.trajectory import generate
     from oins.vision.frontend import TruthCaster, frame_times
@@ -123,7 +125,12 @@ def _render_segment(sc, duration_s, seed, frame_rate_hz) -> Segment:
     r = ScenarioRenderer(sc, seed=seed)
     try:
         rate = frame_rate_hz or r.camera_config.frame_rate_hz
-        frames = [r.render_time(truth, float(t)) for t in frame_times(truth, rate)]
+        times = frame_times(truth, rate)
+        frames = []
+        for i, t in enumerate(times):
+            frames.append(r.render_time(truth, float(t)))
+            if progress is not None:
+                progress((i + 1) / len(times))
         caster = TruthCaster(r, r.camera)
     finally:
         r.close()

@@ -139,18 +139,21 @@ class CameraAiding:
     observe : ``(t_s, predict) -> (ids, uv, n_obs)``: the front end on the frame of ``t_s``
         (rendered by the simulator), steered by ``predict`` (``None`` for the exact test mode)
     max_missed : frames a landmark's track may go unseen before the landmark is dropped
+    steer : predict the tracks' pixels for ``observe`` (False: a replay on recorded tracks,
+        whose windows were steered in the original run; the filter's rows are the same)
     """
 
     kind = "cam"
 
-    def __init__(self, times_s, camera: NominalCamera, height_map, cfg, observe, max_missed: int = 3):
+    def __init__(self, times_s, camera: NominalCamera, height_map, cfg, observe, max_missed: int = 3,
+                 steer: bool = True):
         self.times_s = np.asarray(times_s, float)
         self.camera = camera
         self.map = height_map
         self.cfg = cfg
         self.observe = observe
         self.max_missed = int(max_missed)
-        self.predictor = MapPredictor(camera, height_map)
+        self.predictor = MapPredictor(camera, height_map) if steer else None
         L = cfg.max_landmarks
         self.slot_track = np.full(L, -1, np.int64)  # track id per slot (-1: free)
         self.slot_last = np.zeros(L, np.int64)  # frame index of the last observation
@@ -177,7 +180,8 @@ class CameraAiding:
     def update(self, t_s: float, filt, apply) -> None:
         self.frame += 1
         nom = filt.nominal
-        ids, uv, n_obs = self.observe(t_s, self.predictor.predictor(nom) if self.predictor.frames else None)
+        steer = self.predictor is not None and self.predictor.frames
+        ids, uv, n_obs = self.observe(t_s, self.predictor.predictor(nom) if steer else None)
         t0 = time.perf_counter()
         states = self.cfg.camera_landmarks == "states"
         pos = {int(i): j for j, i in enumerate(ids.tolist())}
@@ -202,7 +206,8 @@ class CameraAiding:
                 self._drop(filt, s)
                 self.stats["landmarks_dropped_lost" if lost else "landmarks_dropped_rejected"] += 1
         self._births(filt, ids, uv, n_obs)
-        self.predictor.add(float(t_s), filt.nominal)
+        if self.predictor is not None:
+            self.predictor.add(float(t_s), filt.nominal)
         self.active_count.append(int(np.sum(self.slot_track >= 0)))
         self.ms_rows.append(1e3 * (time.perf_counter() - t0))
 
@@ -348,17 +353,35 @@ def camera_aiding(ctx, height_map):
         fr = renderer.render_time(truth, float(t_s), depth=depth)
         t0 = time.perf_counter()
         ft = tracker.step(fr.rgb, float(t_s), predict=predict if vcfg.predict else None)
-        scorer.add(fr, ft.ids, ft.uv, 1e3 * (time.perf_counter() - t0))
+        scorer.add(fr, ft.ids, ft.uv, 1e3 * (time.perf_counter() - t0), n_obs=ft.n_obs)
         return ft.ids, ft.uv, ft.n_obs
 
     return CameraAiding(times, nominal, height_map, cfg, observe, max_missed=vcfg.max_missed), scorer
 
 
+#: File of a run with what a replay needs besides the sensor logs (:mod:`oins.scenarios.replay`).
+REPLAY_RECORD = "replay.json"
+
+
+def write_replay_record(ctx, nav0) -> None:
+    """``replay.json``: the filter's initial state (exact floats), and the run's requested
+    duration and truth rate (so that a replay's scoring regenerates the same truth grid)."""
+    from oins import io
+
+    io.write_json(ctx.out_dir / REPLAY_RECORD, {
+        "initial_state": {"lat_rad": float(nav0.lat_rad), "lon_rad": float(nav0.lon_rad), "h_m": float(nav0.h_m),
+                          "v_n_mps": [float(v) for v in nav0.v_n_mps],
+                          "q_nb_wxyz": [float(q) for q in nav0.q_nb_wxyz]},
+        "duration_s": ctx.duration_s,
+        "truth_rate_hz": ctx.truth_rate_hz,
+    })
+
+
 def stage_navigation(ctx) -> None:
     """Stage ``filter``: the tightly coupled filter with the camera and radar-altimeter rows,
-    in one loop with the front end; ``nav.csv``, ``features.parquet``, ``metrics["filter"]``,
-    ``metrics["vision"]``."""
-    from oins.fusion.filter_stage import run_scenario_filter, write_outputs
+    in one loop with the front end; ``nav.csv``, ``features.parquet``, ``replay.json``,
+    ``metrics["filter"]``, ``metrics["vision"]``."""
+    from oins.fusion.filter_stage import initial_state, run_scenario_filter, write_outputs
     from oins.fusion.radalt_model import RadarAltimeterAiding
 
     sc = ctx.scenario
@@ -377,8 +400,10 @@ def stage_navigation(ctx) -> None:
         aiding.append(cam)
     if want_radalt:
         aiding.append(RadarAltimeterAiding(ctx.products["radar_altimeter"], hm, cfg.with_noise_scaled()))
+    nav0 = initial_state(sc, ctx.truth, ctx.rng)
+    write_replay_record(ctx, nav0)
     res, err, nz, stride = run_scenario_filter(sc, ctx.truth, ctx.products, ctx.rng, ctx.progress("filter"),
-                                               aiding=aiding)
+                                               aiding=aiding, nav0=nav0)
     ctx.products["filter"] = res
     write_outputs(ctx, res, err, nz, stride)
     if cam is not None:

@@ -321,6 +321,11 @@ def builtin_names() -> list[str]:
     return sorted(p.name[:-5] for p in files.iterdir() if p.name.endswith(".toml"))
 
 
+def builtin_text(name: str) -> str:
+    """The TOML text of the built-in scenario ``name``."""
+    return resources.files(BUILTIN_PACKAGE).joinpath("builtin", f"{name}.toml").read_text(encoding="utf-8")
+
+
 def load_scenario(name_or_path: str | Path, overrides: Sequence[str] = ()) -> Scenario:
     """Load a built-in scenario by name, or a TOML file by path.
 
@@ -333,8 +338,7 @@ def load_scenario(name_or_path: str | Path, overrides: Sequence[str] = ()) -> Sc
     source = str(name_or_path)
     path = Path(name_or_path)
     if str(name_or_path) in builtin_names() and not path.is_file():
-        res = resources.files(BUILTIN_PACKAGE).joinpath("builtin", f"{name_or_path}.toml")
-        text = res.read_text(encoding="utf-8")
+        text = builtin_text(str(name_or_path))
         source = f"built-in scenario '{name_or_path}'"
     else:
         if not path.is_file():

@@ -1,4 +1,4 @@
-"""Sub-commands of the vision subsystem: ``oins dataset``, ``oins detectors``, ``oins regress``.
+"""Sub-commands of the vision subsystem: ``oins dataset``, ``oins detectors``.
 
 Registered in :data:`oins.cli.EXTRA_COMMANDS`.
 """
@@ -130,40 +130,6 @@ def register_detectors(sub) -> None:
     s.set_defaults(func=_cmd_detectors)
 
 
-# -- oins regress ------------------------------------------------------------------------------
-
-
-def _cmd_regress(args) -> int:
-    from oins.scenarios.preflight import check_scenario
-    from oins.scenarios.schema import load_scenario
-    from oins.vision import regress
-
-    sc = load_scenario(args.scenario)
-    overrides = regress.parse_overrides(args.set)
-    regress.vision_config(sc, overrides)  # a bad --set is refused before any work
-    if args.action == "record":
-        check_scenario(sc, "regress", args.duration or 10.0)
-        io.check_output(args.baseline, "--baseline", "file")
-        content = regress.record(sc, args.baseline, duration_s=args.duration or 10.0, overrides=overrides,
-                                 seed=args.seed)
-        print(f"recorded {args.baseline}: " + json.dumps(content["scores"]))
-        return 0
-    ok, text, _ = regress.check(sc, args.baseline, overrides=overrides, duration_s=args.duration, seed=args.seed)
-    print(text, file=sys.stdout if ok else sys.stderr)
-    return 0 if ok else 1
-
-
-def register_regress(sub) -> None:
-    s = sub.add_parser("regress", help="vision regression test: record a baseline of front-end scores, or check one")
-    s.add_argument("action", choices=("record", "check"))
-    s.add_argument("scenario", help="built-in scenario name or path to a TOML file")
-    s.add_argument("--baseline", required=True, type=_out_path, help="baseline JSON file")
-    s.add_argument("--duration", type=_positive_float, default=None,
-                   help="seconds rendered (record: default 10; check: the baseline's)")
-    s.add_argument("--seed", type=_nonneg_int, default=None, help="run seed (default: the scenario's / the baseline's)")
-    s.add_argument("--set", action="append", metavar="KEY=VALUE",
-                   help="override a [vision] key for this run (repeatable), e.g. --set max_per_cell=6")
-    s.set_defaults(func=_cmd_regress)
-
-
-REGISTER = [register_dataset, register_detectors, register_regress]
+# ``oins regress`` (front end + navigation) is registered by :mod:`oins.commands`: its navigation
+# half flies whole runs (oins.scenarios), which the vision subsystem does not import.
+REGISTER = [register_dataset, register_detectors]

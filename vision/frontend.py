@@ -247,7 +247,9 @@ class FrontEndScorer:
         self.track_err: list[np.ndarray] = []
         self.ms: list[float] = []
 
-    def add(self, fr, ids, uv, ms: float = 0.0) -> None:
+    def add(self, fr, ids, uv, ms: float = 0.0, n_obs=None) -> None:
+        """Score one frame; ``n_obs`` (N,): the front end's own observation counts, recorded in
+        the ``n_obs`` column instead of the scorer's count (what the filter was given)."""
         k = len(self.n_points)
         self.ms.append(float(ms))
         ids = np.asarray(ids, np.int64).reshape(-1)
@@ -256,7 +258,7 @@ class FrontEndScorer:
         seen = np.array([i in self.births for i in ids.tolist()], bool)
         match_err = np.full(len(ids), np.nan)
         track_err = np.full(len(ids), np.nan)
-        n_obs = np.ones(len(ids))
+        n_obs_in, n_obs = n_obs, np.ones(len(ids))
         if seen.any():
             prev = np.stack([self.last_pt[i] for i in ids[seen].tolist()])
             born = np.stack([self.births[i] for i in ids[seen].tolist()])
@@ -275,6 +277,8 @@ class FrontEndScorer:
         self.n_points.append(len(ids))
         self.match_err.append(match_err[seen])
         self.track_err.append(track_err[seen])
+        if n_obs_in is not None:
+            n_obs = np.asarray(n_obs_in, float).reshape(-1)
         self.rows.append(np.column_stack([
             np.full(len(ids), float(fr.t_s)), np.full(len(ids), k), ids, uv, np.full(len(ids), self.sigma_px), n_obs,
             pts, hit.astype(float), match_err, track_err]))

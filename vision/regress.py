@@ -86,8 +86,9 @@ def format_report(checks: list[ScoreCheck]) -> str:
 
     lines = [f"{'score':22s} {'baseline':>10s} {'now':>10s} {'limit':>10s}  status"]
     for c in checks:
-        op = ">=" if c.better == "higher" else "<="
-        status = "ok" if c.ok else f"REGRESSED (needs {op} {f(c.limit)})"
+        op = {"higher": ">=", "lower": "<="}.get(c.better, "within baseline +-")
+        lim = c.limit if c.better != "both" or c.limit is None else c.limit - c.baseline
+        status = "ok" if c.ok else f"REGRESSED (needs {op} {f(lim)})"
         lines.append(f"{c.name:22s} {f(c.baseline):>10s} {f(c.current):>10s} {f(c.limit):>10s}  {status}")
     bad = [c.name for c in checks if not c.ok]
     lines.append(f"regressed: {', '.join(bad)}" if bad else "all scores hold")
@@ -124,19 +125,23 @@ def vision_config(scenario, overrides: dict | None = None):
         raise ScenarioError(f"[vision] override: {describe_error(exc, base, prefix='vision.')}") from None
 
 
-def run_scores(scenario, duration_s: float, overrides: dict | None = None, seed: int | None = None) -> dict:
-    """Render ``duration_s`` of ``scenario`` and score our front end: the front-end metrics dict."""
+def run_scores(scenario, duration_s: float, overrides: dict | None = None, seed: int | None = None,
+               progress=None) -> dict:
+    """Render ``duration_s`` of ``scenario`` and score our front end: the front-end metrics dict.
+    ``progress``: called with the fraction of frames rendered."""
     from oins.testing import render_segment, score_frontend
 
     cfg = vision_config(scenario, overrides)
-    seg = render_segment(scenario, duration_s=duration_s, seed=seed, frame_rate_hz=cfg.frame_rate_hz)
+    seg = render_segment(scenario, duration_s=duration_s, seed=seed, frame_rate_hz=cfg.frame_rate_hz,
+                         progress=progress)
     return score_frontend(seg, config=cfg)
 
 
 def record(scenario, baseline_path, duration_s: float = 10.0, overrides: dict | None = None,
-           seed: int | None = None) -> dict:
-    """Score the front end and write the baseline file; returns its content."""
-    metrics = run_scores(scenario, duration_s, overrides, seed)
+           seed: int | None = None, progress=None, extra: dict | None = None) -> dict:
+    """Score the front end and write the baseline file (with the sections of ``extra``, e.g. the
+    navigation scores of :mod:`oins.scenarios.regress`); returns its content."""
+    metrics = run_scores(scenario, duration_s, overrides, seed, progress)
     content = {
         "format": FORMAT,
         "scenario": scenario.name,
@@ -146,6 +151,7 @@ def record(scenario, baseline_path, duration_s: float = 10.0, overrides: dict | 
         "scores": {k: metrics.get(k) for k in SCORES},
         "tolerances": {k: {"better": b, "abs": a, "rel": r} for k, (b, a, r) in SCORES.items()},
         "info": {k: metrics.get(k) for k in ("frames", "matches", "tracks", "truth")},
+        **(extra or {}),
     }
     io.write_json(baseline_path, content)
     return content
@@ -185,7 +191,7 @@ def load_baseline(path) -> dict:
 
 
 def check(scenario, baseline_path, overrides: dict | None = None, duration_s: float | None = None,
-          seed: int | None = None) -> tuple[bool, str, list[ScoreCheck]]:
+          seed: int | None = None, progress=None) -> tuple[bool, str, list[ScoreCheck]]:
     """Rerun with the baseline's settings (+ ``overrides``); ``(all ok, report text, checks)``."""
     from oins.scenarios.preflight import check_scenario
 
@@ -204,7 +210,7 @@ def check(scenario, baseline_path, overrides: dict | None = None, duration_s: fl
     dur = float(base["duration_s"] if duration_s is None else duration_s)
     vision_config(scenario, ov)  # the baseline's overrides too, before any work
     check_scenario(scenario, "regress", dur)
-    metrics = run_scores(scenario, dur, ov, base.get("seed") if seed is None else seed)
+    metrics = run_scores(scenario, dur, ov, base.get("seed") if seed is None else seed, progress)
     checks = compare(base["scores"], metrics)
     head = f"scenario '{scenario.name}', {dur:g} s, baseline {baseline_path}"
     if ov:

@@ -191,6 +191,18 @@ def track_states(usable, cn0, t_s, track_dbhz: float, acq_dbhz: float, reacq_s: 
     return out
 
 
+def satellites(cfg: Gnss, almanacs: dict[str, Almanac]) -> list:
+    """The receiver's satellite columns: ``(system name, almanac record)`` of every healthy
+    satellite of ``cfg.systems``, GPS first (the S columns of :class:`GnssMeasurements`)."""
+    return [(s, r) for s in (GPS, GLONASS) if s in cfg.systems and s in almanacs for r in almanacs[s].healthy()]
+
+
+def satellite_ids(sats) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(system (S,), prn (S,), channel (S,))`` int arrays of :func:`satellites`' columns."""
+    return (np.array([SYSTEM_ID[s] for s, _ in sats], dtype=int), np.array([r.id for _, r in sats], dtype=int),
+            np.array([getattr(r, "channel", 0) for _, r in sats], dtype=int))
+
+
 def simulate(cfg: Gnss, almanacs: dict[str, Almanac], truth: ReceiverTruth, t0_gps_s: float,
              rng_factory, faults=(), duration_s: float | None = None) -> GnssMeasurements:
     """Simulate the receiver at the epochs of ``truth``.
@@ -212,11 +224,9 @@ def simulate(cfg: Gnss, almanacs: dict[str, Almanac], truth: ReceiverTruth, t0_g
     rx_pos, rx_vel = truth.ecef()
     C_en = earth.C_en(truth.lat_rad, truth.lon_rad)  # (N,3,3)
 
-    sats = [(s, r) for s in (GPS, GLONASS) if s in cfg.systems and s in almanacs for r in almanacs[s].healthy()]
+    sats = satellites(cfg, almanacs)
     S = len(sats)
-    system = np.array([SYSTEM_ID[s] for s, _ in sats], dtype=int)
-    prn = np.array([r.id for _, r in sats], dtype=int)
-    channel = np.array([getattr(r, "channel", 0) for _, r in sats], dtype=int)
+    system, prn, channel = satellite_ids(sats)
     is_glo = system == SYSTEM_ID[GLONASS]
     carrier = np.where(is_glo, iono.glonass_l1_hz(channel), iono.F_L1_HZ)
     chip_rate = np.where(is_glo, signal.CHIP_RATE_GLO_HZ, signal.CHIP_RATE_GPS_HZ)

@@ -6,7 +6,8 @@ Writes into the run folder:
   :data:`GNSS_COLUMNS` (``system`` 1 = GPS, 2 = GLONASS; ``flags`` bits of
   :mod:`oins.sensors.gnss.receiver`: 1 tracked, 2 airframe-masked, 4 C/N0 below the
   tracking threshold, 8 wave/step fault active, 16 spoofed; ``pr_m``/``pr_rate_mps`` are
-  NaN when not tracked; ``truth_*`` are the error components the simulation put in).
+  NaN when not tracked; ``truth_*`` are the error components the simulation put in;
+  ``el_rad`` is the elevation exactly as the filter reads it, for ``oins replay``).
 - ``gnss_truth.csv``: per epoch, the true antenna ECEF position/velocity, receiver clock,
   jammer J/S and spoofing offset (:data:`TRUTH_COLUMNS`).
 - ``spp.csv``: per epoch, the SPP + RAIM fix and its error (:data:`SPP_COLUMNS`).
@@ -39,10 +40,11 @@ GNSS_COLUMNS = (
     "sat_clock_rate_mps",
     "iono_corr_m", "tropo_corr_m", "sigma_pr_m", "sigma_rate_mps", "flags",
     "truth_iono_m", "truth_tropo_m", "truth_multipath_m", "truth_noise_m", "truth_fault_m", "truth_sis_m",
+    "el_rad",
 )
 _GNSS_FMT = ["%.2f", "%d", "%.3f", "%d", "%d", "%d", "%.4f", "%.4f", "%.2f", "%.4f", "%.4f", "%.3f", "%.3f", "%.3f",
              "%.4f", "%.4f", "%.4f", "%.4f", "%.6f", "%.4f", "%.4f", "%.4f", "%.5f", "%d", "%.4f", "%.4f", "%.4f", "%.4f",
-             "%.4f", "%.4f"]
+             "%.4f", "%.4f", "%.9f"]
 TRUTH_COLUMNS = (
     "t_s", "rx_x_m", "rx_y_m", "rx_z_m", "rx_vx_mps", "rx_vy_mps", "rx_vz_mps", "clock_bias_m", "clock_drift_mps",
     "glonass_isb_m", "js_db", "spoof_e_m", "spoof_n_m", "spoof_u_m", "n_tracked_gps", "n_tracked_glonass",
@@ -68,8 +70,79 @@ def gnss_table(meas) -> np.ndarray:
         meas.tropo_corr_m[k, j], meas.sigma_pr_m[k, j], meas.sigma_rate_mps[k, j], meas.flags[k, j],
         e["iono"][k, j], e["tropo"][k, j], e["multipath"][k, j], e["code_noise"][k, j], e["fault"][k, j],
         e["sis"][k, j],  # signal-in-space (satellite clock/ephemeris) error: pr = ... + truth_sis_m
+        meas.el_rad[k, j],  # the receiver's elevation as the filter reads it (el_deg is rounded through degrees)
     ]
     return np.column_stack(cols)
+
+
+def measurements_from_log(columns, data, scenario, duration_s: float, source: str = "gnss.parquet"):
+    """The receiver's outputs read back from a ``gnss`` log (:func:`gnss_table`'s rows) as
+    :class:`~oins.sensors.gnss.receiver.GnssMeasurements`, for a replay of the estimator.
+
+    Parameters
+    ----------
+    columns, data : the log's column names and (rows, columns) values (:func:`oins.io.read_table`)
+    scenario : the run's scenario (``[gnss]``: rate, systems and almanacs give the epochs and
+        the satellite columns, in the order the receiver used)
+    duration_s : the run's duration, s (the epochs are ``0, 1/rate_hz, ...`` up to it)
+
+    Only what the receiver reports is filled (epoch x satellite cells without a row are NaN,
+    not visible); the truth columns are not read. ``az_rad`` comes back through degrees and
+    ``sigma_code_m`` is NaN: the filter reads neither.
+
+    Raises
+    ------
+    DataFormatError : a missing column, a row off the epoch grid or of an unknown satellite.
+    """
+    from oins.errors import DataFormatError
+    from oins.sensors.gnss.config import Gnss
+    from oins.sensors.gnss.error_budget import PseudorangeErrorBudget
+    from oins.sensors.gnss.receiver import FLAG_TRACKED, GnssMeasurements, satellite_ids, satellites
+
+    missing = [c for c in GNSS_COLUMNS if c not in columns and not c.startswith("truth_")]
+    if missing:
+        raise DataFormatError(source, None, f"missing columns {missing} (a log of an older oins? fly the run again)")
+    col = {c: data[:, columns.index(c)] for c in GNSS_COLUMNS if c in columns}
+    cfg = scenario.gnss or Gnss()
+    route = scenario.route
+    t = np.arange(0.0, float(duration_s) + 1e-9, 1.0 / cfg.rate_hz)
+    almanacs = load_almanacs(cfg.almanac_paths(), reference=route.start_time_utc)
+    system, prn, channel = satellite_ids(satellites(cfg, almanacs))
+    k = np.searchsorted(t, col["t_s"])
+    k_ok = (k < len(t)) & (t[np.minimum(k, len(t) - 1)] == col["t_s"])
+    sat = {(int(a), int(b)): j for j, (a, b) in enumerate(zip(system, prn))}
+    j = np.array([sat.get((int(a), int(b)), -1) for a, b in zip(col["system"], col["prn"])], int)
+    bad = np.flatnonzero(~k_ok | (j < 0))
+    if bad.size:
+        r = int(bad[0])
+        raise DataFormatError(source, None, f"row {r} (t_s {col['t_s'][r]!r}, system {col['system'][r]:g}, "
+                                            f"prn {col['prn'][r]:g}) is off the {cfg.rate_hz:g} Hz epochs up to "
+                                            f"{duration_s:g} s or names no satellite of the run's almanacs")
+    N, S = len(t), len(system)
+
+    def grid(values, fill=np.nan):
+        out = np.full((N, S), fill, dtype=np.asarray(values).dtype)
+        out[k, j] = values
+        return out
+
+    def grid3(names):
+        out = np.full((N, S, 3), np.nan)
+        out[k, j] = np.column_stack([col[n] for n in names])
+        return out
+
+    visible = grid(np.ones(len(k), bool), False)
+    flags = grid(col["flags"].astype(int), 0)
+    return GnssMeasurements(
+        t_s=t, t_gps_s=timescale.utc_to_gps_seconds(route.start_time_utc) + t, system=system, prn=prn, channel=channel, visible=visible,
+        tracked=(flags & FLAG_TRACKED) != 0, flags=flags, pr_m=grid(col["pr_m"]), rate_mps=grid(col["pr_rate_mps"]),
+        cn0_dbhz=grid(col["cn0_dbhz"]), el_rad=grid(col["el_rad"]), az_rad=grid(np.radians(col["az_deg"])),
+        sat_pos_m=grid3(("sat_x_m", "sat_y_m", "sat_z_m")), sat_vel_mps=grid3(("sat_vx_mps", "sat_vy_mps", "sat_vz_mps")),
+        sat_clock_m=grid(col["sat_clock_m"]), sat_clock_rate_mps=grid(col["sat_clock_rate_mps"]),
+        iono_corr_m=grid(col["iono_corr_m"]), tropo_corr_m=grid(col["tropo_corr_m"]),
+        sigma_pr_m=grid(col["sigma_pr_m"]), sigma_rate_mps=grid(col["sigma_rate_mps"]),
+        sigma_code_m=np.full((N, S), np.nan), budget=PseudorangeErrorBudget.from_config(cfg),
+        isb_m=0.0, datum=earth.get_ellipsoid(route.ellipsoid).name,
+    )
 
 
 def summarize(meas, track, ellipsoid, faults=()) -> dict:
@@ -168,4 +241,4 @@ def stage_gnss(ctx) -> None:
         ctx.metrics["gnss"]["ins_minus_gnss_max_abs_rate_mps"] = float(np.nanmax(np.abs(drate))) if k.size else None
 
 
-__all__ = ["stage_gnss", "simulate_scenario", "rng_streams", "gnss_table", "summarize", "GNSS_COLUMNS", "TRUTH_COLUMNS", "SPP_COLUMNS"]
+__all__ = ["stage_gnss", "simulate_scenario", "measurements_from_log", "rng_streams", "gnss_table", "summarize", "GNSS_COLUMNS", "TRUTH_COLUMNS", "SPP_COLUMNS"]

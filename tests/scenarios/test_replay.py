@@ -1,0 +1,123 @@
+"""``oins replay``: the estimator rerun on a recorded run's logs (oins.scenarios.replay)."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from oins import io
+from oins.cli import main
+from oins.scenarios.replay import replay
+from oins.scenarios.runfiles import main_figures
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory, demo_scenario):
+    """24 s of the whole demo (camera, front end, radar altimeter, filter): (run folder, metrics)."""
+    from oins.scenarios.runner import fly
+
+    out = tmp_path_factory.mktemp("recorded") / "run"
+    return out, fly(demo_scenario, out, duration_s=24.0, report=False)
+
+
+def _copy(run, tmp_path):
+    dst = tmp_path / "run"
+    shutil.copytree(run, dst, ignore=shutil.ignore_patterns("replay*", "frames"))
+    return dst
+
+
+def test_unchanged_replay_reproduces_the_run_exactly(recorded, tmp_path):
+    run, m = recorded
+    before = (run / "metrics.json").read_bytes()
+    r = replay(run, out_dir=tmp_path / "rep")
+    assert m["filter"]["camera"]["landmarks_started"] > 0  # the camera rows took part
+    assert r["filter"] == m["filter"]  # every figure, bit for bit (JSON floats round-trip exactly)
+    assert [(f.key, v) for f, v in main_figures(r)] == [(f.key, v) for f, v in main_figures(m)]
+    # the estimate itself, not only its figures
+    assert (tmp_path / "rep" / "nav.csv").read_bytes() == (run / "nav.csv").read_bytes()
+    assert (tmp_path / "rep" / "estimate.tum").read_bytes() == (run / "estimate.tum").read_bytes()
+    assert (run / "metrics.json").read_bytes() == before  # the run's own files are left alone
+    assert r["replay"] == {"run": str(run), "overrides": [], "frontend": "recorded"}
+
+
+@pytest.mark.parametrize("setting", ["filter.camera=false", "filter.pixel_sigma_px=1.5"])
+def test_replay_with_another_filter_setting_changes_the_figures(recorded, tmp_path, setting, capsys):
+    run, m = recorded
+    out = tmp_path / "rep"
+    assert main(["replay", str(run), "--set", setting, "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    r = json.loads((out / "metrics.json").read_text())
+    assert r["replay"]["overrides"] == [setting]
+    old = {f.key: v for f, v in main_figures(m)}
+    new = {f.key: v for f, v in main_figures(r)}
+    assert new["filter_horizontal_rms_m"] != old["filter_horizontal_rms_m"]
+    assert new["filter_nees_mean"] != old["filter_nees_mean"]
+    assert r["vision"] == m["vision"]  # the recorded tracks: the front end's figures are carried over
+    if setting == "filter.camera=false":
+        assert "camera" not in r["filter"] and r["filter"]["rows"]["cam"]["used"] == 0
+    else:
+        assert r["filter"]["rows"]["cam"]["used"] > 0
+    # the printed table: old, new and their difference
+    line = next(s for s in text.splitlines() if "horizontal error, RMS" in s)
+    assert f"{new['filter_horizontal_rms_m'] - old['filter_horizontal_rms_m']:+.4g}" in line
+
+
+def _refused(args, capsys, *words):
+    code = main(["replay", *map(str, args)])
+    err = capsys.readouterr().err.strip()
+    assert code == 2, err
+    assert len(err.splitlines()) == 1, err
+    for w in words:
+        assert w in err, err
+    return err
+
+
+def test_bad_input_is_refused_before_anything_is_written(recorded, tmp_path, capsys):
+    run, _ = recorded
+    _refused([tmp_path / "nowhere"], capsys, "nowhere", "no such run folder")
+    (tmp_path / "empty").mkdir()
+    _refused([tmp_path / "empty"], capsys, "empty", "metrics.json")
+    assert not (tmp_path / "empty" / "replay").exists()
+    _refused([run, "--set", "imu.grade=mems", "--out", tmp_path / "o1"], capsys, "imu.grade", "[filter]")
+    _refused([run, "--set", "filter.no_such_key=1", "--out", tmp_path / "o2"], capsys, "no_such_key")
+    _refused([run, "--set", "filter.pixel_sigma_px=-1", "--out", tmp_path / "o3"], capsys, "pixel_sigma_px")
+    assert not any((tmp_path / f"o{i}").exists() for i in (1, 2, 3))
+
+    bad = _copy(run, tmp_path)
+    (bad / "gnss.parquet").unlink()
+    _refused([bad], capsys, "gnss.parquet", "missing")
+    assert not (bad / "replay").exists()
+
+    bad = _copy(run, tmp_path / "t")
+    raw = (bad / "features.parquet").read_bytes()
+    (bad / "features.parquet").write_bytes(raw[: len(raw) // 2])  # cut off mid-file
+    _refused([bad], capsys, "features.parquet")
+    assert not (bad / "replay").exists()
+
+    bad = _copy(run, tmp_path / "s")
+    cols, data = io.read_table(bad / "imu.parquet")
+    io.write_table(bad / "imu", cols, data[: len(data) // 2])  # a readable log that stops half way
+    _refused([bad], capsys, "imu.parquet", "truncated")
+    assert not (bad / "replay").exists()
+
+    bad = _copy(run, tmp_path / "r")
+    (bad / "replay.json").unlink()
+    _refused([bad], capsys, "replay.json")
+
+
+def test_recorded_front_end_gives_the_rows_of_each_frame_in_order(recorded):
+    from oins.scenarios.replay import RecordedFrontEnd
+
+    run, _ = recorded
+    cols, data = io.read_table(run / "features.parquet")
+    fe = RecordedFrontEnd(cols, data)
+    t = data[:, cols.index("t_s")]
+    t5 = np.unique(t)[5]
+    ids, uv, n_obs = fe.observe(float(t5))
+    sel = t == t5
+    assert np.array_equal(ids, data[sel, cols.index("track_id")].astype(np.int64))
+    assert np.array_equal(uv[:, 0], data[sel, cols.index("u_px")])
+    assert np.array_equal(n_obs, data[sel, cols.index("n_obs")].astype(np.int64))
+    ids, uv, n_obs = fe.observe(float(t5) + 0.25)  # no frame then
+    assert ids.shape == (0,) and uv.shape == (0, 2) and n_obs.shape == (0,)
