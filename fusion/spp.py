@@ -230,11 +230,12 @@ class SppTrack:
 
 
 def spp_track(meas, pfa: float = 1e-4, raim: bool = True, ellipsoid: earth.Ellipsoid | None = None,
-              budget=None) -> SppTrack:
+              budget=None, progress=None) -> SppTrack:
     """SPP at every epoch of a :class:`oins.sensors.gnss.receiver.GnssMeasurements`.
 
     Weights: the receiver's own error budget (``meas.budget``), or ``budget``
     (:class:`oins.sensors.gnss.error_budget.PseudorangeErrorBudget`) on the same receiver outputs.
+    ``progress``: called with the fraction of epochs solved (0..1).
     """
     ell = ellipsoid or earth.get_ellipsoid(meas.datum)
     n = len(meas.t_s)
@@ -247,6 +248,8 @@ def spp_track(meas, pfa: float = 1e-4, raim: bool = True, ellipsoid: earth.Ellip
     prc = meas.pr_corrected_m
     x0 = None
     for k in range(n):
+        if progress is not None and k % max(1, n // 50) == 0:
+            progress(k / n)
         ok = meas.tracked[k]
         cols = np.flatnonzero(ok)
         if len(cols) < 4:

@@ -42,8 +42,39 @@ nonneg_float = number(float, 0.0)
 nonneg_int = number(int, 0)
 
 
+#: Fractions at which a stage's progress is logged when stderr is not a terminal.
+LOG_PROGRESS_AT = (0.25, 0.5, 0.75, 1.0)
+
+
+def log_progress(desc: str, min_s: float = 1.0) -> Callable[[float], None]:
+    """A progress callback that logs a few lines (logger ``oins.progress``, INFO) at
+    :data:`LOG_PROGRESS_AT`, for runs without a terminal (a batch job, a log file); nothing for
+    a stage that ends within ``min_s`` seconds."""
+    import logging
+    import time
+
+    log = logging.getLogger("oins.progress")
+    t0 = time.perf_counter()
+    state = {"next": 0}
+
+    def update(frac: float) -> None:
+        i = state["next"]
+        while i < len(LOG_PROGRESS_AT) and frac >= LOG_PROGRESS_AT[i] - 1e-12:
+            i += 1
+        if i > state["next"]:
+            state["next"] = i
+            dt = time.perf_counter() - t0
+            if dt >= min_s:
+                log.info("%s: %3.0f %% (%.1f s)", desc, 100 * LOG_PROGRESS_AT[i - 1], dt)
+
+    return update
+
+
 def tqdm_progress(desc: str) -> Callable[[float], None]:
-    """A progress callback (fraction 0..1) drawing a tqdm bar on stderr (hidden when not a terminal)."""
+    """A progress callback (fraction 0..1): a tqdm bar on stderr when it is a terminal, else a
+    few log lines (:func:`log_progress`)."""
+    if not sys.stderr.isatty():
+        return log_progress(desc)
     from tqdm import tqdm
 
     bar = tqdm(total=100, desc=desc, unit="%", leave=False, disable=None, file=sys.stderr,

@@ -116,8 +116,9 @@ class RadarAltimeter:
         rng = float(min(np.min(np.where(hit, t, np.inf)), np.min(np.where(hit2 & inside, t2, np.inf))))
         return rng if rng <= self.config.max_range_m else float("nan")
 
-    def simulate(self, truth, rng: np.random.Generator) -> RadarAltimeterData:
-        """Sample along a :class:`oins.scenarios.trajectory.Trajectory` at ``config.rate_hz``."""
+    def simulate(self, truth, rng: np.random.Generator, progress=None) -> RadarAltimeterData:
+        """Sample along a :class:`oins.scenarios.trajectory.Trajectory` at ``config.rate_hz``;
+        ``progress`` is called with the fraction of samples cast (0..1)."""
         cfg = self.config
         dt = 1.0 / cfg.rate_hz
         n = int(np.floor((truth.t_s[-1] - truth.t_s[0]) / dt + 1e-9)) + 1
@@ -126,7 +127,13 @@ class RadarAltimeter:
         lat, lon, h = truth.lat_rad[idx], truth.lon_rad[idx], truth.h_m[idx]
         pos = np.column_stack(earth.geodetic_to_ecef(lat, lon, h, truth.ellipsoid))
         C_eb = earth.C_en(lat, lon) @ C_nb_from_euler(truth.roll_rad[idx], truth.pitch_rad[idx], truth.heading_rad[idx])
-        true_r = np.array([self.true_range_m(p, C) for p, C in zip(pos, C_eb)])
+        true_r = np.empty(n)
+        for i, (p, C) in enumerate(zip(pos, C_eb)):
+            if progress is not None and i % max(1, n // 50) == 0:
+                progress(i / n)
+            true_r[i] = self.true_range_m(p, C)
+        if progress is not None:
+            progress(1.0)
         valid = np.isfinite(true_r)
         sigma = cfg.noise_floor_m + cfg.noise_fraction * np.where(valid, true_r, 0.0)
         meas = np.where(valid, true_r + cfg.bias_m + sigma * rng.standard_normal(n), np.nan)
@@ -146,7 +153,8 @@ def stage_radar_altimeter(ctx) -> None:
         from oins.terrain.tiles import TerrainModel
 
         terrain = TerrainModel.from_scenario(ctx.scenario)
-    data = RadarAltimeter(terrain, cfg).simulate(ctx.truth, ctx.rng("radar_altimeter"))
+    data = RadarAltimeter(terrain, cfg).simulate(ctx.truth, ctx.rng("radar_altimeter"),
+                                                 progress=ctx.progress("radar altimeter"))
     from oins import io
 
     io.write_table(ctx.out_dir / "radalt", RADALT_COLUMNS, data.table(), fmt="%.12g")

@@ -180,11 +180,12 @@ def rng_streams(seed: int):
     return lambda stream: np.random.default_rng([seed, zlib.crc32(stream.encode())])
 
 
-def simulate_scenario(scenario, truth, rng_factory, epoch_step_s: float | None = None, cfg=None):
+def simulate_scenario(scenario, truth, rng_factory, epoch_step_s: float | None = None, cfg=None, progress=None):
     """Receiver measurements and SPP track of ``scenario`` along ``truth`` (a Trajectory).
 
     ``epoch_step_s`` defaults to ``1 / cfg.rate_hz``; ``cfg`` defaults to the scenario's
     ``[gnss]`` (or the default section when it has none). Returns (measurements, track).
+    ``progress``: called with the fraction done (receiver 0.4, then the SPP epochs).
     """
     from oins.sensors.gnss.config import Gnss
 
@@ -202,7 +203,12 @@ def simulate_scenario(scenario, truth, rng_factory, epoch_step_s: float | None =
             log.warning("%s almanac %s is %.0f days from the scenario start: satellite positions are only indicative",
                         name, alm.source, age_d)
     meas = simulate(cfg, almanacs, rt, t0, rng_factory, scenario.faults, duration)
-    track = spp.spp_track(meas, cfg.raim_pfa, cfg.raim, truth.ellipsoid)
+    if progress is not None:
+        progress(0.4)
+    track = spp.spp_track(meas, cfg.raim_pfa, cfg.raim, truth.ellipsoid,
+                          progress=None if progress is None else (lambda f: progress(0.4 + 0.6 * f)))
+    if progress is not None:
+        progress(1.0)
     return meas, track
 
 
@@ -212,7 +218,7 @@ def stage_gnss(ctx) -> None:
     if cfg is None or ctx.truth is None:
         return
     truth = ctx.truth
-    meas, track = simulate_scenario(ctx.scenario, truth, ctx.rng)
+    meas, track = simulate_scenario(ctx.scenario, truth, ctx.rng, progress=ctx.progress("gnss"))
     ctx.products["gnss"] = meas
     ctx.products["spp"] = track
 
