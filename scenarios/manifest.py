@@ -108,4 +108,15 @@ def remove_previous_outputs(out_dir: Path) -> None:
     path.unlink(missing_ok=True)
 
 
-__all__ = ["RunManifest", "remove_previous_outputs", "MANIFEST"]
+__all__ = ["RunManifest", "remove_previous_outputs", "discard_run", "MANIFEST"]
+
+
+def discard_run(manifest: RunManifest, created) -> None:
+    """A run refused on its input or output: remove what it wrote (``manifest.discard``) and the
+    folders it created (``created``, innermost first), leaving nothing behind."""
+    manifest.discard()
+    for d in created:
+        try:
+            d.rmdir()
+        except OSError:
+            break

@@ -125,7 +125,7 @@ def fly(
     ``trajectory``: a :class:`oins.scenarios.recorded.RecordedTrajectory` (a flight-test track)
     flown instead of the route's waypoints. ``report``: write ``report.html`` after ``metrics.json``.
     """
-    from oins.scenarios.manifest import RunManifest, remove_previous_outputs
+    from oins.scenarios.manifest import RunManifest, discard_run, remove_previous_outputs
     from oins.scenarios.preflight import check_scenario
 
     if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0):
@@ -173,12 +173,7 @@ def fly(
             _run_stages(ctx, manifest, report)
     except (OinsError, OSError):
         # refused on its input or its output (a disk that filled up): leave nothing behind
-        manifest.discard()
-        for d in created:
-            try:
-                d.rmdir()
-            except OSError:
-                break
+        discard_run(manifest, created)
         raise
     except KeyboardInterrupt:  # Ctrl-C or SIGTERM: keep what is done, say so
         manifest.finish("interrupted")

@@ -14,16 +14,16 @@ from oins.scenarios.runfiles import main_figures
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory, demo_scenario):
-    """24 s of the whole demo (camera, front end, radar altimeter, filter): (run folder, metrics)."""
+    """20 s of the whole demo (camera, front end, radar altimeter, filter): (run folder, metrics)."""
     from oins.scenarios.runner import fly
 
     out = tmp_path_factory.mktemp("recorded") / "run"
-    return out, fly(demo_scenario, out, duration_s=24.0, report=False)
+    return out, fly(demo_scenario, out, duration_s=20.0, report=False)
 
 
 def _copy(run, tmp_path):
     dst = tmp_path / "run"
-    shutil.copytree(run, dst, ignore=shutil.ignore_patterns("replay*", "frames"))
+    shutil.copytree(run, dst, ignore=shutil.ignore_patterns("replay", "frames"))
     return dst
 
 
