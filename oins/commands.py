@@ -72,7 +72,7 @@ def register_report(sub) -> None:
                     "folder from its files: errors with +-3 sigma, track over the terrain with outages and "
                     "integrity events, satellites and C/N0, tracks per frame, preview frames with tracks, "
                     "metrics. `oins fly` writes it at the end of every run.",
-        epilog="example: oins report out/demo    (writes out/demo/report.html)")
+        epilog="example:\n  oins report out/demo\nwrites: RUN_DIR/report.html (or --out)")
     s.add_argument("run_dir", type=Path, help="run folder (holds metrics.json)")
     s.add_argument("--out", type=Path, default=None, help="output HTML (default RUN_DIR/report.html)")
 
@@ -101,7 +101,9 @@ def register_export(sub) -> None:
         sub, "export", help="write a run's Parquet logs as CSV", func=_cmd_export,
         description="Write every Parquet log table of a run folder (imu, gnss, baro, radalt, features) as CSV "
                     "with a header row; the values read back bit for bit (shortest round-trip decimals).",
-        epilog="example: oins export out/demo --csv --out out/demo-csv")
+        epilog="example:\n  oins export out/demo --csv --out out/demo-csv\n"
+               "writes: one CSV per Parquet log (imu.csv, gnss.csv, baro.csv, radalt.csv, features.csv) into --out "
+               "(default the run folder)")
     s.add_argument("run_dir", type=Path, help="run folder")
     s.add_argument("--csv", action="store_true", required=True, help="export as CSV (the only format)")
     s.add_argument("--out", type=Path, default=None, help="output folder (default: the run folder)")
@@ -156,7 +158,9 @@ def register_campaign(sub) -> None:
         epilog="examples:\n  oins campaign demo --runs 20 --duration 60 --out mc/demo\n"
                "  oins campaign demo --runs 20 --set imu.grade=mems --out mc/demo-mems\n"
                "  oins campaign demo --runs 200 --executor dask --scheduler tcp://10.0.0.5:8786 --out mc/big\n"
-               "(with a remote scheduler the workers must see OUT at the same path)")
+               "(with a remote scheduler the workers must see OUT at the same path)\n"
+               "writes into --out: campaign.json, campaign.html, runs/seed_NNNN/ (each a run folder of oins fly, "
+               "without report.html)")
     s.add_argument("scenario", help="built-in scenario name or path to a TOML file")
     s.add_argument("--runs", type=_pos_int, default=None, help="number of runs: seeds 0..N-1")
     s.add_argument("--seeds", type=_seed_list, default=None, help="explicit seeds, e.g. 0,3,10-19")

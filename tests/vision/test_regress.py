@@ -19,7 +19,8 @@ DUR = "3"  # 7 frames at 2 Hz
 @pytest.fixture(scope="module")
 def baseline(tmp_path_factory):
     path = tmp_path_factory.mktemp("regress") / "demo.json"
-    assert main(["regress", "record", "demo", "--baseline", str(path), "--duration", DUR]) == 0
+    # the front end only: the navigation half is tested in tests/scenarios/test_regress_nav.py
+    assert main(["regress", "record", "demo", "--baseline", str(path), "--duration", DUR, "--nav-seeds", "none"]) == 0
     return path
 
 
