@@ -19,19 +19,19 @@ DUR = "3"  # 7 frames at 2 Hz, 3 GNSS epochs: the filter with camera rows from t
 def baseline(tmp_path_factory):
     path = tmp_path_factory.mktemp("regress_nav") / "demo.json"
     assert main(["regress", "record", "demo", "--baseline", str(path), "--duration", DUR,
-                 "--nav-seeds", "0,1,2"]) == 0
+                 "--nav-seeds", "0,1"]) == 0  # two seeds keep it short (each check flies them again)
     return path
 
 
 def test_record_stores_per_seed_values_and_their_spread(baseline):
     data = json.loads(baseline.read_text())
     n = data["navigation"]
-    assert n["seeds"] == [0, 1, 2] and n["duration_s"] == float(DUR) and n["k_sigma"] == nav.K_SIGMA
+    assert n["seeds"] == [0, 1] and n["duration_s"] == float(DUR) and n["k_sigma"] == nav.K_SIGMA
     assert all(c > 0 for c in n["camera_rows_used"])  # the camera rows took part in every run
     for name in nav.NAV_SCORES:
         s = n["scores"][name]
-        assert len(s["values"]) == 3 and all(v is not None for v in s["values"])
-        assert math.isclose(s["mean"], sum(s["values"]) / 3, rel_tol=1e-12)
+        assert len(s["values"]) == 2 and all(v is not None for v in s["values"])
+        assert math.isclose(s["mean"], sum(s["values"]) / 2, rel_tol=1e-12)
         assert s["std"] > 0  # seeds differ: the tolerance is not zero
 
 
