@@ -16,6 +16,8 @@ Example (all keys optional; the section's presence turns the ``filter`` stage on
     map_sigma_m = 10.0            # onboard height map error, 1 sigma (its datasheet)
     camera_calibration = true     # focal length, principal point, boresight as states
     radar_altimeter = true        # radar altimeter rows against the onboard map (with [radar_altimeter])
+    fade_min_tracks = 12          # fading vision: fewer tracks than this in a frame ...
+    fade_frames = 4               # ... for 4 frames running raises vision_fade (as many above: vision_recovered)
 
 Every assumption of the filter is here or in the ``[imu]`` grade's datasheet presets (its
 one-sigma values, not the drawn realization; scaled by ``process_noise_scale``): the
@@ -95,6 +97,10 @@ class FilterConfig(Section):
     focal_sigma_px: float = Field(default=5.0, gt=0.0)  #: prior of the focal-length error
     principal_point_sigma_px: float = Field(default=5.0, gt=0.0)
     boresight_sigma_deg: float = Field(default=0.2, gt=0.0, le=30.0)
+    #: fading vision (oins.fusion.vision_fade): faded below this many tracks in a frame ...
+    fade_min_tracks: int = Field(default=12, ge=1, le=100000)
+    #: ... for this many frames running (recovered after as many at or above it)
+    fade_frames: int = Field(default=4, ge=1, le=10000)
     # -- radar altimeter rows (oins.fusion.radalt_model) --
     radar_altimeter: bool = True
     radalt_rate_hz: float = Field(default=1.0, gt=0.0, le=100.0)

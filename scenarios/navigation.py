@@ -12,7 +12,13 @@ which
    (:mod:`oins.fusion.camera_model`),
 4. drops landmarks whose tracks died or were rejected twice, and starts new ones from the
    longest-lived tracks in the emptiest parts of the image (a bounded, well-spread set),
-   each initialized from the filter's pose, its pixel and the map, with its cross-covariance.
+   each initialized from the filter's pose, its pixel and the map, with its cross-covariance;
+5. records every landmark it used with the filter's estimate and covariance when it is
+   dropped (and at the end for those still in use: :meth:`CameraAiding.finish`) in a
+   :class:`oins.fusion.landmark_map.LandmarkMap` (``landmarks.csv``, ``landmarks.geojson``),
+6. watches for fading vision (too few tracks: water, forest, cloud) with
+   :class:`oins.fusion.vision_fade.VisionFadeDetector`, whose ``vision_fade`` /
+   ``vision_recovered`` events are in :attr:`CameraAiding.integrity`.
 
 The front end is scored against the truth by :class:`oins.vision.frontend.FrontEndScorer`
 (evaluation only). Radar-altimeter rows come from :class:`oins.fusion.radalt_model.RadarAltimeterAiding`.
@@ -31,6 +37,8 @@ import numpy as np
 
 from oins import earth
 from oins.fusion.camera_model import CameraRows, NominalCamera, initialize_landmark, intersect_map
+from oins.fusion.landmark_map import END_ACTIVE, END_LOST, END_REJECTED, LandmarkMap
+from oins.fusion.vision_fade import VisionFadeDetector
 
 log = logging.getLogger(__name__)
 
@@ -108,10 +116,7 @@ class ExactFrontEnd:
         ci, cj = int(np.floor(x0[0] / s)), int(np.floor(y0[0] / s))
         ii, jj = np.meshgrid(np.arange(ci - r, ci + r + 1), np.arange(cj - r, cj + r + 1), indexing="ij")
         ii, jj = ii.ravel() * self.step, jj.ravel() * self.step
-        x, y = ii * self.map.spacing_m, jj * self.map.spacing_m
-        h = self.map.node_heights(ii, jj)
-        lat, lon = self.map.terrain.plane_to_geodetic(x, y)
-        X = np.column_stack(earth.geodetic_to_ecef(lat, lon, h, nom.ellipsoid))
+        X = self._nodes_e_m(ii, jj, nom.ellipsoid)
         uv, z = self.camera.project_points(nom, X)
         cam = self.camera
         inside = (np.isfinite(uv).all(axis=1) & (z > 0) & (uv[:, 0] > 2) & (uv[:, 1] > 2)
@@ -126,6 +131,17 @@ class ExactFrontEnd:
             uv = uv + self.noise_px * self.rng.standard_normal(uv.shape)
         return ids[order], uv, n_obs[order]
 
+    def _nodes_e_m(self, ii, jj, ellipsoid) -> np.ndarray:
+        """ECEF points (N, 3) of the map nodes ``(ii, jj)`` (N,) at their map heights."""
+        h = self.map.node_heights(ii, jj)
+        lat, lon = self.map.terrain.plane_to_geodetic(ii * self.map.spacing_m, jj * self.map.spacing_m)
+        return np.column_stack(earth.geodetic_to_ecef(lat, lon, h, ellipsoid))
+
+    def points_e_m(self, ids, ellipsoid) -> np.ndarray:
+        """The true points (N, 3) ECEF of the ids ``observe`` returned (the scoring's truth)."""
+        ids = np.asarray(ids, np.int64)
+        return self._nodes_e_m(ids // 2**25 - 2**24, ids % 2**25 - 2**24, ellipsoid).reshape(-1, 3)
+
 
 class CameraAiding:
     """Aiding source of :func:`oins.fusion.filter.run_filter`: camera frames at ``times_s``.
@@ -139,6 +155,12 @@ class CameraAiding:
     observe : ``(t_s, predict) -> (ids, uv, n_obs)``: the front end on the frame of ``t_s``
         (rendered by the simulator), steered by ``predict`` (``None`` for the exact test mode)
     max_missed : frames a landmark's track may go unseen before the landmark is dropped
+
+    Attributes
+    ----------
+    landmarks : :class:`LandmarkMap` of every landmark used (complete after :meth:`finish`)
+    integrity : :class:`oins.fusion.integrity_events.IntegrityLog` of the fading-vision events
+    fade : the :class:`VisionFadeDetector`
     """
 
     kind = "cam"
@@ -155,7 +177,14 @@ class CameraAiding:
         self.slot_track = np.full(L, -1, np.int64)  # track id per slot (-1: free)
         self.slot_last = np.zeros(L, np.int64)  # frame index of the last observation
         self.slot_bad = np.zeros(L, np.int64)  # consecutive rejections
+        self.slot_first = np.zeros(L)  # time of the first observation (the landmark's start), s
+        self.slot_tlast = np.zeros(L)  # time of the last observation used, s
+        self.slot_nobs = np.zeros(L, np.int64)  # frames whose rows for it were used
         self.known: dict[int, np.ndarray] = {}  # "known points" baseline: slot -> point
+        self.landmarks: LandmarkMap | None = None
+        self.fade = VisionFadeDetector(cfg.fade_min_tracks, cfg.fade_frames)
+        self.integrity = self.fade.integrity
+        self._filt = None
         self.frame = -1
         self.stats = {"landmarks_started": 0, "landmarks_dropped_lost": 0, "landmarks_dropped_rejected": 0,
                       "frames_without_landmarks": 0}
@@ -176,7 +205,10 @@ class CameraAiding:
     # -- one frame -------------------------------------------------------------------------
     def update(self, t_s: float, filt, apply) -> None:
         self.frame += 1
+        self._filt = filt
         nom = filt.nominal
+        if self.landmarks is None:
+            self.landmarks = LandmarkMap(nom.ellipsoid)
         ids, uv, n_obs = self.observe(t_s, self.predictor.predictor(nom) if self.predictor.frames else None)
         t0 = time.perf_counter()
         states = self.cfg.camera_landmarks == "states"
@@ -192,28 +224,52 @@ class CameraAiding:
             rejected = {int(slots[i // 2]) for kind, i, _ in info.rejected if kind == "cam"}
             for s in slots.tolist():
                 self.slot_bad[s] = self.slot_bad[s] + 1 if s in rejected else 0
+                if s not in rejected:
+                    self.slot_nobs[s] += 1
+                    self.slot_tlast[s] = float(t_s)
+            n_rows = int(info.used.get("cam", 0))
         else:
             self.stats["frames_without_landmarks"] += 1
+            n_rows = 0
+        self.fade.step(float(t_s), int(np.sum(np.asarray(n_obs) >= 2)), n_rows)
         # drop: tracks lost, or rejected in two frames running
         for s in np.flatnonzero(self.slot_track >= 0).tolist():
             lost = self.frame - self.slot_last[s] > self.max_missed
             bad = self.slot_bad[s] >= 2
             if lost or bad:
-                self._drop(filt, s)
+                self._drop(filt, s, END_LOST if lost else END_REJECTED)
                 self.stats["landmarks_dropped_lost" if lost else "landmarks_dropped_rejected"] += 1
-        self._births(filt, ids, uv, n_obs)
+        self._births(filt, ids, uv, n_obs, float(t_s))
         self.predictor.add(float(t_s), filt.nominal)
         self.active_count.append(int(np.sum(self.slot_track >= 0)))
         self.ms_rows.append(1e3 * (time.perf_counter() - t0))
 
-    def _drop(self, filt, s: int) -> None:
+    def _record(self, filt, s: int, end: int) -> None:
+        """Add landmark ``s`` to :attr:`landmarks` with the filter's estimate and covariance (ECEF)."""
+        if self.cfg.camera_landmarks == "states":
+            cols = filt.nominal.landmark_cols([s])[0]
+            X, P = filt.nominal.landmark_e_m[s], filt.P[np.ix_(cols, cols)]
+        else:
+            X, P = self.known[s], np.full((3, 3), np.nan)
+        self.landmarks.add(self.slot_track[s], s, self.slot_first[s], self.slot_tlast[s], self.slot_nobs[s], end, X, P)
+
+    def _drop(self, filt, s: int, end: int) -> None:
+        self._record(filt, s, end)
         if self.cfg.camera_landmarks == "states":
             filt.drop_landmark(s)
         self.known.pop(s, None)
         self.slot_track[s] = -1
         self.slot_bad[s] = 0
 
-    def _births(self, filt, ids, uv, n_obs) -> None:
+    def finish(self) -> None:
+        """Record the landmarks still in use at the end of the run (their slots stay as they are)."""
+        if self._filt is None:
+            return
+        for s in np.flatnonzero(self.slot_track >= 0).tolist():
+            self._record(self._filt, s, END_ACTIVE)
+        self._filt = None
+
+    def _births(self, filt, ids, uv, n_obs, t_s: float) -> None:
         cfg = self.cfg
         free = np.flatnonzero(self.slot_track < 0)
         if not free.size or not len(ids):
@@ -272,12 +328,15 @@ class CameraAiding:
             self.slot_track[s] = int(ids[j])
             self.slot_last[s] = self.frame
             self.slot_bad[s] = 0
+            self.slot_first[s] = self.slot_tlast[s] = t_s
+            self.slot_nobs[s] = 0
             births += 1
             self.stats["landmarks_started"] += 1
 
     def summary(self) -> dict:
         out = dict(self.stats)
         out["mean_active_landmarks"] = float(np.mean(self.active_count)) if self.active_count else 0.0
+        out["fades"] = self.fade.summary()
         return out
 
 
@@ -313,14 +372,15 @@ def _truth_pose(truth):
 
 
 def camera_aiding(ctx, height_map):
-    """The :class:`CameraAiding` of the run and its scorer (None, None without a camera)."""
+    """The :class:`CameraAiding` of the run, the front end's scorer and the landmarks' truth
+    (``LandmarkMap -> (N, 3)`` ECEF, evaluation only); (None, None, None) without a camera."""
     from oins.render.camera import PinholeCamera
     from oins.vision.config import VisionConfig
 
     sc = ctx.scenario
     cfg = sc.filter.with_noise_scaled()
     if sc.camera is None or not cfg.camera:
-        return None, None
+        return None, None, None
     nominal = NominalCamera.from_camera(PinholeCamera.from_config(sc.camera))
     vcfg = sc.vision or VisionConfig()
     rate = vcfg.frame_rate_hz or sc.camera.frame_rate_hz
@@ -333,7 +393,8 @@ def camera_aiding(ctx, height_map):
                                              else PinholeCamera.true_from_config(sc.camera))
         efe = ExactFrontEnd(_truth_pose(ctx.truth), true_cam, height_map, noise_px=sc.filter.exact_pixel_noise_px,
                             rng=ctx.rng("camera.exact"))
-        return CameraAiding(times, nominal, height_map, cfg, lambda t, predict: efe.observe(t)), None
+        return (CameraAiding(times, nominal, height_map, cfg, lambda t, predict: efe.observe(t)), None,
+                lambda lmap: efe.points_e_m([r.track_id for r in lmap.records], ctx.truth.ellipsoid))
     from oins.vision.frontend import FrontEndScorer, TruthCaster
 
     renderer = ctx.products["renderer"]
@@ -351,7 +412,13 @@ def camera_aiding(ctx, height_map):
         scorer.add(fr, ft.ids, ft.uv, 1e3 * (time.perf_counter() - t0))
         return ft.ids, ft.uv, ft.n_obs
 
-    return CameraAiding(times, nominal, height_map, cfg, observe, max_missed=vcfg.max_missed), scorer
+    from oins.scenarios.mapping import truth_from_features
+    from oins.vision.frontend import FEATURE_COLUMNS
+
+    def landmark_truth(lmap):
+        return truth_from_features(lmap, scorer.rows, FEATURE_COLUMNS)
+
+    return CameraAiding(times, nominal, height_map, cfg, observe, max_missed=vcfg.max_missed), scorer, landmark_truth
 
 
 def stage_navigation(ctx) -> None:
@@ -372,7 +439,7 @@ def stage_navigation(ctx) -> None:
     want_cam = sc.camera is not None and cfg.camera
     want_radalt = cfg.radar_altimeter and "radar_altimeter" in ctx.products
     hm = onboard_map(ctx) if (want_cam or want_radalt) else None
-    cam, scorer = camera_aiding(ctx, hm) if want_cam else (None, None)
+    cam, scorer, landmark_truth = camera_aiding(ctx, hm) if want_cam else (None, None, None)
     if cam is not None:
         aiding.append(cam)
     if want_radalt:
@@ -382,6 +449,16 @@ def stage_navigation(ctx) -> None:
     ctx.products["filter"] = res
     write_outputs(ctx, res, err, nz, stride)
     if cam is not None:
+        from oins.fusion.landmark_map import LandmarkMap
+        from oins.scenarios.mapping import score_landmarks, write_landmarks
+
+        cam.finish()
+        lmap = cam.landmarks if cam.landmarks is not None else LandmarkMap(ctx.truth.ellipsoid)
+        mapping, err_lm, nees_lm = score_landmarks(lmap, landmark_truth(lmap))
+        write_landmarks(ctx.out_dir, lmap, err_lm, nees_lm, {"scenario": sc.name, "seed": ctx.seed})
+        ctx.metrics["mapping"] = mapping
+        ctx.products["landmarks"] = lmap
+        ctx.products.setdefault("integrity_sources", []).append(cam.integrity)
         ctx.metrics["filter"]["camera"] = cam.summary()
         ctx.metrics.setdefault("timing", {})["camera_rows_ms_per_frame"] = (
             float(np.mean(cam.ms_rows)) if cam.ms_rows else 0.0)

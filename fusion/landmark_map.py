@@ -1,0 +1,134 @@
+"""The map the filter built: every reference point (landmark) it used, with its covariance.
+
+The thesis's "mapping" (картирование): a landmark of the camera rows
+(:mod:`oins.fusion.camera_model`) is a terrain point whose ECEF position is a filter state.
+When its slot is freed (track lost or rejected) and, at the end of a run, for the slots
+still in use, :class:`LandmarkMap` records the filter's estimate and its 3 x 3 covariance
+(ECEF, taken from the filter's ``P`` before the landmark is marginalized out), the first
+and last time it was measured and how often. This module is estimator-side: it sees only
+the filter's state; the scoring against the truth is :func:`oins.scenarios.mapping.score_landmarks`.
+
+Conversions: geodetic position on the run's ellipsoid; covariance rotated into the local
+ENU axes at the landmark, ``P_enu = C_ne P_e C_en``; the 1-sigma horizontal ellipse from
+the eigen-decomposition of its EN block (semi-axes in m, orientation of the major axis as
+an azimuth, degrees clockwise from north in [0, 180)).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from oins import earth
+
+#: How a landmark's record ended (``end`` column of ``landmarks.csv``).
+END_LOST, END_REJECTED, END_ACTIVE = 0, 1, 2
+END_NAMES = {END_LOST: "lost", END_REJECTED: "rejected", END_ACTIVE: "active at end"}
+
+#: Columns of ``landmarks.csv``: estimate (geodetic on the run's ellipsoid and ECEF), ENU
+#: covariance (m^2), 1-sigma ellipse, times, observations; the ``err_*`` / ``nees`` columns
+#: are the scoring's (NaN where no truth is known).
+LANDMARK_COLUMNS = (
+    "id", "track_id", "slot", "t_first_s", "t_last_s", "n_obs", "end",
+    "lat_deg", "lon_deg", "h_m", "x_e_m", "y_e_m", "z_e_m",
+    "cov_ee_m2", "cov_en_m2", "cov_eu_m2", "cov_nn_m2", "cov_nu_m2", "cov_uu_m2",
+    "sigma_major_m", "sigma_minor_m", "major_azimuth_deg", "sigma_up_m",
+    "err_e_m", "err_n_m", "err_u_m", "nees",
+)
+
+
+@dataclass
+class LandmarkRecord:
+    """One landmark as the filter left it: ``X_e_m`` (3,) ECEF m, ``P_e_m2`` (3, 3) ECEF m^2
+    (NaN for the "known points" baseline, which has no landmark states)."""
+
+    id: int
+    track_id: int
+    slot: int
+    t_first_s: float
+    t_last_s: float
+    n_obs: int
+    end: int
+    X_e_m: np.ndarray
+    P_e_m2: np.ndarray
+
+
+def horizontal_ellipse(P_en_m2) -> tuple[float, float, float]:
+    """1-sigma ellipse of a (2, 2) east-north covariance (m^2): (semi-major m, semi-minor m,
+    azimuth of the major axis, degrees clockwise from north in [0, 180))."""
+    P = np.asarray(P_en_m2, float)
+    if not np.all(np.isfinite(P)):
+        return float("nan"), float("nan"), float("nan")
+    w, V = np.linalg.eigh(0.5 * (P + P.T))
+    e, n = V[:, 1]  # major axis (largest eigenvalue last)
+    az = math.degrees(math.atan2(e, n)) % 180.0
+    return math.sqrt(max(w[1], 0.0)), math.sqrt(max(w[0], 0.0)), az
+
+
+class LandmarkMap:
+    """Collects :class:`LandmarkRecord` s in the order the landmarks ended (``records``)."""
+
+    def __init__(self, ellipsoid: earth.Ellipsoid):
+        self.ellipsoid = ellipsoid
+        self.records: list[LandmarkRecord] = []
+
+    def add(self, track_id: int, slot: int, t_first_s: float, t_last_s: float, n_obs: int, end: int,
+            X_e_m, P_e_m2) -> LandmarkRecord:
+        r = LandmarkRecord(len(self.records), int(track_id), int(slot), float(t_first_s), float(t_last_s), int(n_obs),
+                           int(end), np.array(X_e_m, float).reshape(3), np.array(P_e_m2, float).reshape(3, 3))
+        self.records.append(r)
+        return r
+
+    def __len__(self) -> int:
+        return len(self.records)
+
+    def positions_e_m(self) -> np.ndarray:
+        """(N, 3) ECEF estimates, m."""
+        return np.array([r.X_e_m for r in self.records], float).reshape(-1, 3)
+
+    def covariances_e_m2(self) -> np.ndarray:
+        """(N, 3, 3) ECEF covariances, m^2."""
+        return np.array([r.P_e_m2 for r in self.records], float).reshape(-1, 3, 3)
+
+    def geodetic(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(lat_rad, lon_rad, h_m) arrays (N,) on the run's ellipsoid."""
+        X = self.positions_e_m()
+        lat, lon, h = earth.ecef_to_geodetic(X[:, 0], X[:, 1], X[:, 2], self.ellipsoid)
+        return np.atleast_1d(lat), np.atleast_1d(lon), np.atleast_1d(h)
+
+    def enu_rotations(self) -> np.ndarray:
+        """(N, 3, 3) ``C_en`` (ENU -> ECEF) at each landmark."""
+        lat, lon, _ = self.geodetic()
+        return np.array([earth.C_en(a, b) for a, b in zip(lat, lon)], float).reshape(-1, 3, 3)
+
+    def covariances_enu_m2(self) -> np.ndarray:
+        """(N, 3, 3) covariances in the local ENU axes at each landmark, m^2."""
+        C = self.enu_rotations()
+        return np.einsum("kji,kjl,klm->kim", C, self.covariances_e_m2(), C)
+
+    def table(self, err_enu_m=None, nees=None) -> np.ndarray:
+        """Rows of :data:`LANDMARK_COLUMNS` (N, 27); ``err_enu_m`` (N, 3) and ``nees`` (N,) from the scoring."""
+        n = len(self.records)
+        if n == 0:
+            return np.zeros((0, len(LANDMARK_COLUMNS)))
+        lat, lon, h = self.geodetic()
+        P = self.covariances_enu_m2()
+        ell = np.array([horizontal_ellipse(p[:2, :2]) for p in P])
+        err = np.full((n, 3), np.nan) if err_enu_m is None else np.asarray(err_enu_m, float)
+        nz = np.full(n, np.nan) if nees is None else np.asarray(nees, float)
+        meta = np.array([(r.id, r.track_id, r.slot, r.t_first_s, r.t_last_s, r.n_obs, r.end) for r in self.records],
+                        float)
+        return np.column_stack([
+            meta, np.degrees(lat), np.degrees(lon), h, self.positions_e_m(),
+            P[:, 0, 0], P[:, 0, 1], P[:, 0, 2], P[:, 1, 1], P[:, 1, 2], P[:, 2, 2],
+            ell, np.sqrt(np.maximum(P[:, 2, 2], 0.0)), err, nz])
+
+
+#: ``%`` formats of the columns of ``landmarks.csv``.
+LANDMARK_FORMATS = (["%d", "%d", "%d", "%.3f", "%.3f", "%d", "%d", "%.10f", "%.10f", "%.4f"]
+                    + ["%.4f"] * 3 + ["%.6g"] * 6 + ["%.4f", "%.4f", "%.2f", "%.4f"] + ["%.4f"] * 3 + ["%.4f"])
+
+__all__ = ["LandmarkMap", "LandmarkRecord", "LANDMARK_COLUMNS", "LANDMARK_FORMATS", "horizontal_ellipse",
+           "END_LOST", "END_REJECTED", "END_ACTIVE", "END_NAMES"]

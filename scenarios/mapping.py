@@ -1,0 +1,110 @@
+"""The map of reference points: ``landmarks.csv``, ``landmarks.geojson`` and its score.
+
+The filter's landmarks (:class:`oins.fusion.landmark_map.LandmarkMap`, estimator side) are
+written as a table and as RFC 7946 points, and scored against the truth here (evaluation
+only, nothing is fed back):
+
+- the truth of a landmark is the terrain point its track saw when the filter started it:
+  the pixel of the track in that frame ray cast from the TRUE camera pose into the
+  rendering mesh (the ``true_x/y/z_e_m`` of ``features.parquet``, by
+  :class:`oins.vision.frontend.FrontEndScorer`), or, in the exact test mode, the map node
+  the pixel is the exact projection of;
+- per landmark: the error (ENU at the landmark, m) and its NEES ``e^T P^-1 e`` (3 dof);
+- ``metrics.json`` ``mapping``: ``count``, ``scored`` (with a truth), ``horizontal_error_95_m``,
+  ``vertical_error_95_m``, ``horizontal_error_median_m``, ``nees`` (``mean``, ``dof`` 3,
+  ``bounds_95``: the two-sided chi-square 95 % interval of a mean over the scored
+  landmarks, ``chi2(3 N) / N``; landmarks seen from the same INS pose share its error, so
+  the spread of the mean is wider than these bounds say), ``ends`` (lost / rejected /
+  active at end), ``mean_observations``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import stats
+
+from oins import io
+from oins.exchange import Track, wgs84_lon_lat_h, write_geojson
+from oins.fusion.landmark_map import END_NAMES, LANDMARK_COLUMNS, LANDMARK_FORMATS, LandmarkMap
+
+
+def truth_from_features(lmap: LandmarkMap, frames, columns) -> np.ndarray:
+    """(N, 3) ECEF truth of each landmark from the scorer's feature rows, ``frames`` a list of
+    per-frame tables (rows of ``columns``; :attr:`oins.vision.frontend.FrontEndScorer.rows`).
+    NaN where the track has no ray-cast hit in the frame where the landmark started."""
+    c = {n: i for i, n in enumerate(columns)}
+    by_time = {int(round(f[0, c["t_s"]] * 1e6)): f for f in frames if len(f)}
+    out = np.full((len(lmap), 3), np.nan)
+    for k, r in enumerate(lmap.records):
+        f = by_time.get(int(round(r.t_first_s * 1e6)))
+        if f is None:
+            continue
+        j = np.flatnonzero(f[:, c["track_id"]] == r.track_id)
+        if j.size and f[j[0], c["true_hit"]] > 0:
+            out[k] = f[j[0], [c["true_x_e_m"], c["true_y_e_m"], c["true_z_e_m"]]]
+    return out
+
+
+def score_landmarks(lmap: LandmarkMap, truth_e_m) -> tuple[dict, np.ndarray, np.ndarray]:
+    """Errors of the landmarks against ``truth_e_m`` (N, 3) ECEF (NaN rows: no truth).
+
+    Returns ``(metrics["mapping"] dict, err_enu_m (N, 3), nees (N,))``.
+    """
+    n = len(lmap)
+    X = lmap.positions_e_m()
+    T = np.asarray(truth_e_m, float).reshape(-1, 3)
+    err_e = X - T
+    C = lmap.enu_rotations()
+    err = np.einsum("kji,kj->ki", C, err_e) if n else np.zeros((0, 3))
+    P = lmap.covariances_e_m2()
+    nz = np.full(n, np.nan)
+    ok = np.isfinite(err_e).all(axis=1) & np.isfinite(P).all(axis=(1, 2))
+    for k in np.flatnonzero(ok):
+        nz[k] = float(err_e[k] @ np.linalg.solve(P[k], err_e[k]))
+    ends = {name: int(sum(r.end == e for r in lmap.records)) for e, name in END_NAMES.items()}
+    m = int(np.sum(np.isfinite(err).all(axis=1)))
+    out = {"count": n, "scored": m, "ends": ends,
+           "mean_observations": float(np.mean([r.n_obs for r in lmap.records])) if n else 0.0}
+    if m:
+        good = np.isfinite(err).all(axis=1)
+        h = np.hypot(err[good, 0], err[good, 1])
+        v = np.abs(err[good, 2])
+        out.update(horizontal_error_95_m=float(np.percentile(h, 95)), horizontal_error_median_m=float(np.median(h)),
+                   vertical_error_95_m=float(np.percentile(v, 95)), vertical_error_median_m=float(np.median(v)))
+    k = int(np.sum(np.isfinite(nz)))
+    if k:
+        lo, hi = (float(b) / k for b in stats.chi2.ppf([0.025, 0.975], 3 * k))
+        out["nees"] = {"mean": float(np.mean(nz[np.isfinite(nz)])), "dof": 3, "landmarks": k, "bounds_95": [lo, hi]}
+    return out, err, nz
+
+
+def write_landmarks(out_dir, lmap: LandmarkMap, err_enu_m=None, nees=None, properties: dict | None = None) -> None:
+    """``landmarks.csv`` (:data:`oins.fusion.landmark_map.LANDMARK_COLUMNS`, geodetic on the run's
+    ellipsoid) and ``landmarks.geojson`` (RFC 7946 points on WGS-84 with the 1-sigma ellipse)."""
+    table = lmap.table(err_enu_m, nees)
+    io.write_csv(out_dir / "landmarks.csv", LANDMARK_COLUMNS, table, fmt=list(LANDMARK_FORMATS))
+    c = {n: i for i, n in enumerate(LANDMARK_COLUMNS)}
+    points = []
+    if len(table):
+        lat, lon, h = lmap.geodetic()
+        llh = wgs84_lon_lat_h(Track("landmarks", table[:, c["t_first_s"]], lat, lon, h, lmap.ellipsoid))
+        for row, (lo, la, hh) in zip(table, llh):
+            def num(name, nd=4):
+                v = float(row[c[name]])
+                return round(v, nd) if math.isfinite(v) else None
+
+            points.append({"lon_deg": float(lo), "lat_deg": float(la), "h_m": float(hh),
+                           "name": f"landmark {int(row[c['id']])}", "kind": "landmark",
+                           "id": int(row[c["id"]]), "track_id": int(row[c["track_id"]]),
+                           "t_first_s": num("t_first_s", 3), "t_last_s": num("t_last_s", 3),
+                           "n_obs": int(row[c["n_obs"]]), "end": END_NAMES[int(row[c["end"]])],
+                           "sigma_major_m": num("sigma_major_m"), "sigma_minor_m": num("sigma_minor_m"),
+                           "major_azimuth_deg": num("major_azimuth_deg", 2), "sigma_up_m": num("sigma_up_m")})
+    write_geojson(out_dir / "landmarks.geojson", [], points,
+                  {**(properties or {}), "ellipse": "1-sigma horizontal: sigma_major_m, sigma_minor_m, major axis "
+                   "azimuth major_azimuth_deg (clockwise from north); heights above the WGS-84 ellipsoid"})
+
+
+__all__ = ["truth_from_features", "score_landmarks", "write_landmarks"]
