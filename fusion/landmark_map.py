@@ -73,6 +73,10 @@ class LandmarkMap:
     def __init__(self, ellipsoid: earth.Ellipsoid):
         self.ellipsoid = ellipsoid
         self.records: list[LandmarkRecord] = []
+        #: the landmarks still in use at the end: their record ids (k,) and joint ECEF covariance
+        #: (3k, 3k) m^2 with the cross-covariances (they share the INS error at their starts)
+        self.final_ids = np.zeros(0, int)
+        self.final_P_e_m2 = np.zeros((0, 0))
 
     def add(self, track_id: int, slot: int, t_first_s: float, t_last_s: float, n_obs: int, end: int,
             X_e_m, P_e_m2) -> LandmarkRecord:

@@ -15,7 +15,9 @@ only, nothing is fed back):
   ``bounds_95``: the two-sided chi-square 95 % interval of a mean over the scored
   landmarks, ``chi2(3 N) / N``; landmarks seen from the same INS pose share its error, so
   the spread of the mean is wider than these bounds say), ``ends`` (lost / rejected /
-  active at end), ``mean_observations``.
+  active at end), ``mean_observations``, and ``nees_final_joint``: the NEES of the
+  landmarks still in use at the end, stacked, with their joint covariance (cross-covariances
+  included: a proper chi-square(3 k) statistic of one run), ``value``, ``dof``, ``bounds_95``.
 """
 
 from __future__ import annotations
@@ -73,6 +75,12 @@ def score_landmarks(lmap: LandmarkMap, truth_e_m) -> tuple[dict, np.ndarray, np.
         v = np.abs(err[good, 2])
         out.update(horizontal_error_95_m=float(np.percentile(h, 95)), horizontal_error_median_m=float(np.median(h)),
                    vertical_error_95_m=float(np.percentile(v, 95)), vertical_error_median_m=float(np.median(v)))
+    ids = np.asarray(lmap.final_ids, int)
+    if ids.size and lmap.final_P_e_m2.shape == (3 * ids.size, 3 * ids.size) and np.isfinite(err_e[ids]).all():
+        e = err_e[ids].reshape(-1)
+        q = float(e @ np.linalg.solve(lmap.final_P_e_m2, e))
+        dof = int(e.size)
+        out["nees_final_joint"] = {"value": q, "dof": dof, "bounds_95": [float(b) for b in stats.chi2.ppf([0.025, 0.975], dof)]}
     k = int(np.sum(np.isfinite(nz)))
     if k:
         lo, hi = (float(b) / k for b in stats.chi2.ppf([0.025, 0.975], 3 * k))

@@ -93,6 +93,8 @@ class MapPredictor:
 class ExactFrontEnd:
     """Test mode: exact pixels of map grid nodes seen from the TRUE pose by the TRUE camera,
     plus optional white noise of ``noise_px`` (the simulator's draw, stream ``"camera.exact"``).
+    Nodes inside the forced water and forest regions (``[[terrain.cover]]``) are not seen: that
+    ground has no corners (the renderer's frames there give the Harris detector next to none).
 
     ``observe(t_s) -> (ids (N,), uv (N, 2), n_obs (N,))``; ids are the nodes' grid indices.
     """
@@ -116,6 +118,11 @@ class ExactFrontEnd:
         ci, cj = int(np.floor(x0[0] / s)), int(np.floor(y0[0] / s))
         ii, jj = np.meshgrid(np.arange(ci - r, ci + r + 1), np.arange(cj - r, cj + r + 1), indexing="ij")
         ii, jj = ii.ravel() * self.step, jj.ravel() * self.step
+        cover = getattr(getattr(self.map.terrain, "heightfield", None), "cover", None)
+        if cover:
+            x, y = ii * self.map.spacing_m, jj * self.map.spacing_m
+            seen = (cover.inside_m(x, y, "water") <= 0) & (cover.inside_m(x, y, "forest") <= 0)
+            ii, jj = ii[seen], jj[seen]
         X = self._nodes_e_m(ii, jj, nom.ellipsoid)
         uv, z = self.camera.project_points(nom, X)
         cam = self.camera
@@ -265,8 +272,14 @@ class CameraAiding:
         """Record the landmarks still in use at the end of the run (their slots stay as they are)."""
         if self._filt is None:
             return
-        for s in np.flatnonzero(self.slot_track >= 0).tolist():
+        live = np.flatnonzero(self.slot_track >= 0)
+        first = len(self.landmarks)
+        for s in live.tolist():
             self._record(self._filt, s, END_ACTIVE)
+        self.landmarks.final_ids = np.arange(first, len(self.landmarks))
+        if self.cfg.camera_landmarks == "states" and live.size:
+            cols = self._filt.nominal.landmark_cols(live).reshape(-1)
+            self.landmarks.final_P_e_m2 = self._filt.P[np.ix_(cols, cols)].copy()
         self._filt = None
 
     def _births(self, filt, ids, uv, n_obs, t_s: float) -> None:

@@ -25,6 +25,13 @@ Keys (all optional)::
                                  # .prj, a GeoTIFF without CRS); default: the file's, else lon/lat degrees
     orthophoto_path = "..."      # optional GeoTIFF draped as texture where it covers the ground
     max_tiles = 64               # tiles kept in memory (least recently used are evicted)
+
+    [[terrain.cover]]            # optional, repeatable: forced land cover over a lat/lon box
+    kind = "water"               # or "forest" (oins.terrain.cover; procedural terrain only)
+    lat_min_deg = 45.10
+    lat_max_deg = 45.18
+    lon_min_deg = 45.08
+    lon_max_deg = 45.20
 """
 
 from __future__ import annotations
@@ -34,6 +41,7 @@ from typing import Literal
 from pydantic import Field, model_validator
 
 from oins.schema_types import Section
+from oins.terrain.cover import CoverRegion
 
 
 class TerrainConfig(Section):
@@ -58,6 +66,7 @@ class TerrainConfig(Section):
     dem_crs: str | None = None
     orthophoto_path: str | None = None
     max_tiles: int = Field(default=64, ge=4, le=4096)
+    cover: list[CoverRegion] = Field(default_factory=list, max_length=64)
 
     @model_validator(mode="after")
     def _check(self):
@@ -70,6 +79,8 @@ class TerrainConfig(Section):
                 raise ValueError("tile_size_m / texel_m must be an integer in 8..8192")
         if self.source == "dem" and not self.dem_path:
             raise ValueError("source = 'dem' needs dem_path")
+        if self.source == "dem" and self.cover:
+            raise ValueError("[[terrain.cover]] regions need source = 'procedural' (a DEM's heights are not changed)")
         if self.dem_crs is not None:
             import pyproj
 

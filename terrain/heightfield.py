@@ -12,6 +12,9 @@ Model::
     lake     = fbm_lake(x, y) < q(lake_fraction)          flat water at base height
     river    = |fbm_river| / |grad fbm_river| < w / 2      zero-contours: meandering lines
     h        = base + relief * r * s_lake * s_river         s_* -> 0 at the shore, 1 inland
+
+Forced water (``[[terrain.cover]]``, :mod:`oins.terrain.cover`) is a lake over its box, with
+``s`` rising from 0 at its edge to 1 at :data:`oins.terrain.cover.SHORE_M` outside.
 """
 
 from __future__ import annotations
@@ -58,10 +61,12 @@ class ProceduralHeightfield:
         ``relief_m``, ``base_height_m``, ``lake_fraction``, ``river_width_m`` are used.
     """
 
-    def __init__(self, seed: int, config: TerrainConfig, water: bool = True):
+    def __init__(self, seed: int, config: TerrainConfig, water: bool = True, cover=None):
         self.seed = int(seed)
         self.config = config
         self.water = water
+        #: :class:`oins.terrain.cover.ForcedCover` or None
+        self.cover = cover
         self._lake_thr = fraction_threshold(config.lake_fraction) if water else -math.inf
         self._river_half_m = 0.5 * config.river_width_m if water else 0.0
 
@@ -128,6 +133,13 @@ class ProceduralHeightfield:
             d = np.abs(river_d)
             river = d < self._river_half_m
             s = s * smoothstep(self._river_half_m, self._river_half_m + _RIVER_VALLEY_M, d)
+        if self.cover is not None:
+            from oins.terrain.cover import SHORE_M
+
+            d = self.cover.inside_m(x, y, "water")
+            lake = lake | (d > 0)
+            lake_v = np.minimum(lake_v, -d)
+            s = s * smoothstep(0.0, SHORE_M, -d)
         h = cfg.base_height_m + cfg.relief_m * r * s
         return {"h_m": h, "water": lake | river, "lake": lake, "river": river, "relief": r,
                 "lake_v": lake_v, "river_d": river_d}

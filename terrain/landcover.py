@@ -32,8 +32,12 @@ def _signed_line_distance(f, fx, fy):
     return f / np.maximum(np.hypot(fx, fy), 1e-9)
 
 
-def smooth_fields(x, y, seed: int, relief, forest_fraction: float, village_fraction: float) -> dict[str, np.ndarray]:
+def smooth_fields(x, y, seed: int, relief, forest_fraction: float, village_fraction: float,
+                  cover=None) -> dict[str, np.ndarray]:
     """Coarse land-cover fields at plane points (float64 arrays, m).
+
+    ``cover`` (:class:`oins.terrain.cover.ForcedCover` or None): inside its forest regions
+    the ground is forest, without villages or roads.
 
     Returns ``forest_v`` (forest where > 0), ``stand`` (tree-stand brightness, about +-1), ``village_v`` (village where > 0), ``road_a_d``
     and ``road_b_d`` (signed distances to two road networks, m; roads where ``|d| < w/2``).
@@ -57,6 +61,12 @@ def smooth_fields(x, y, seed: int, relief, forest_fraction: float, village_fract
 
         g0 = g(x, y)
         out[key] = _signed_line_distance(g0, (g(x + eps, y) - g0) / eps, (g(x, y + eps) - g0) / eps)
+    if cover:
+        d = cover.inside_m(x, y, "forest")
+        out["forest_v"] = np.maximum(out["forest_v"], d)
+        out["village_v"] = np.minimum(out["village_v"], -d)
+        for key in ("road_a_d", "road_b_d"):  # roads end at the region's edge
+            out[key] = np.where(d > 0, np.maximum(np.abs(out[key]), d), out[key])
     return out
 
 

@@ -101,7 +101,8 @@ def build_texture(heightfield, seed: int, config, x0: float, y0: float, size_m: 
         h = heightfield.height_m(CX, CY)
         fields = {"h_m": h, "relief": np.clip((h - h.min()) / max(float(np.ptp(h)), 1.0), 0, 1),
                   "lake_v": np.full(h.shape, np.inf), "river_d": np.full(h.shape, np.inf)}
-    sm = lc.smooth_fields(CX, CY, seed, fields["relief"], config.forest_fraction, config.village_fraction)
+    sm = lc.smooth_fields(CX, CY, seed, fields["relief"], config.forest_fraction, config.village_fraction,
+                          getattr(heightfield, "cover", None))
     shade_c = hillshade(fields["h_m"], coarse)
 
     # texel centres and their fractional coarse-grid coordinates

@@ -150,7 +150,10 @@ class TerrainModel:
             self.height_range_m = (min(lo, config.base_height_m), max(hi, config.base_height_m))
             self._water = False
         else:
-            self.heightfield = ProceduralHeightfield(self.seed, config)
+            from oins.terrain.cover import ForcedCover
+
+            cover = ForcedCover(config.cover, self.geodetic_to_plane) if config.cover else None
+            self.heightfield = ProceduralHeightfield(self.seed, config, cover=cover)
             self.height_range_m = (config.base_height_m, config.base_height_m + config.relief_m)
             self._water = True
         if config.orthophoto_path:
