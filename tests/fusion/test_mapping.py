@@ -1,0 +1,150 @@
+"""The map of reference points (landmarks.csv / landmarks.geojson, metrics.mapping) and the
+fading-vision events (oins.fusion.vision_fade), on the demo in the exact-pixel test mode
+(no rendering: seconds a run)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from oins import earth
+from oins.fusion.filter_config import FilterConfig
+from oins.fusion.integrity_events import IntegrityLog
+from oins.fusion.landmark_map import LANDMARK_COLUMNS, horizontal_ellipse
+from oins.fusion.vision_fade import VisionFadeDetector
+from oins.scenarios.runner import STAGES, RunContext
+from oins.scenarios.schema import load_scenario
+from oins.terrain.onboard_map import HeightMapConfig
+
+#: a forced lake around the demo's first leg from about 90 to 120 s, 3 km beyond it on every side
+LAKE = "{kind='water', lat_min_deg=44.991, lat_max_deg=45.051, lon_min_deg=44.9859, lon_max_deg=45.0701}"
+
+
+def _exact(overrides=(), noise_px=0.5, **filter_keys):
+    sc = load_scenario("demo", list(overrides))
+    keys = dict(camera_measurements="exact", exact_pixel_noise_px=noise_px, pixel_sigma_px=0.5, map_sigma_m=0.5,
+                radar_altimeter=False, camera_calibration=False)
+    keys.update(filter_keys)
+    return sc.model_copy(update={"filter": FilterConfig(**keys), "height_map": HeightMapConfig(error_sigma_m=0.0),
+                                 "camera": sc.camera.model_copy(update={"preview_frames": 0})})
+
+
+def _run(sc, out, duration_s, seed=7):
+    out.mkdir(parents=True, exist_ok=True)
+    ctx = RunContext(scenario=sc, seed=seed, out_dir=out, duration_s=duration_s)
+    for name, stage in STAGES:
+        if name not in ("vision", "render", "radar_altimeter"):
+            stage(ctx)
+    return ctx
+
+
+def _read(path):
+    return np.genfromtxt(path, delimiter=",", names=True)
+
+
+def test_landmarks_files_agree_with_the_filter(tmp_path):
+    """Every landmark started is one row of landmarks.csv and one GeoJSON point; positions,
+    covariances and ellipses agree with each other; the observations add up to the filter's
+    camera rows; the landmarks still in use carry their joint covariance."""
+    ctx = _run(_exact(), tmp_path, 60.0)
+    cam = ctx.metrics["filter"]["camera"]
+    d = _read(tmp_path / "landmarks.csv")
+    assert tuple(d.dtype.names) == LANDMARK_COLUMNS
+    assert len(d) == cam["landmarks_started"] == ctx.metrics["mapping"]["count"] > 24
+    # each observation used is two camera rows (rows rejected by the gate are not counted)
+    used = ctx.metrics["filter"]["rows"]["cam"]["used"]
+    assert 2 * d["n_obs"].sum() <= used <= 2 * d["n_obs"].sum() + ctx.metrics["filter"]["rows"]["cam"]["rejected"]
+    assert np.all(d["t_first_s"] <= d["t_last_s"]) and np.all(d["t_last_s"] <= 60.0)
+    # geodetic and ECEF columns are the same point; the covariance is the ECEF one rotated to ENU
+    lm = ctx.products["landmarks"]
+    lat, lon, h = earth.ecef_to_geodetic(d["x_e_m"], d["y_e_m"], d["z_e_m"], earth.WGS84)
+    np.testing.assert_allclose(np.degrees(lat), d["lat_deg"], atol=1e-9)
+    np.testing.assert_allclose(np.degrees(lon), d["lon_deg"], atol=1e-9)
+    np.testing.assert_allclose(h, d["h_m"], atol=1e-3)
+    P = lm.covariances_enu_m2()
+    np.testing.assert_allclose(d["cov_uu_m2"], P[:, 2, 2], rtol=1e-5)
+    np.testing.assert_allclose(d["sigma_up_m"], np.sqrt(P[:, 2, 2]), rtol=1e-3)
+    for k in range(len(d)):
+        a, b, az = horizontal_ellipse(P[k, :2, :2])
+        np.testing.assert_allclose([d["sigma_major_m"][k], d["sigma_minor_m"][k]], [a, b], atol=1e-4)
+        # the major axis direction really carries the largest variance
+        u = np.array([math.sin(math.radians(az)), math.cos(math.radians(az))])
+        assert u @ P[k, :2, :2] @ u == pytest.approx(a * a, rel=1e-6)
+    # trace of the covariance is invariant under the rotation
+    np.testing.assert_allclose(np.trace(P, axis1=1, axis2=2), np.trace(lm.covariances_e_m2(), axis1=1, axis2=2))
+    # joint covariance of the landmarks active at the end: its diagonal blocks are their records
+    ids = lm.final_ids
+    assert len(ids) == np.sum(d["end"] == 2) > 0
+    for j, i in enumerate(ids):
+        np.testing.assert_array_equal(lm.final_P_e_m2[3 * j:3 * j + 3, 3 * j:3 * j + 3], lm.records[i].P_e_m2)
+    # GeoJSON: RFC 7946 points, one per row, at the same place
+    gj = json.loads((tmp_path / "landmarks.geojson").read_text())
+    assert gj["type"] == "FeatureCollection" and len(gj["features"]) == len(d)
+    for f, la, lo in zip(gj["features"], d["lat_deg"], d["lon_deg"]):
+        assert f["geometry"]["type"] == "Point"
+        assert f["geometry"]["coordinates"][0] == pytest.approx(lo, abs=1e-8)
+        assert f["geometry"]["coordinates"][1] == pytest.approx(la, abs=1e-8)
+        assert {"sigma_major_m", "sigma_minor_m", "major_azimuth_deg", "sigma_up_m", "n_obs"} <= set(f["properties"])
+    # scored against the truth (exact mode: the map nodes): every landmark has one, errors of metres
+    m = ctx.metrics["mapping"]
+    assert m["scored"] == m["count"] and m["horizontal_error_95_m"] < 15.0 and m["vertical_error_95_m"] < 10.0
+
+
+@pytest.mark.xfail(strict=True, reason="the filter's landmarks turn overconfident as they are updated (EKF-SLAM "
+                   "linearization, measured: joint NEES ~180 for chi2(72) at the end of 150 s, also with an ideal IMU "
+                   "and no GNSS); strict, so that this test says when a consistent update lands")
+def test_landmarks_in_use_at_the_end_are_consistent_over_seeds(tmp_path):
+    """Joint NEES of the landmarks in use at the end (their joint covariance, cross terms included),
+    summed over 3 seeds, inside its chi-square 0.05-99.95 % bounds."""
+    total, dof = 0.0, 0
+    for seed in range(3):
+        ctx = _run(_exact(), tmp_path / str(seed), 90.0, seed=seed)
+        j = ctx.metrics["mapping"]["nees_final_joint"]
+        total += j["value"]
+        dof += j["dof"]
+    lo, hi = stats.chi2.ppf([5e-4, 1 - 5e-4], dof)
+    assert lo < total < hi, (total, dof)
+
+
+def test_fade_detector_hysteresis():
+    log = IntegrityLog()
+    det = VisionFadeDetector(min_tracks=10, frames=3, integrity=log)
+    tracks = [50, 40, 5, 50, 4, 3, 2, 1, 0, 20, 3, 30, 30, 30, 30]
+    for k, n in enumerate(tracks):
+        det.step(0.5 * k, n, 2 * n)
+    assert [(e.event, e.t_s, e.statistic, e.threshold) for e in log.events] == [
+        ("vision_fade", 3.0, 2.0, 10.0), ("vision_recovered", 6.5, 30.0, 10.0)]
+    (iv,) = det.summary()["intervals"]
+    assert iv["min_tracks"] == 0 and iv["duration_s"] == pytest.approx(3.5)
+
+
+def test_fade_over_forced_water_is_reported_and_survived(tmp_path):
+    """A forced lake under the demo's first leg (exact mode: no tracks over it): vision_fade is
+    reported when the tracks go, vision_recovered when they come back, new landmarks start after
+    it; through the fade the horizontal error stays inside the filter's own ellipse at every epoch
+    (2-dof NEES below chi2(2)'s 1 - 1e-4 quantile: failure probability < 1e-2 over the fade's
+    epochs for a consistent filter) and the share of epochs inside 3 sigma per axis is high."""
+    ctx = _run(_exact([f"terrain.cover=[{LAKE}]"]), tmp_path, 180.0)
+    events = ctx.products["integrity_sources"][0].events
+    assert [e.event for e in events] == ["vision_fade", "vision_recovered"]
+    fade, back = events
+    assert fade.source == "camera" and fade.statistic < fade.threshold == 12.0 <= back.statistic
+    assert 30.0 < fade.t_s < 100.0 and back.t_s - fade.t_s > 30.0 and back.t_s < 175.0
+    fades = ctx.metrics["filter"]["camera"]["fades"]
+    assert fades["count"] == 1 and fades["intervals"][0]["t_start_s"] == fade.t_s
+    nav = _read(tmp_path / "nav.csv")
+    during = (nav["t_s"] >= fade.t_s) & (nav["t_s"] <= back.t_s)
+    assert during.sum() > 30
+    q = (nav["err_e_m"] / nav["sigma_e_m"]) ** 2 + (nav["err_n_m"] / nav["sigma_n_m"]) ** 2
+    assert q[during].max() < stats.chi2.ppf(1 - 1e-4, 2), q[during].max()
+    inside = (np.abs(nav["err_e_m"]) < 3 * nav["sigma_e_m"]) & (np.abs(nav["err_n_m"]) < 3 * nav["sigma_n_m"])
+    assert inside[during].mean() > 0.95
+    # tracks and landmarks resume after the fade
+    d = _read(tmp_path / "landmarks.csv")
+    assert np.sum(d["t_first_s"] > back.t_s) >= 4
+    after = nav["t_s"] > back.t_s + 5.0
+    assert np.all(nav["n_cam"][after] > 0)

@@ -1,0 +1,98 @@
+"""Forced land cover ([[terrain.cover]], oins.terrain.cover): validation, geometry, heights and
+classes, and that the rendered frames over it give the Harris detector (next to) no corners."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from oins.errors import ScenarioError
+from oins.scenarios.schema import load_scenario
+from oins.terrain import landcover as lc
+from oins.terrain.cover import CoverRegion, ForcedCover
+from oins.terrain.tiles import TerrainModel
+
+WATER = "{kind='water', lat_min_deg=45.005, lat_max_deg=45.025, lon_min_deg=45.005, lon_max_deg=45.030}"
+FOREST = "{kind='forest', lat_min_deg=45.030, lat_max_deg=45.045, lon_min_deg=44.99, lon_max_deg=45.01}"
+
+
+@pytest.mark.parametrize("cover, words", [
+    ("[{kind='lava', lat_min_deg=45.0, lat_max_deg=45.1, lon_min_deg=45.0, lon_max_deg=45.1}]", "terrain.cover[0].kind"),
+    ("[{kind='water', lat_min_deg=45.1, lat_max_deg=45.0, lon_min_deg=45.0, lon_max_deg=45.1}]", "lat_min_deg"),
+    ("[{kind='water', lat_min_deg=45.0, lat_max_deg=45.1, lon_min_deg=45.0}]", "lon_max_deg"),
+    ("[{kind='water', lat_min_deg=45.0, lat_max_deg=45.1, lon_min_deg=45.0, lon_max_deg='45.1'}]",
+     "terrain.cover[0].lon_max_deg"),
+    ("[{kind='water', lat_min_deg=45.0, lat_max_deg=45.1, lon_min_deg=45.0, lon_max_deg=45.1, depth_m=3}]",
+     "depth_m"),
+])
+def test_bad_cover_is_refused_naming_the_key(cover, words):
+    with pytest.raises(ScenarioError) as exc:
+        load_scenario("demo", [f"terrain.cover={cover}"])
+    assert words in str(exc.value)
+
+
+def test_signed_distance_of_a_box_in_the_plane():
+    t = TerrainModel.from_scenario(load_scenario("demo"))
+    fc = ForcedCover([CoverRegion(kind="water", lat_min_deg=45.0, lat_max_deg=45.02, lon_min_deg=45.0,
+                                  lon_max_deg=45.03)], t.geodetic_to_plane)
+    lat = np.radians([45.01, 45.01, 45.025, 45.0199])
+    lon = np.radians([45.015, 45.035, 45.015, 45.015])
+    d = fc.inside_m(*t.geodetic_to_plane(lat, lon), "water")
+    # centre: 1111 m from the north and south edges (the nearest), E-W half-width is 1180 m
+    assert d[0] == pytest.approx(0.01 * 111132, rel=0.01)
+    assert d[1] < 0 and d[2] == pytest.approx(-0.005 * 111132, rel=0.02)
+    assert 0 < d[3] < 15.0
+    assert np.all(fc.inside_m(*t.geodetic_to_plane(lat, lon), "forest") == -np.inf)
+
+
+def test_forced_water_is_flat_and_water_and_forced_forest_is_forest():
+    sc = load_scenario("demo", [f"terrain.cover=[{WATER}, {FOREST}]"])
+    t = TerrainModel.from_scenario(sc)
+    rng = np.random.default_rng(1)
+    lat_w = np.radians(rng.uniform(45.008, 45.022, 200))
+    lon_w = np.radians(rng.uniform(45.008, 45.027, 200))
+    np.testing.assert_allclose(t.height_at(lat_w, lon_w), sc.terrain.base_height_m)
+    assert np.all(t.land_cover_at(lat_w, lon_w) == lc.WATER)
+    lat_f = np.radians(rng.uniform(45.032, 45.043, 200))
+    lon_f = np.radians(rng.uniform(44.992, 45.008, 200))
+    cls = t.land_cover_at(lat_f, lon_f)
+    assert np.all((cls == lc.FOREST) | (cls == lc.WATER))  # natural rivers and lakes stay
+    assert np.mean(cls == lc.FOREST) > 0.8
+    # outside the boxes the terrain is the scenario's own
+    plain = TerrainModel.from_scenario(load_scenario("demo"))
+    lat_o, lon_o = np.radians([44.98, 45.06]), np.radians([44.97, 45.06])
+    np.testing.assert_array_equal(t.height_at(lat_o, lon_o), plain.height_at(lat_o, lon_o))
+
+
+def test_dem_terrain_refuses_cover():
+    with pytest.raises(ScenarioError, match="procedural"):
+        load_scenario("demo", ["terrain.source=dem", "terrain.dem_path=x.tif", f"terrain.cover=[{WATER}]"])
+
+
+def test_seed_male_water_frames_over_the_cover_have_too_few_corners_for_tracks():
+    """The rendered frames of seed-male-water: over the forced lake (990 s) the Harris detector
+    finds no corner, over the forced forest (1200 s) fewer than the fade threshold, over the
+    ordinary ground before it (600 s) hundreds."""
+    from oins.render.renderer import ScenarioRenderer
+    from oins.scenarios.trajectory import generate
+    from oins.vision import harris
+
+    sc = load_scenario("seed-male-water")
+    assert sc.route.duration_s == 2400.0 and len(sc.terrain.cover) == 2
+    import dataclasses
+
+    truth = generate(dataclasses.replace(sc.route.spec(), time_step_s=0.5))
+    counts = {}
+    r = ScenarioRenderer(sc)
+    try:
+        for t_s in (600.0, 990.0, 1200.0):
+            fr = r.render_time(truth, t_s, depth=False)
+            counts[t_s] = len(harris.detect(fr.rgb, sc.vision.tracker().detector))
+    finally:
+        r.close()
+    assert counts[990.0] == 0, counts
+    assert counts[1200.0] < sc.filter.fade_min_tracks, counts
+    assert counts[600.0] > 20 * sc.filter.fade_min_tracks, counts
+    assert math.isclose(sc.filter.fade_min_tracks, 12)
