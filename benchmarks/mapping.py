@@ -1,0 +1,83 @@
+"""Mapping accuracy: the filter's reference points (landmarks) against the mesh truth, per seed.
+
+Usage::
+
+    PYOPENGL_PLATFORM=osmesa .venv/bin/python benchmarks/mapping.py                  # demo, rendered, seeds 0-2, 120 s
+    PYOPENGL_PLATFORM=osmesa .venv/bin/python benchmarks/mapping.py --exact --duration 150 --seeds 0-4
+    PYOPENGL_PLATFORM=osmesa .venv/bin/python benchmarks/mapping.py --scenario seed-male --duration 600
+
+Prints, per seed, the landmarks scored, their horizontal and vertical error 95 % (m), the mean
+NEES over the landmarks at their drop (3 dof, with the chi-square 95 % bounds of a mean over
+that many independent landmarks: they are not independent, they share the INS error) and the
+joint NEES of the landmarks in use at the end (their joint covariance: a proper chi2(3 k)).
+``--exact`` replaces rendering and tracking by exact projections of map points with 0.5 px of
+noise (``[filter] camera_measurements = "exact"``, map error 0, ``map_sigma_m`` 0.5).
+The issue's target (horizontal 95 % <= 5 m, NEES inside its bounds) is for nominal seed-male.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+
+def _seeds(text: str) -> list[int]:
+    out = []
+    for part in text.split(","):
+        a, _, b = part.partition("-")
+        out += list(range(int(a), int(b or a) + 1))
+    return out
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--scenario", default="demo")
+    p.add_argument("--seeds", default="0-2")
+    p.add_argument("--duration", type=float, default=120.0)
+    p.add_argument("--exact", action="store_true", help="exact pixels of map points (no rendering)")
+    p.add_argument("--set", action="append", default=[], help="scenario override (repeatable)")
+    a = p.parse_args()
+
+    from oins.scenarios.runner import STAGES, RunContext, fly
+    from oins.scenarios.schema import load_scenario
+
+    def fly_exact(sc, out, seed, duration_s):
+        # no rendering: the stages but render, vision (which would render every frame) and the radar altimeter
+        out.mkdir(parents=True)
+        ctx = RunContext(scenario=sc, seed=seed, out_dir=out, duration_s=duration_s)
+        for name, stage in STAGES:
+            if name not in ("render", "vision", "radar_altimeter"):
+                stage(ctx)
+        return ctx.metrics
+
+    over = list(a.set) + ["camera.preview_frames=0"]
+    if a.exact:
+        over += ['filter.camera_measurements="exact"', "filter.exact_pixel_noise_px=0.5", "filter.pixel_sigma_px=0.5",
+                 "filter.map_sigma_m=0.5", "height_map.error_sigma_m=0.0", "filter.camera_calibration=false",
+                 "filter.radar_altimeter=false"]
+    sc = load_scenario(a.scenario, overrides=over)
+    print(f"{a.scenario}, {a.duration:g} s, {'exact pixels' if a.exact else 'rendered frames, Harris tracks'}")
+    print(f"{'seed':>4} {'landmarks':>9} {'h95 m':>7} {'v95 m':>7} {'h50 m':>7} {'NEES':>6} {'bounds 95 %':>13} "
+          f"{'joint end':>10} {'dof':>4} {'bounds 95 %':>13} {'filter h95 m':>12} {'wall s':>7}")
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in _seeds(a.seeds):
+            t0 = time.perf_counter()
+            out = Path(tmp) / f"s{seed}"
+            m = (fly_exact(sc, out, seed, a.duration) if a.exact
+                 else fly(sc, out, seed=seed, duration_s=a.duration, report=False))
+            mp = m.get("mapping", {})
+            n = mp.get("nees", {})
+            j = mp.get("nees_final_joint", {})
+            b = n.get("bounds_95", [float("nan")] * 2)
+            jb = j.get("bounds_95", [float("nan")] * 2)
+            print(f"{seed:>4} {mp.get('scored', 0):>9} {mp.get('horizontal_error_95_m', float('nan')):>7.2f} "
+                  f"{mp.get('vertical_error_95_m', float('nan')):>7.2f} {mp.get('horizontal_error_median_m', float('nan')):>7.2f} "
+                  f"{n.get('mean', float('nan')):>6.2f} {b[0]:>6.2f}-{b[1]:<6.2f} {j.get('value', float('nan')):>10.1f} "
+                  f"{j.get('dof', 0):>4} {jb[0]:>6.1f}-{jb[1]:<6.1f} {m['filter']['horizontal_error_m']['p95']:>12.2f} "
+                  f"{time.perf_counter() - t0:>7.0f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
