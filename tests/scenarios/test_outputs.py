@@ -222,3 +222,16 @@ def test_oins_export_of_a_run(tmp_path, camera_run, capsys):
     capsys.readouterr()
     assert main(["export", str(tmp_path / "nowhere"), "--csv"]) == 2
     assert "no such run folder" in capsys.readouterr().err
+
+
+def test_rendered_run_writes_the_landmark_map(camera_run):
+    """A rendered run's landmarks: one CSV row and one GeoJSON point each, every one scored
+    against its ray-cast truth, metres-level errors."""
+    out, m = camera_run
+    rows = np.genfromtxt(out / "landmarks.csv", delimiter=",", names=True)
+    gj = json.loads((out / "landmarks.geojson").read_text())
+    mp = m["mapping"]
+    assert {"landmarks.csv", "landmarks.geojson"} <= set(m["files"])
+    assert len(np.atleast_1d(rows)) == mp["count"] == len(gj["features"]) == m["filter"]["camera"]["landmarks_started"] > 0
+    assert mp["scored"] == mp["count"] and np.all(np.isfinite(np.atleast_1d(rows)["nees"]))
+    assert mp["horizontal_error_95_m"] < 30.0 and mp["vertical_error_95_m"] < 30.0
