@@ -80,7 +80,8 @@ def score_landmarks(lmap: LandmarkMap, truth_e_m) -> tuple[dict, np.ndarray, np.
         e = err_e[ids].reshape(-1)
         q = float(e @ np.linalg.solve(lmap.final_P_e_m2, e))
         dof = int(e.size)
-        out["nees_final_joint"] = {"value": q, "dof": dof, "bounds_95": [float(b) for b in stats.chi2.ppf([0.025, 0.975], dof)]}
+        bounds = [float(b) for b in stats.chi2.ppf([0.025, 0.975], dof)]
+        out["nees_final_joint"] = {"value": q, "dof": dof, "bounds_95": bounds}
     k = int(np.sum(np.isfinite(nz)))
     if k:
         lo, hi = (float(b) / k for b in stats.chi2.ppf([0.025, 0.975], 3 * k))
