@@ -95,8 +95,8 @@ def test_landmarks_files_agree_with_the_filter(tmp_path):
 
 
 @pytest.mark.xfail(strict=True, reason="the filter's landmarks turn overconfident as they are updated (EKF-SLAM "
-                   "linearization, measured: joint NEES ~180 for chi2(72) at the end of 150 s, also with an ideal IMU "
-                   "and no GNSS); strict, so that this test says when a consistent update lands")
+                   "linearization?): benchmarks/mapping.py --exact, seeds 0-4, 150 s: joint NEES 180, 98, 99, 94, 83 "
+                   "for chi2(72) (95 %: 50-97), 195 with an ideal IMU and no GNSS); strict, so that this test says when a consistent update lands")
 def test_landmarks_in_use_at_the_end_are_consistent_over_seeds(tmp_path):
     """Joint NEES of the landmarks in use at the end (their joint covariance, cross terms included),
     summed over 3 seeds, inside its chi-square 0.05-99.95 % bounds."""
