@@ -46,6 +46,7 @@ from oins import earth
 from oins.errors import ValidationError
 from oins.fusion import error_model as em
 from oins.fusion.discretize import discretize
+from oins.fusion.integrity_events import IntegrityLog
 from oins.fusion.measurements import (ICB, ICD, IBARO, IIONO, IISB, ITROPO, N_X, BaroHeightModel, Nominal, PseudorangeModel,
                                       RangeRateModel, apply_error)
 from oins.fusion.strapdown import NavSolution, NavState, Strapdown, segment_carry
@@ -134,6 +135,8 @@ class ErrorStateFilter:
         self.calib_psd = np.zeros(nominal.n_calib)
         #: (sigma m, tau s) of the radar-altimeter range-error state
         self.radalt_gm = (10.0, 120.0)
+        #: PSD of the white noise driving the wave-error accelerations, (m/s^2)^2 / s
+        self.wave_accel_psd = 1e-10
         self.Q = np.asarray(imu_psd, float)
         self.clock_psd = clock_psd
         self.isb_psd = isb_psd
@@ -191,6 +194,12 @@ class ErrorStateFilter:
         if sat.size:
             F[sat, sat] = -1.0 / self.sat_bias_tau_s
             GQG[sat, sat] = 2.0 * self.sat_sigma_m[dyn[sat] - N_X] ** 2 / self.sat_bias_tau_s
+        wb = self.nominal.block("wave")
+        wv = np.flatnonzero((dyn >= wb.start) & (dyn < wb.stop))
+        if wv.size:  # (e, e', e''): e' = e', e'' ' = white noise of PSD wave_accel_psd
+            kind = (dyn[wv] - wb.start) % 3
+            F[wv[kind < 2], wv[kind < 2] + 1] = 1.0
+            GQG[wv[kind == 2], wv[kind == 2]] = self.wave_accel_psd
         ra = np.flatnonzero(dyn == self.nominal.block("radalt").start) if self.nominal.n_radalt else []
         if len(ra):
             sig, tau = self.radalt_gm
@@ -230,6 +239,57 @@ class ErrorStateFilter:
         self.P[i, :] = 0.0
         self.P[:, i] = 0.0
         self.active[i] = False
+
+    # -- wave-error slots (seed eq 23) --------------------------------------------------------
+    def start_wave(self, slot: int, col: int, sigma) -> None:
+        """Give satellite column ``col`` the wave-error states of ``slot``: the error state takes
+        over the satellite's Gauss-Markov state (its estimate and its cross-covariance, plus
+        ``sigma[0]**2``), the rate and acceleration start at zero with sigmas ``sigma[1:]``,
+        uncorrelated; the Gauss-Markov state is stopped."""
+        nom = self.nominal
+        e, r, a = nom.wave_cols(slot)
+        i = N_X + int(col)
+        had = nom.sat_bias_m is not None and self.active[i]
+        for j in (e, r, a):
+            self.P[j, :] = 0.0
+            self.P[:, j] = 0.0
+        nom.wave_m[slot] = 0.0
+        if had:
+            self.P[e, :] = self.P[i, :]
+            self.P[:, e] = self.P[:, i]
+            self.P[e, e] = self.P[i, i]
+            nom.wave_m[slot, 0] = nom.sat_bias_m[col]
+            self.drop_satellite(col)
+            nom.sat_bias_m[col] = 0.0
+        self.P[e, e] += float(sigma[0]) ** 2
+        self.P[r, r] = float(sigma[1]) ** 2
+        self.P[a, a] = float(sigma[2]) ** 2
+        nom.wave_sat[slot] = int(col)
+        self.active[[e, r, a]] = True
+        nom._cache.clear()
+        ix = np.ix_(self._act(), self._act())
+        self.P[ix] = check_covariance(self.P[ix], f"wave states of column {col} at t = {self.t_s:.3f} s")
+
+    def restart_wave(self, slot: int, sigma) -> None:
+        """Restart the states of ``slot`` (same satellite): estimates kept, covariance reset to
+        ``diag(sigma)**2`` and decoupled from the other states."""
+        cols = self.nominal.wave_cols(slot)
+        self.P[cols, :] = 0.0
+        self.P[:, cols] = 0.0
+        self.P[cols, cols] = np.asarray(sigma, float) ** 2
+
+    def stop_wave(self, slot: int) -> int:
+        """Marginalize the wave-error states of ``slot`` out; returns the satellite column it held."""
+        nom = self.nominal
+        cols = nom.wave_cols(slot)
+        self.P[cols, :] = 0.0
+        self.P[:, cols] = 0.0
+        self.active[cols] = False
+        col = int(nom.wave_sat[slot])
+        nom.wave_sat[slot] = -1
+        nom.wave_m[slot] = 0.0
+        nom._cache.clear()
+        return col
 
     # -- landmarks -----------------------------------------------------------------------
     def free_landmark_slots(self) -> np.ndarray:
@@ -336,7 +396,8 @@ class FilterResult:
     rejections : list of :class:`Rejection`; P_nees : (N, 9, 9) covariance of :data:`NEES_IDX`;
     sensor : (N, 12) gyro bias rad/s, gyro scale, accel bias m/s^2, accel scale estimates;
     calib : (N, 12) camera calibration estimates (df, dcx, dcy px, boresight rotation vector rad)
-    and their 1-sigma, NaN without calibration states.
+    and their 1-sigma, NaN without calibration states; protection_m : (N, 2) HPL, VPL m;
+    integrity : IntegrityLog of the GNSS integrity monitor (:mod:`oins.fusion.gnss_integrity`).
     """
 
     solution: NavSolution
@@ -348,6 +409,12 @@ class FilterResult:
     P_nees: np.ndarray
     sensor: np.ndarray
     calib: np.ndarray | None = None
+    #: (N, 2) horizontal and vertical protection levels, m (NaN without the integrity monitor)
+    protection_m: np.ndarray | None = None
+    integrity: IntegrityLog = field(default_factory=IntegrityLog)  #: the GNSS monitor's events
+    monitor: dict = field(default_factory=dict)  #: test statistics of the monitor (diagnostics)
+    #: wave slots per epoch: (satellite column (N, W) -1 free, estimates (N, W, 3) m, m/s, m/s^2, 1-sigma (N, W, 3))
+    wave: tuple | None = None
 
 
 def pseudorange_split(meas, k: int, cols, cfg):
@@ -401,7 +468,7 @@ def epoch_models(meas, k: int, cfg, baro=None, sat_states: bool = False):
     if rc.size and cfg.pseudorange_rate:
         z = meas.rate_mps[k, rc] + meas.sat_clock_rate_mps[k, rc]
         R = np.diag(meas.sigma_rate_mps[k, rc] ** 2)
-        m = RangeRateModel(meas.sat_pos_m[k, rc], meas.sat_vel_mps[k, rc], z, R * cfg.rate_sigma_scale**2)
+        m = RangeRateModel(meas.sat_pos_m[k, rc], meas.sat_vel_mps[k, rc], z, R * cfg.rate_sigma_scale**2, rc)
         m.R_gate = R
         models.append(m)
         sats.append(rc)
@@ -480,8 +547,11 @@ def _run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, 
     P_cal = blocks.pop("P_calib", None)
     calib_psd = blocks.pop("calib_psd", None)
     radalt_gm = blocks.pop("radalt_gm", None)
+    n_wave = int(cfg.max_wave_satellites) if cfg.integrity else 0
+    if n_wave:
+        blocks.update(wave_m=np.zeros((n_wave, 3)), wave_sat=np.full(n_wave, -1))
     nom0 = Nominal(nav0, ellipsoid, sat_bias_m=np.zeros(S) if sat_states else None, **blocks)
-    P0 = linalg.block_diag(np.asarray(P0, float), np.zeros((S, S)),
+    P0 = linalg.block_diag(np.asarray(P0, float), np.zeros((S, S)), np.zeros((3 * n_wave, 3 * n_wave)),
                            np.eye(nom0.n_radalt) * (radalt_gm[0] ** 2 if nom0.n_radalt else 0.0),
                            np.asarray(P_cal, float) if nom0.n_calib else np.zeros((0, 0)),
                            np.zeros((3 * nom0.n_landmarks, 3 * nom0.n_landmarks)))
@@ -493,6 +563,13 @@ def _run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, 
         filt.calib_psd = np.asarray(calib_psd, float)
     if radalt_gm is not None:
         filt.radalt_gm = tuple(radalt_gm)
+    filt.wave_accel_psd = cfg.wave_accel_psd_m2ps5
+    ilog = IntegrityLog()
+    monitor = None
+    if cfg.integrity:
+        from oins.fusion.gnss_integrity import GnssIntegrityMonitor
+
+        monitor = GnssIntegrityMonitor(cfg, meas, ilog, filt.w_threshold)
     was_tracked = np.zeros(S, bool)
     sd = Strapdown(ellipsoid, "free")
     n = len(t_g)
@@ -500,10 +577,15 @@ def _run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, 
     sigma = np.empty((n, N_X))
     clock = np.empty((n, 4))
     n_used = np.zeros((n, len(ROW_KINDS)), int)
+    protection = np.full((n, 2), np.nan)
     n_rej = np.zeros(n, int)
     P_nees = np.empty((n, 9, 9))
     sensor = np.empty((n, 12))
     calib = np.full((n, 12), np.nan)
+    W = nom0.n_wave
+    wave_sat = np.full((n, W), -1)
+    wave_est = np.full((n, W, 3), np.nan)
+    wave_sig = np.full((n, W, 3), np.nan)
     rejections: list[Rejection] = []
     state = {"carry": (None, None), "k": 0}
     clock_ready = False
@@ -547,6 +629,11 @@ def _run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, 
         if nm.n_calib:
             cal = np.arange(filt.n)[nm.block("calib")]
             calib[k] = np.concatenate([nm.cam_intr_px, rotvec_from_dcm(nm.cam_R), np.sqrt(np.diag(filt.P)[cal])])
+        if W:
+            wave_sat[k] = nm.wave_sat
+            for w in np.flatnonzero(nm.wave_sat >= 0):
+                wave_est[k, w] = nm.wave_m[w]
+                wave_sig[k, w] = np.sqrt(np.diag(filt.P)[nm.wave_cols(w)])
         if progress is not None and k % max(1, n // 50) == 0:
             progress(k / n)
 
@@ -585,7 +672,8 @@ def _run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, 
                                        sat_bias_m=None if nm.sat_bias_m is None
                                        else nm.sat_bias_m * math.exp(-T / cfg.satellite_bias_tau_s),
                                        radalt_bias_m=None if nm.radalt_bias_m is None
-                                       else nm.radalt_bias_m * math.exp(-T / filt.radalt_gm[1]), _cache={})
+                                       else nm.radalt_bias_m * math.exp(-T / filt.radalt_gm[1]),
+                                       wave_m=None if nm.wave_m is None else _wave_step(nm.wave_m, T), _cache={})
             t_prev = t_ev
         group = sorted(events[us])
         epoch = next((k for src, k in group if src == 0), None)
@@ -610,8 +698,18 @@ def _run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, 
             if models and not clock_ready and any(isinstance(m, PseudorangeModel) for m in models):
                 _init_clock(filt, models)
                 clock_ready = True
+            if monitor is not None:
+                monitor.jamming(k, float(t_g[k]))
             if clock_ready and models:
-                apply(models, sats)
+                use = monitor.screen(filt, models, sats, float(t_g[k])) if monitor is not None else models
+                ids = [s for m, s in zip(models, sats) if any(m is u for u in use)]
+                info = apply(use, ids) if use else None
+                if monitor is not None:
+                    cols = np.flatnonzero(meas.tracked[k] & np.isfinite(meas.pr_m[k]))
+                    if not monitor.excluded:
+                        monitor.after_update(filt, models, info, float(t_g[k]), cols,
+                                             lambda c: max(float(pseudorange_split(meas, k, [c], cfg)[1][0]), 1e-3))
+                    protection[k] = monitor.protection_levels(filt, use)
         else:
             # aiding rows between epochs count towards the next epoch's record
             state["k"] = int(np.searchsorted(t_g, t_ev - 1e-9))
@@ -626,7 +724,16 @@ def _run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, 
     q = q * np.where(q[:, :1] < 0, -1.0, 1.0)
     sol = NavSolution(np.asarray(rec["t"]), np.asarray(rec["lat"]), np.asarray(rec["lon"]), np.asarray(rec["h"]),
                       np.asarray(rec["v"]), q)
-    return FilterResult(sol, sigma, clock, n_used, n_rej, rejections, P_nees, sensor, calib)
+    return FilterResult(sol, sigma, clock, n_used, n_rej, rejections, P_nees, sensor, calib, protection, ilog,
+                        monitor.stats if monitor is not None else {}, (wave_sat, wave_est, wave_sig))
+
+
+def _wave_step(wave_m, T: float) -> np.ndarray:
+    """Wave-error states (W, 3) carried over ``T`` s: ``e += e' T + e'' T^2 / 2``, ``e' += e'' T``."""
+    w = np.array(wave_m, float, copy=True)
+    w[:, 0] += w[:, 1] * T + 0.5 * w[:, 2] * T**2
+    w[:, 1] += w[:, 2] * T
+    return w
 
 
 def nees(err_pos_enu_m, err_v_mps, err_att_rad, P_nees) -> np.ndarray:

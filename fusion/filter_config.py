@@ -16,6 +16,7 @@ Example (all keys optional; the section's presence turns the ``filter`` stage on
     map_sigma_m = 10.0            # onboard height map error, 1 sigma (its datasheet)
     camera_calibration = true     # focal length, principal point, boresight as states
     radar_altimeter = true        # radar altimeter rows against the onboard map (with [radar_altimeter])
+    integrity = true              # GNSS integrity monitor: wave errors, spoofing, jamming, protection levels
 
 Every assumption of the filter is here or in the ``[imu]`` grade's datasheet presets (its
 one-sigma values, not the drawn realization; scaled by ``process_noise_scale``): the
@@ -103,6 +104,25 @@ class FilterConfig(Section):
     radalt_beam_half_angle_deg: float = Field(default=20.0, gt=0.0, lt=80.0)
     radalt_bias_sigma_m: float = Field(default=15.0, gt=0.0)  #: map error + unmapped relief, 1 sigma
     radalt_bias_tau_s: float = Field(default=120.0, gt=0.0)  #: its correlation time
+
+    # -- GNSS integrity monitor (oins.fusion.gnss_integrity) --
+    integrity: bool = True
+    integrity_risk: float = Field(default=1e-7, gt=0.0, lt=0.1)  #: per epoch, sets the fault-free K factors
+    missed_detection_probability: float = Field(default=1e-3, gt=0.0, lt=0.5)  #: of the fault hypotheses
+    wave_window_s: float = Field(default=30.0, gt=0.0, le=3600.0)  #: window of the innovation-sequence test
+    wave_false_alarm: float = Field(default=1e-6, gt=0.0, lt=0.1)  #: per satellite and test
+    max_wave_satellites: int = Field(default=4, ge=0, le=20)  #: wave-state slots (also <= m - 4)
+    wave_sigma_m: float = Field(default=5.0, gt=0.0)  #: prior of the error state added at detection
+    wave_rate_sigma_mps: float = Field(default=0.2, gt=0.0)
+    wave_accel_sigma_mps2: float = Field(default=1e-3, gt=0.0)
+    wave_accel_psd_m2ps5: float = Field(default=1e-10, ge=0.0)  #: white noise driving the acceleration
+    wave_recovered_rate_mps: float = Field(default=0.01, gt=0.0)  #: a slot is released only with a rate sigma below this
+    spoofing_window_s: float = Field(default=10.0, gt=0.0, le=3600.0)
+    spoofing_false_alarm: float = Field(default=1e-6, gt=0.0, lt=0.1)  #: per epoch
+    spoofing_readmit_s: float = Field(default=30.0, gt=0.0, le=3600.0)  #: consistent this long before GNSS is readmitted
+    jamming_cn0_loss_db: float = Field(default=3.0, gt=0.0, le=60.0)  #: median C/N0 loss that reports jamming
+    cn0_zenith_dbhz: float = Field(default=48.0, gt=0.0, le=60.0)  #: nominal C/N0 at zenith (antenna/receiver datasheet)
+    cn0_low_loss_db: float = Field(default=12.0, ge=0.0, le=40.0)  #: ... lost towards the horizon
 
     def with_noise_scaled(self) -> "FilterConfig":
         """This configuration with every sigma key times ``noise_assumption_scale`` (random-walk

@@ -5,7 +5,11 @@ and ``[imu]`` and ``[gnss]`` (their products ``"imu"`` and ``"gnss"``; without t
 warning and does nothing); uses ``"baro"`` when present. The GNSS epochs must fall on the
 IMU interval edges and the truth's time steps. Writes ``nav.csv`` (:data:`NAV_FILTER_COLUMNS`, one row per GNSS epoch: the
 filter solution, its 1-sigma, its errors against the truth, rows used / rejected, NEES) and
-``filter_rejections.csv`` (:data:`REJECTION_COLUMNS`), and adds ``metrics["filter"]``.
+``filter_rejections.csv`` (:data:`REJECTION_COLUMNS`), ``integrity.csv``
+(:data:`oins.fusion.integrity_events.INTEGRITY_COLUMNS`: the events of the GNSS integrity monitor
+and of every aiding source with an ``integrity`` log), and adds ``metrics["filter"]`` and
+``metrics["integrity"]`` (:func:`oins.fusion.integrity_scoring.score`, with the protection
+levels' bounding shares).
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ NAV_FILTER_COLUMNS = (
     "err_e_m", "err_n_m", "err_u_m", "err_ve_mps", "err_vn_mps", "err_vu_mps",
     "err_phi_e_deg", "err_phi_n_deg", "err_phi_u_deg",
     "clock_bias_m", "clock_drift_mps", "glonass_isb_m", "baro_bias_m",
-    "n_pr", "n_rate", "n_baro", "n_cam", "n_radalt", "n_rejected", "nees",
+    "n_pr", "n_rate", "n_baro", "n_cam", "n_radalt", "n_rejected", "nees", "hpl_m", "vpl_m",
 )
 REJECTION_COLUMNS = ("t_s", "kind", "system", "prn", "w")
 KIND_CODE = {"pr": 1, "rate": 2, "baro": 3, "cam": 4, "radalt": 5}
@@ -191,15 +195,48 @@ def summarize(res, err, nz, distance_m=None) -> dict:
     return out
 
 
-def write_outputs(ctx, res, err, nz, stride: int = 1) -> None:
-    """``nav.csv``, ``filter_rejections.csv`` and ``metrics["filter"]`` of a filter run."""
+def integrity_events(res, aiding=()) -> list:
+    """Every integrity event of a run, time-ordered: the filter's GNSS monitor and each aiding
+    source that keeps an ``integrity`` log (e.g. the camera's fading-vision detector)."""
+    from oins.fusion.integrity_events import IntegrityLog
+
+    events = list(res.integrity.events) if res.integrity is not None else []
+    for a in aiding:
+        log_a = getattr(a, "integrity", None)
+        if isinstance(log_a, IntegrityLog):
+            events.extend(log_a.events)
+    return IntegrityLog(events).sorted()
+
+
+def write_integrity(ctx, res, err, aiding=()) -> None:
+    """``integrity.csv`` and ``metrics["integrity"]`` (scored against the scenario's faults)."""
+    from oins.fusion.integrity_events import INTEGRITY_COLUMNS
+    from oins.fusion.integrity_scoring import protection_bounding, score, wave_estimates
+
+    events = integrity_events(res, aiding)
+    with io.atomic_path(ctx.out_dir / "integrity.csv") as tmp, open(tmp, "w", encoding="utf-8", newline="\n") as fh:
+        fh.write(",".join(INTEGRITY_COLUMNS) + "\n")
+        for e in events:
+            fh.write(f"{e.t_s:.2f},{e.event},{e.source},{e.satellite},{e.statistic:.6g},{e.threshold:.6g},{e.action}\n")
+    t_end = float(res.solution.t_s[-1]) if len(res.solution.t_s) else 0.0
+    m = score(events, ctx.scenario.faults, t_end)
+    if res.protection_m is not None:
+        m["protection"] = protection_bounding(err["horizontal_m"], err["up_m"], res.protection_m)
+    m["wave_estimates"] = wave_estimates(ctx.scenario.faults, ctx.products["gnss"], res.wave)
+    ctx.metrics["integrity"] = m
+
+
+def write_outputs(ctx, res, err, nz, stride: int = 1, aiding=()) -> None:
+    """``nav.csv``, ``filter_rejections.csv``, ``integrity.csv``, ``metrics["filter"]`` and
+    ``metrics["integrity"]`` of a filter run (``aiding``: its aiding sources, for their integrity logs)."""
     meas = ctx.products["gnss"]
     sol = res.solution
     sg = res.sigma
+    pl = res.protection_m if res.protection_m is not None else np.full((len(nz), 2), np.nan)
     table = np.column_stack([
         sol.table(), sg[:, [em.IE, em.IN, em.IH]], sg[:, em.IV3], np.degrees(sg[:, 4:7]),
         err["east_m"], err["north_m"], err["up_m"], err["v_n_mps"], np.degrees(err["attitude_rad"]),
-        res.clock, res.n_used, res.n_rejected, nz,
+        res.clock, res.n_used, res.n_rejected, nz, pl,
     ])
     io.write_csv(ctx.out_dir / "nav.csv", NAV_FILTER_COLUMNS, table, fmt="%.12g")
     rows = []
@@ -213,6 +250,7 @@ def write_outputs(ctx, res, err, nz, stride: int = 1) -> None:
     speed = np.linalg.norm(tr.v_n_mps, axis=1)
     dist = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(tr.t_s))])  # flown, m
     ctx.metrics["filter"] = summarize(res, err, nz, dist[::stride][:len(nz)])
+    write_integrity(ctx, res, err, aiding)
 
 
 def stage_filter(ctx, aiding=()) -> None:
@@ -227,4 +265,4 @@ def stage_filter(ctx, aiding=()) -> None:
     res, err, nz, stride = run_scenario_filter(ctx.scenario, ctx.truth, ctx.products, ctx.rng,
                                                ctx.progress("filter"), aiding=aiding)
     ctx.products["filter"] = res
-    write_outputs(ctx, res, err, nz, stride)
+    write_outputs(ctx, res, err, nz, stride, aiding=aiding)

@@ -29,6 +29,13 @@ slice, :meth:`Nominal.block`):
     (``Nominal.sat_bias_m`` not None) one state per satellite column ``j`` of the
     receiver: the slowly varying pseudorange error of that satellite (signal-in-space
     error, the per-satellite parts of the iono / tropo model errors), m.
+``wave``
+    (``Nominal.wave_m`` not None) 3 states per wave-error slot ``w`` (seed eq 19-23): the
+    wave-structure pseudorange error of the satellite column ``Nominal.wave_sat[w]`` (-1: the
+    slot is free), its rate and its acceleration (m, m/s, m/s^2): ``e(t) = e0 + e1 t + e2 t^2 / 2``
+    as the state ``(e, de/dt, d2e/dt2)`` with ``d/dt (e, e', e'') = (e', e'', w)``. A slot is
+    started by the wave detector (:mod:`oins.fusion.gnss_integrity`) when a satellite's innovations
+    drift and stopped when they recover; its satellite's Gauss-Markov state is stopped meanwhile.
 ``radalt``
     (``Nominal.radalt_bias_m`` not None) 1 state: the slowly varying error of the radar
     altimeter's map-predicted range (map height error along the track, terrain roughness
@@ -86,6 +93,8 @@ class Nominal:
         correction (camera axes, right of the nominal ``C_bc``)
     landmark_e_m : (L, 3) ECEF positions of the landmark slots (unused slots hold anything), or None
     radalt_bias_m : estimated map-predicted-minus-measured radar-altimeter range error, m, or None
+    wave_m : (W, 3) estimated wave-error states (m, m/s, m/s^2) of the wave slots, or None;
+    wave_sat : (W,) int satellite column of each slot, -1 where free
     """
 
     nav: NavState
@@ -101,6 +110,8 @@ class Nominal:
     cam_R: np.ndarray | None = None
     landmark_e_m: np.ndarray | None = None
     radalt_bias_m: float | None = None
+    wave_m: np.ndarray | None = None
+    wave_sat: np.ndarray | None = None
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
@@ -116,18 +127,39 @@ class Nominal:
         return 0 if self.radalt_bias_m is None else 1
 
     @property
+    def n_wave(self) -> int:
+        """Wave-error slots (used or not)."""
+        return 0 if self.wave_m is None else len(self.wave_m)
+
+    def wave_cols(self, slot: int) -> np.ndarray:
+        """(3,) state indices of wave slot ``slot`` (error, rate, acceleration)."""
+        return self.block("wave").start + 3 * int(slot) + np.arange(3)
+
+    def wave_slot_of(self, sat_cols) -> np.ndarray:
+        """(m,) wave slot of each satellite column of ``sat_cols`` (-1: none)."""
+        cols = np.asarray(sat_cols, int)
+        out = np.full(len(cols), -1)
+        if self.wave_sat is None:
+            return out
+        for w, c in enumerate(self.wave_sat.tolist()):
+            if c >= 0:
+                out[cols == c] = w
+        return out
+
+    @property
     def n_landmarks(self) -> int:
         """Landmark slots (used or not)."""
         return 0 if self.landmark_e_m is None else len(self.landmark_e_m)
 
     def block(self, name: str) -> slice:
-        """Slice of the error state owned by block ``name``: "core", "sat", "radalt", "calib" or
-        "landmark" (in this order; the first three evolve in time, the last two are constants)."""
+        """Slice of the error state owned by block ``name``: "core", "sat", "wave", "radalt", "calib"
+        or "landmark" (in this order; the first four evolve in time, the last two are constants)."""
         i_sat = N_X
-        i_ra = i_sat + self.n_sat
+        i_wave = i_sat + self.n_sat
+        i_ra = i_wave + 3 * self.n_wave
         i_cal = i_ra + self.n_radalt
         i_lm = i_cal + self.n_calib
-        return {"core": slice(0, N_X), "sat": slice(i_sat, i_ra), "radalt": slice(i_ra, i_cal),
+        return {"core": slice(0, N_X), "sat": slice(i_sat, i_wave), "wave": slice(i_wave, i_ra), "radalt": slice(i_ra, i_cal),
                 "calib": slice(i_cal, i_lm), "landmark": slice(i_lm, i_lm + 3 * self.n_landmarks)}[name]
 
     def landmark_cols(self, slots) -> np.ndarray:
@@ -137,8 +169,9 @@ class Nominal:
 
     @property
     def n_states(self) -> int:
-        """Length of the error state: N_X plus the optional blocks (satellites, calibration, landmarks)."""
-        return N_X + self.n_sat + self.n_radalt + self.n_calib + 3 * self.n_landmarks
+        """Length of the error state: N_X plus the optional blocks (satellites, wave slots, radar
+        altimeter, calibration, landmarks)."""
+        return N_X + self.n_sat + 3 * self.n_wave + self.n_radalt + self.n_calib + 3 * self.n_landmarks
 
     def ecef(self):
         """(position (3,) m, velocity (3,) m/s, C_en (3, 3)) in ECEF of the ellipsoid's datum."""
@@ -184,7 +217,8 @@ def apply_error(nom: Nominal, dx) -> Nominal:
                    cam_R=None if nom.cam_R is None else nom.cam_R @ _rotation(cal[3:]),
                    landmark_e_m=None if nom.landmark_e_m is None else nom.landmark_e_m + lm.reshape(-1, 3),
                    radalt_bias_m=None if nom.radalt_bias_m is None else nom.radalt_bias_m + float(
-                       dx[nom.block("radalt")][0]), _cache={})
+                       dx[nom.block("radalt")][0]),
+                   wave_m=None if nom.wave_m is None else nom.wave_m + dx[nom.block("wave")].reshape(-1, 3), _cache={})
 
 
 def _check_rows(name, sat_pos_m, meas, R):
@@ -229,7 +263,7 @@ class PseudorangeModel:
                + nom.tropo_scale * self.tropo_m)
         if nom.sat_bias_m is not None:
             out = out + nom.sat_bias_m[self.sat_cols]
-        return out
+        return out + _wave(nom, self.sat_cols, 0)
 
     def predict(self, nom: Nominal) -> np.ndarray:
         r, _, _ = nom.ecef()
@@ -242,14 +276,36 @@ class PseudorangeModel:
         rho = np.linalg.norm(d, axis=1)
         u_n = (d / rho[:, None]) @ C  # line of sight in ENU
         H = np.zeros((len(self.z), nom.n_states))
-        if nom.sat_bias_m is not None:
-            H[np.arange(len(self.z)), N_X + self.sat_cols] = 1.0
+        if nom.sat_bias_m is not None:  # a satellite with wave states has its Gauss-Markov state stopped
+            gm = nom.wave_slot_of(self.sat_cols) < 0
+            H[np.flatnonzero(gm), N_X + self.sat_cols[gm]] = 1.0
+        _wave_columns(H, nom, self.sat_cols, 0)
         H[:, IPOS3] = -u_n
         H[:, ICB] = 1.0
         H[:, IISB] = self.glonass
         H[:, IIONO] = self.iono_m
         H[:, ITROPO] = self.tropo_m
         return rho + self._common(nom) - self.z, H, self.R
+
+
+def _wave(nom: Nominal, sat_cols, order: int) -> np.ndarray:
+    """(m,) wave-error state ``order`` (0 error m, 1 rate m/s) of satellites ``sat_cols`` (0 without a slot)."""
+    out = np.zeros(len(sat_cols))
+    if nom.wave_m is None or sat_cols is None:
+        return out
+    slot = nom.wave_slot_of(sat_cols)
+    on = slot >= 0
+    out[on] = nom.wave_m[slot[on], order]
+    return out
+
+
+def _wave_columns(H, nom: Nominal, sat_cols, order: int) -> None:
+    """Set ``H[row, state]`` = 1 for the wave-error state ``order`` of each row's satellite."""
+    if nom.wave_m is None or sat_cols is None:
+        return
+    slot = nom.wave_slot_of(sat_cols)
+    for row in np.flatnonzero(slot >= 0):
+        H[row, nom.wave_cols(slot[row])[order]] = 1.0
 
 
 def _dC_en(lat, lon):
@@ -267,12 +323,15 @@ class RangeRateModel:
     position, ``v_sat`` in the receive-time ECEF frame, as :func:`oins.sensors.gnss.receiver.geometry`
     forms the true rate) against ``rate + c d(dt_sv)/dt``.
 
-    sat_pos_m, sat_vel_mps : (m, 3) ECEF; rate_corrected_mps : (m,); R : (m, m) (m/s)^2
+    sat_pos_m, sat_vel_mps : (m, 3) ECEF; rate_corrected_mps : (m,); R : (m, m) (m/s)^2;
+    sat_cols : (m,) int receiver columns of the satellites (their wave-error rate states, when
+    the nominal has them), or None
     """
 
     kind = "rate"
 
-    def __init__(self, sat_pos_m, sat_vel_mps, rate_corrected_mps, R):
+    def __init__(self, sat_pos_m, sat_vel_mps, rate_corrected_mps, R, sat_cols=None):
+        self.sat_cols = None if sat_cols is None else np.asarray(sat_cols, int)
         self.sat_pos_m = np.asarray(sat_pos_m, float)
         self.sat_vel_mps = np.asarray(sat_vel_mps, float)
         self.z = np.asarray(rate_corrected_mps, float)
@@ -283,7 +342,7 @@ class RangeRateModel:
         r, v, _ = nom.ecef()
         d = self.sat_pos_m - r
         u = d / np.linalg.norm(d, axis=1)[:, None]
-        return np.einsum("si,si->s", u, self.sat_vel_mps - v) + nom.clock_drift_mps
+        return np.einsum("si,si->s", u, self.sat_vel_mps - v) + nom.clock_drift_mps + _wave(nom, self.sat_cols, 1)
 
     def __call__(self, nom: Nominal):
         r, v, C = nom.ecef()
@@ -305,7 +364,8 @@ class RangeRateModel:
         H[:, em.IN] += -(u @ (d_lat @ vn)) / (m_m + n.h_m)
         H[:, em.IE] += -(u @ (d_lon @ vn)) / ((n_m + n.h_m) * math.cos(n.lat_rad))
         H[:, ICD] = 1.0
-        return along + nom.clock_drift_mps - self.z, H, self.R
+        _wave_columns(H, nom, self.sat_cols, 1)
+        return along + nom.clock_drift_mps + _wave(nom, self.sat_cols, 1) - self.z, H, self.R
 
 
 class BaroHeightModel:

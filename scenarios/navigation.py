@@ -380,7 +380,7 @@ def stage_navigation(ctx) -> None:
     res, err, nz, stride = run_scenario_filter(sc, ctx.truth, ctx.products, ctx.rng, ctx.progress("filter"),
                                                aiding=aiding)
     ctx.products["filter"] = res
-    write_outputs(ctx, res, err, nz, stride)
+    write_outputs(ctx, res, err, nz, stride, aiding=aiding)
     if cam is not None:
         ctx.metrics["filter"]["camera"] = cam.summary()
         ctx.metrics.setdefault("timing", {})["camera_rows_ms_per_frame"] = (
