@@ -261,8 +261,8 @@ class PseudorangeModel:
     def _common(self, nom):
         out = (nom.clock_bias_m + np.where(self.glonass, nom.isb_m, 0.0) + nom.iono_scale * self.iono_m
                + nom.tropo_scale * self.tropo_m)
-        if nom.sat_bias_m is not None:
-            out = out + nom.sat_bias_m[self.sat_cols]
+        if nom.sat_bias_m is not None:  # (stopped for a satellite with wave states)
+            out = out + np.where(nom.wave_slot_of(self.sat_cols) < 0, nom.sat_bias_m[self.sat_cols], 0.0)
         return out + _wave(nom, self.sat_cols, 0)
 
     def predict(self, nom: Nominal) -> np.ndarray:
