@@ -31,6 +31,13 @@ seed-male).
 
 Camera (pixel) rows would be added as one more model in :func:`epoch_models`
 (see the :mod:`oins.fusion.measurements` docstring); not implemented yet.
+
+Integrity (``cfg.integrity``): at every GNSS epoch :class:`oins.fusion.gnss_integrity.GnssIntegrityMonitor`
+tests the C/N0 for jamming, screens the GNSS rows for a coherent counterfeit before the update
+(all of them left out while it is suspected), feeds the innovations of the rows used to the
+wave-error test after it (starting / stopping the satellites' ``wave`` states) and gives the
+protection levels; its events are the run's :class:`~oins.fusion.integrity_events.IntegrityLog`
+(:attr:`FilterResult.integrity`).
 """
 
 from __future__ import annotations
