@@ -23,8 +23,9 @@ Wave-structure errors (seed eq 19-23)
     gives the satellite three states (error, rate, acceleration: ``e = e0 + e1 t + e2 t^2 / 2``;
     block ``wave`` of :mod:`oins.fusion.measurements`; the error state takes over the
     satellite's Gauss-Markov state), at most ``min(max_wave_satellites, m - 4)`` at once (``m``
-    satellites tracked). An alarm on a satellite that has its states already means its error
-    changed its law (the seed's switching at unknown times): the slot's covariance restarts. A
+    satellites tracked). An alarm on a satellite that has its states already, or its pseudorange
+    rejected by the gate at 3 epochs running, means its error changed its law (the seed's
+    switching at unknown times, e.g. the end of a ramp): the slot's covariance restarts. A
     slot is released when its rate and acceleration are consistent with zero (chi-square 2 dof)
     with a rate 1-sigma below ``wave_recovered_rate_mps``, for a whole window; the satellite's
     Gauss-Markov state then restarts with a sigma covering both zero and the last estimated error.
@@ -151,6 +152,8 @@ class GnssIntegrityMonitor:
         S = len(meas.prn)
         self.nu = [deque(maxlen=self.n_wave) for _ in range(S)]  # per column: (nu_pr, nu_rate) per epoch
         self.calm = np.zeros(cfg.max_wave_satellites, int)  # epochs a slot has looked recovered
+        self.jumps = np.zeros(cfg.max_wave_satellites, int)  # epochs running a slot's pseudorange was rejected
+        self.n_jump = 3
         self.theta_hist: deque = deque(maxlen=self.n_spoof)
         self.excluded = False
         self.consistent = 0
@@ -266,6 +269,22 @@ class GnssIntegrityMonitor:
                     continue
                 per_col.setdefault(c, [np.nan, np.nan])[j] = v
         tracked = set(np.asarray(tracked_cols, int).tolist())
+        # pseudorange rows of satellites with wave states rejected by the gate: a jump of their error
+        slot_of = {int(c): w for w, c in enumerate(nom.wave_sat.tolist()) if c >= 0} if nom.wave_sat is not None else {}
+        jumped = {}
+        for i, (kind, cols, _, _) in self.last.items():
+            if kind == "pr":
+                for r, c in enumerate(cols.tolist()):
+                    if c in slot_of and ("pr", r) in rejected:
+                        jumped[c] = next(abs(w) for k, rr, w in info.rejected if (k, rr) == ("pr", r))
+        for c, w in slot_of.items():
+            self.jumps[w] = self.jumps[w] + 1 if c in jumped else 0
+            if self.jumps[w] >= self.n_jump:  # the error changed its law: restart the slot
+                filt.restart_wave(w, self._restart_sigmas(filt, w))
+                self.jumps[w] = 0
+                self.calm[w] = 0
+                self.nu[c].clear()
+                self.log.add(t_s, "wave_error", "gnss", jumped[c], self.k_gate, "reset_states", self.label(c))
         # slots of satellites no longer tracked are released
         if nom.wave_sat is not None:
             for w, c in enumerate(nom.wave_sat.tolist()):

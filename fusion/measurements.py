@@ -289,10 +289,10 @@ class PseudorangeModel:
 
 
 def _wave(nom: Nominal, sat_cols, order: int) -> np.ndarray:
-    """(m,) wave-error state ``order`` (0 error m, 1 rate m/s) of satellites ``sat_cols`` (0 without a slot)."""
-    out = np.zeros(len(sat_cols))
+    """(m,) wave-error state ``order`` (0 error m, 1 rate m/s) of satellites ``sat_cols`` (0 without a slot; 0.0 without wave states or columns)."""
     if nom.wave_m is None or sat_cols is None:
-        return out
+        return 0.0
+    out = np.zeros(len(sat_cols))
     slot = nom.wave_slot_of(sat_cols)
     on = slot >= 0
     out[on] = nom.wave_m[slot[on], order]
