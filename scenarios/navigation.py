@@ -501,7 +501,7 @@ def stage_navigation(ctx) -> None:
         for a in aiding:
             getattr(a, "close", lambda: None)()
     ctx.products["filter"] = res
-    write_outputs(ctx, res, err, nz, stride)
+    write_outputs(ctx, res, err, nz, stride, aiding=aiding)
     if cam is not None:
         from oins.fusion.landmark_map import LandmarkMap
         from oins.scenarios.mapping import score_landmarks, write_landmarks
