@@ -8,8 +8,14 @@ Projection: ``pyrender.IntrinsicsCamera(fx, fy, cx + 0.5, cy + 0.5)`` reproduces
 OpenCV pixel convention of :class:`oins.render.camera.PinholeCamera` exactly (GL pixel
 centres sit at half-integers). Depth is pyrender's linearised depth buffer: z_c, m, 0
 where no terrain is hit.
-Shading: flat (unlit, ``RenderFlags.FLAT``), the hill-shade is baked into the texture;
-``metallicFactor = 0``; the texture is mip-mapped (no aliasing at 8 m pixels).
+Shading: flat (unlit, ``RenderFlags.FLAT``), ``metallicFactor = 0``, the texture mip-mapped (no
+aliasing at 8 m pixels). With ``[light] model = "sun"`` (default) the texture is the bare albedo
+and each vertex carries the sun's light of the frame's time (:mod:`oins.render.lighting`: shading
+from the normals, cast shadows, sky light), which the flat shader multiplies in; with
+``"baked"`` the texture's fixed hill-shade is all. After the frame cache: aerial perspective
+(:mod:`oins.render.atmosphere`), motion blur and rolling shutter (:mod:`oins.render.motion`),
+vignetting, exposure and noise in electrons (:mod:`oins.render.sensor`), then the legacy
+``[camera]`` effects (:mod:`oins.render.effects`).
 Distortion: a distorted camera is rendered as a pinhole image on a canvas that covers
 the distorted field of view, then resampled (colour bilinear, depth nearest).
 """
@@ -53,6 +59,9 @@ class Frame:
     K : (3, 3) float64 intrinsics of the TRUE camera
     dist_coeffs : (5,) float64 of the TRUE camera
     t_s : float or None, scenario time of the frame
+    exposure_s : float or None, the sensor's exposure time (None without the sensor model)
+    sun_az_el_rad : (azimuth from true north, elevation) of the sun of the frame, rad, or None
+        (``[light] model = "baked"``)
     """
 
     rgb: np.ndarray
@@ -62,6 +71,8 @@ class Frame:
     K: np.ndarray
     dist_coeffs: np.ndarray
     t_s: float | None = None
+    exposure_s: float | None = None
+    sun_az_el_rad: tuple[float, float] | None = None
 
 
 def _delete_gl(gl) -> None:
@@ -97,18 +108,33 @@ def gl_max_size_px(offscreen) -> int | None:
         return None
 
 
-def tile_mesh(pyrender, tile):
-    """A pyrender Mesh of a tile (float32 positions in the tile frame, flat textured material)."""
+def tile_texture(pyrender, tile):
+    """A pyrender Texture of a tile's colour image (mip-mapped, clamped at the edges)."""
     from pyrender.constants import GLTF
 
-    tex = pyrender.Texture(
+    return pyrender.Texture(
         source=tile.texture, source_channels="RGB",
         sampler=pyrender.Sampler(magFilter=GLTF.LINEAR, minFilter=GLTF.LINEAR_MIPMAP_LINEAR,
                                  wrapS=GLTF.CLAMP_TO_EDGE, wrapT=GLTF.CLAMP_TO_EDGE))
+
+
+def tile_mesh(pyrender, tile, light: np.ndarray | None = None, texture=None):
+    """A pyrender Mesh of a tile (float32 positions in the tile frame, flat textured material).
+
+    ``light`` (V,) multiplies the texture per vertex (the vertex colour of the flat shader: see
+    :mod:`oins.render.lighting`); ``texture`` reuses an uploaded :func:`tile_texture`.
+    """
+    from pyrender.constants import GLTF
+
+    tex = texture if texture is not None else tile_texture(pyrender, tile)
     mat = pyrender.MetallicRoughnessMaterial(baseColorTexture=tex, metallicFactor=0.0, roughnessFactor=1.0,
                                              baseColorFactor=[1.0, 1.0, 1.0, 1.0], doubleSided=False)
+    color = None
+    if light is not None:
+        color = np.ones((len(tile.vertices_t_m), 4), np.float32)
+        color[:, :3] = np.asarray(light, np.float32)[:, None]
     prim = pyrender.Primitive(positions=tile.vertices_t_m.astype(np.float32), indices=tile.faces,
-                              texcoord_0=tile.uv, material=mat, mode=GLTF.TRIANGLES)
+                              texcoord_0=tile.uv, material=mat, mode=GLTF.TRIANGLES, color_0=color)
     return pyrender.Mesh([prim])
 
 
@@ -212,17 +238,24 @@ class TileRenderer:
         return mapx, mapy
 
     # -- tiles ------------------------------------------------------------------------------------
-    def _node_for(self, tile):
-        node = self._nodes.pop(tile.index, None)
+    def _node_for(self, tile, light=None):
+        """The scene node of a tile; ``light`` = (stamp, (V,) multiplier) or None (unlit)."""
+        entry = self._nodes.pop(tile.index, None)
+        stamp = None if light is None else light[0]
+        node = None if entry is None else entry[0]
         if node is None or node.mesh is None or node.mesh.primitives[0].positions.shape[0] != len(tile.vertices_t_m):
-            node = self.scene.add(tile_mesh(self.pyrender, tile))
-        self._nodes[tile.index] = node  # most recently used last
+            node = self.scene.add(tile_mesh(self.pyrender, tile, None if light is None else light[1]))
+        elif entry[1] != stamp:  # new light: a new primitive, the uploaded texture kept
+            tex = node.mesh.primitives[0].material.baseColorTexture
+            self.scene.remove_node(node)
+            node = self.scene.add(tile_mesh(self.pyrender, tile, None if light is None else light[1], texture=tex))
+        self._nodes[tile.index] = (node, stamp)  # most recently used last
         return node
 
     def _evict(self):
         while len(self._nodes) > self.max_gl_tiles:
             key = next(iter(self._nodes))
-            self.scene.remove_node(self._nodes.pop(key))
+            self.scene.remove_node(self._nodes.pop(key)[0])
 
     @property
     def gl_tile_count(self) -> int:
@@ -246,9 +279,11 @@ class TileRenderer:
             return False
         return True
 
-    def render(self, tiles, cam_pos_e_m, C_ec) -> tuple[np.ndarray, np.ndarray]:
+    def render(self, tiles, cam_pos_e_m, C_ec, light=None) -> tuple[np.ndarray, np.ndarray]:
         """Render ``tiles`` (list of :class:`oins.terrain.tiles.Tile`) from a camera pose.
 
+        ``light``: None (unlit, the texture as it is) or a function ``tile -> (stamp, (V,) vertex
+        multiplier)`` (the stamp says when the multiplier changed).
         Returns ``rgb`` (H, W, 3) uint8 and ``depth_m`` (H, W) float32 (z_c, 0 = no terrain).
         """
         cam = np.asarray(cam_pos_e_m, dtype=np.float64)
@@ -259,13 +294,13 @@ class TileRenderer:
             t_c = C_ce @ (tile.origin_e_m - cam)
             if not self.tile_visible(tile, R_ct, t_c):
                 continue
-            node = self._node_for(tile)
+            node = self._node_for(tile, None if light is None else light(tile))
             pose = np.eye(4)
             pose[:3, :3] = G_CV_TO_GL @ R_ct
             pose[:3, 3] = G_CV_TO_GL @ t_c
             self.scene.set_pose(node, pose)
             wanted.add(tile.index)
-        for key, node in self._nodes.items():
+        for key, (node, _) in self._nodes.items():
             node.mesh.is_visible = key in wanted
         self._evict()
         rgb, depth = self.gl.render(self.scene, flags=self.flags)
@@ -327,10 +362,11 @@ class ScenarioRenderer:
 
     def __init__(self, scenario, seed: int | None = None, camera: PinholeCamera | None = None, terrain=None,
                  effects: bool = True, frame_cache=None, nominal_camera: PinholeCamera | None = None):
-        from oins.render.config import CameraConfig
+        from oins.render.config import CameraConfig, LightConfig
         from oins.terrain.tiles import TerrainModel
 
         self.scenario = scenario
+        self.light_config = getattr(scenario, "light", None) or LightConfig()
         self.seed = scenario.seed if seed is None else int(seed)
         self.camera_config = getattr(scenario, "camera", None) or CameraConfig()
         if camera is not None:
@@ -343,6 +379,15 @@ class ScenarioRenderer:
         # the texel size follows the nominal camera: a calibration error never changes the ground
         self.terrain = terrain if terrain is not None else TerrainModel.from_scenario(
             scenario, camera_gsd_m=nadir_gsd_m(self.nominal_camera, scenario))
+        baked = self.light_config.model == "baked"
+        if self.terrain.baked_hillshade != baked:  # the texture must not carry a second, fixed sun
+            self.terrain.baked_hillshade = baked
+            for t in self.terrain._tiles.values():
+                t.texture = t.classes = None
+        self._lights: dict = {}  # (tile index, sun time) -> TileLight, least recently used first
+        self._rays_c: np.ndarray | None = None
+        self._warned_night = False
+        self._check_daylight()
         self.effects = effects
         cc = self.camera_config
         self.tiles = TileRenderer(self.camera, cc.znear_m, cc.zfar_m, max_gl_tiles=self.terrain.config.max_tiles,
@@ -388,52 +433,197 @@ class ScenarioRenderer:
                        "dist": [float(x).hex() for x in cam.dist_coeffs]},
             "render": {"znear_m": float(cc.znear_m).hex(), "zfar_m": float(cc.zfar_m).hex(), "backend": cc.backend,
                        "flags": int(self.tiles.flags)},
+            "light": self.light_config.model_dump(mode="json"),
         }
 
-    def frame_key(self, cam_pos_e_m, C_ec) -> str:
-        """Cache key (hex SHA-256) of the clean frame seen from a pose."""
+    def frame_key(self, cam_pos_e_m, C_ec, t_s: float | None = None) -> str:
+        """Cache key (hex SHA-256) of the clean frame seen from a pose at scenario time ``t_s``
+        (the sun's time grid point, :meth:`sun_time_utc`, is part of it with the sun model)."""
         if self._static_digest is None:
             self._static_digest = digest_json(self.key_material())
-        return pose_key(self._static_digest, cam_pos_e_m, C_ec)
+        static = self._static_digest
+        if self.lit:
+            static = f"{static}|sun {self.sun_time_utc(t_s).isoformat()}"
+        return pose_key(static, cam_pos_e_m, C_ec)
+
+    # -- light --------------------------------------------------------------------------------
+    @property
+    def lit(self) -> bool:
+        """True when the renderer lights the ground with the sun (``[light] model = "sun"``)."""
+        return self.light_config.model == "sun"
+
+    def sun_time_utc(self, t_s: float | None):
+        """The UTC instant whose sun lights the frame at scenario time ``t_s`` (None: the start):
+        the start time plus ``t_s``, floored to ``[light] sun_step_s``."""
+        import datetime as dt
+        import math
+
+        start = self.scenario.route.start_time_utc
+        step = self.light_config.sun_step_s
+        epoch = start.timestamp() + (0.0 if t_s is None else float(t_s))
+        return dt.datetime.fromtimestamp(math.floor(epoch / step) * step, tz=dt.timezone.utc)
+
+    def _check_daylight(self) -> None:
+        from oins.render.sun import sun_az_el_rad
+
+        if not self.lit:
+            return
+        w = self.scenario.route.waypoints[0]
+        import math
+
+        when = self.scenario.route.start_time_utc
+        _, el = sun_az_el_rad(math.radians(w.lat_deg), math.radians(w.lon_deg), when)
+        if el <= 0.0:
+            self._warned_night = True
+            log.warning("the sun is %.1f deg below the horizon at the route's start (%s at %.3f, %.3f deg): "
+                        "the frames are night frames (sky light only); set [route] start_time_utc for daylight",
+                        -math.degrees(el), when.isoformat(), w.lat_deg, w.lon_deg)
+
+    def tile_light(self, tile, t_s: float | None):
+        """(stamp, (V,) vertex multiplier) of a tile at scenario time ``t_s`` (cached per sun time)."""
+        from oins.render.lighting import tile_light
+
+        when = self.sun_time_utc(t_s)
+        key = (tile.index, when)
+        got = self._lights.pop(key, None)
+        if got is None:
+            got = tile_light(self.terrain, tile, when, self.light_config)
+        self._lights[key] = got
+        while len(self._lights) > 2 * self.terrain.config.max_tiles:
+            self._lights.pop(next(iter(self._lights)))
+        return when, got.multiplier
+
+    def frame_sun(self, cam_pos_e_m, t_s: float | None):
+        """``(az, el, E_h)`` of the frame: the sun (rad) seen below the camera at :meth:`sun_time_utc`,
+        and the flat-ground irradiance it gives (relative, :mod:`oins.render.sun`)."""
+        import math
+
+        from oins import earth
+        from oins.render.sun import clear_sky_irradiance, sun_az_el_rad
+
+        lat, lon, _ = earth.ecef_to_geodetic(*np.asarray(cam_pos_e_m, float), ellipsoid=self.terrain.ellipsoid)
+        az, el = sun_az_el_rad(float(lat), float(lon), self.sun_time_utc(t_s))
+        E_b, E_d = clear_sky_irradiance(el, self.light_config.turbidity)
+        return az, el, E_b * max(math.sin(el), 0.0) + E_d
 
     # -- rendering ------------------------------------------------------------------------------
-    def render_clean(self, cam_pos_e_m, C_ec, depth: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
-        """The clean (effect-free) render of a pose through the frame cache: ``rgb`` (H, W, 3) uint8
-        and ``depth_m`` (H, W) float32 (None unless ``depth``)."""
+    def render_clean(self, cam_pos_e_m, C_ec, depth: bool = True,
+                     t_s: float | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+        """The clean (effect-free) render of a pose at scenario time ``t_s`` (the sun's: None = the
+        start) through the frame cache: ``rgb`` (H, W, 3) uint8 and ``depth_m`` (H, W) float32
+        (None unless ``depth``)."""
         cam = np.asarray(cam_pos_e_m, dtype=np.float64)
         C = np.asarray(C_ec, dtype=np.float64)
         key = None
         if self.frame_cache is not None:
-            key = self.frame_key(cam, C)
+            key = self.frame_key(cam, C, t_s)
             got = self.frame_cache.get(key, (self.camera.height_px, self.camera.width_px), depth)
             if got is not None:
                 return got
-        rgb, dep = self.tiles.render(self.visible_tiles(cam, C), cam, C)
+        light = (lambda tile: self.tile_light(tile, t_s)) if self.lit else None
+        rgb, dep = self.tiles.render(self.visible_tiles(cam, C), cam, C, light=light)
         if key is not None:
             self.frame_cache.put(key, rgb, dep if depth else None)
         return rgb, (dep if depth else None)
 
-    def render(self, cam_pos_e_m, C_ec, t_s: float | None = None, depth: bool = True) -> Frame:
-        """Render the frame seen from ``cam_pos_e_m`` (3,) ECEF m with attitude ``C_ec`` (3, 3).
+    def pixel_rays_c(self) -> np.ndarray:
+        """(H, W, 3) camera-frame rays (z = 1) of the true camera's pixels (computed once)."""
+        if self._rays_c is None:
+            cam = self.camera
+            uu, vv = np.meshgrid(np.arange(cam.width_px, dtype=np.float64), np.arange(cam.height_px, dtype=np.float64))
+            self._rays_c = cam.pixel_rays(np.stack([uu.ravel(), vv.ravel()], 1)).reshape(cam.height_px, cam.width_px, 3)
+        return self._rays_c
 
-        The clean image comes from the cache when it holds it; the image effects are applied
-        afterwards. ``depth=False`` leaves ``Frame.depth_m`` None (and the cache stores no depth).
+    @property
+    def _post(self) -> bool:
+        """True when the frame goes through the light / sensor chain after the cache."""
+        return self.lit or self.camera_config.sensor != "off"
+
+    def _sensor_chain(self, rgb, dep, cam, C, t_s, rng, pose_at):
+        """Aerial perspective, motion, vignetting, exposure and noise of a clean frame (see the module
+        docstring); returns ``(rgb uint8, exposure_s or None, (az, el))``."""
+        import math
+
+        from oins import earth
+        from oins.render import atmosphere, motion, sensor
+        from oins.render.lighting import RENDER_HEADROOM
+
+        cc = self.camera_config
+        lc = self.light_config
+        az, el, E_h = self.frame_sun(cam, t_s)
+        if el <= 0.0 and not self._warned_night:
+            self._warned_night = True
+            log.warning("the sun is below the horizon at t = %s s (%s): night frames", t_s,
+                        self.sun_time_utc(t_s).isoformat())
+        E_ref = E_h if E_h > 0 else 1e-3  # the sky of twilight, roughly
+        scale = E_ref / (RENDER_HEADROOM if self.lit else 1.0)
+        L = rgb.astype(np.float32) * np.float32(scale / 255.0)
+        rays = self.pixel_rays_c()
+        if self.lit and lc.haze:
+            lat, lon, h = earth.ecef_to_geodetic(*cam, ellipsoid=self.terrain.ellipsoid)
+            up_c = C.T @ earth.C_en(float(lat), float(lon))[:, 2]
+            L = atmosphere.apply_haze(L, dep, rays, up_c, float(h), E_ref, lc.visibility_km * 1000.0)
+        vig = sensor.vignetting_map(rays, cc.vignetting) if cc.vignetting > 0 else None
+        if cc.sensor == "off":
+            T = None
+        else:
+            T = sensor.exposure_time_s(L if vig is None else L * vig[..., None], cc)
+        if pose_at is not None and t_s is not None:
+            if cc.motion_blur and T is not None:
+                p0, C0 = pose_at(t_s - 0.5 * T)
+                p1, C1 = pose_at(t_s + 0.5 * T)
+                L = motion.motion_blur(L, motion.image_motion_px(dep, rays, self.camera, p0, C0, p1, C1))
+            if cc.rolling_shutter_s > 0:
+                p0, C0 = pose_at(t_s - 0.5 * cc.rolling_shutter_s)
+                p1, C1 = pose_at(t_s + 0.5 * cc.rolling_shutter_s)
+                L = motion.rolling_shutter(L, motion.image_motion_px(dep, rays, self.camera, p0, C0, p1, C1))
+        if vig is not None:
+            L = L * vig[..., None]
+        if T is None:
+            out = np.clip(np.rint(L * np.float32(255.0 / scale)), 0, 255).astype(np.uint8)
+            if cc.color == "mono":
+                out = np.repeat(np.clip(np.rint(out.astype(np.float32) @ sensor.LUMA_601), 0, 255)
+                                .astype(np.uint8)[..., None], 3, axis=2)
+        else:
+            out = sensor.expose(L, T, cc, rng)
+        return out, T, ((az, el) if self.lit else None)
+
+    def render(self, cam_pos_e_m, C_ec, t_s: float | None = None, depth: bool = True, pose_at=None) -> Frame:
+        """Render the frame seen from ``cam_pos_e_m`` (3,) ECEF m with attitude ``C_ec`` (3, 3) at
+        scenario time ``t_s`` (s; None = the route's start, for the sun).
+
+        The clean image comes from the cache when it holds it; the air, the motion and the sensor
+        are applied afterwards (``pose_at(t) -> (pos, C_ec)`` gives the camera's motion for the
+        blur and the rolling shutter; without it the camera is still). ``depth=False`` leaves
+        ``Frame.depth_m`` None.
         """
         cam = np.asarray(cam_pos_e_m, dtype=np.float64).copy()
         C = np.asarray(C_ec, dtype=np.float64).copy()
-        rgb, dep = self.render_clean(cam, C, depth=depth)
+        post = self.effects and self._post
+        rgb, dep = self.render_clean(cam, C, depth=depth or post, t_s=t_s)
         cc = self.camera_config
-        if self.effects and (cc.noise_sigma_dn > 0 or cc.blur_sigma_px > 0 or cc.jpeg_quality > 0):
+        T = None
+        sun = None
+        if self.effects:
             rng = np.random.default_rng([self.seed, zlib.crc32(b"camera-noise"),
                                          zlib.crc32(cam.tobytes() + C.tobytes())])
-            rgb = apply_effects(rgb, rng, cc.noise_sigma_dn, cc.blur_sigma_px, cc.jpeg_quality)
-        return Frame(rgb, dep, cam, C, self.camera.K.copy(), self.camera.dist_coeffs.copy(), t_s)
+            if post:
+                rgb, T, sun = self._sensor_chain(rgb, dep, cam, C, t_s, rng, pose_at)
+            if cc.noise_sigma_dn > 0 or cc.blur_sigma_px > 0 or cc.jpeg_quality > 0:
+                rgb = apply_effects(rgb, rng, cc.noise_sigma_dn, cc.blur_sigma_px, cc.jpeg_quality)
+        return Frame(rgb, dep if depth else None, cam, C, self.camera.K.copy(), self.camera.dist_coeffs.copy(), t_s,
+                     exposure_s=T, sun_az_el_rad=sun)
 
     def render_time(self, truth, t_s: float, depth: bool = True) -> Frame:
         """Render the frame at scenario time ``t_s`` (s) of the truth trajectory (interpolated pose,
         true camera mount), through the frame cache."""
         pos, C_ec = camera_pose(truth, float(t_s), self.camera)
-        return self.render(pos, C_ec, t_s=float(t_s), depth=depth)
+        t0, t1 = float(truth.t_s[0]), float(truth.t_s[-1])
+
+        def pose_at(t):
+            return camera_pose(truth, min(max(float(t), t0), t1), self.camera)
+
+        return self.render(pos, C_ec, t_s=float(t_s), depth=depth, pose_at=pose_at)
 
     def frame_times(self, truth) -> np.ndarray:
         """Frame times (s) at the camera's ``frame_rate_hz`` over the trajectory."""

@@ -152,7 +152,7 @@ class Route(_Strict):
 from oins.sensors.imu_config import ImuSection  # noqa: E402  [imu] (issue 3)
 from oins.sensors.gnss.config import Gnss, GnssFault  # noqa: E402  [gnss], GNSS [[faults]] (issue 4)
 from oins.terrain.config import TerrainConfig  # noqa: E402  [terrain] (issue 5)
-from oins.render.config import CameraConfig  # noqa: E402  [camera] (issue 5)
+from oins.render.config import CameraConfig, LightConfig  # noqa: E402  [camera] (issue 5), [light] (issue 12)
 from oins.vision.config import VisionConfig  # noqa: E402  [vision] (issue 6)
 from oins.sensors.baro import BaroConfig  # noqa: E402  [baro]
 from oins.sensors.radar_altimeter import RadarAltimeterConfig  # noqa: E402  [radar_altimeter]
@@ -172,6 +172,7 @@ class Scenario(_Strict):
     faults: list[GnssFault] = Field(default_factory=list)
     terrain: TerrainConfig | None = None
     camera: CameraConfig | None = None
+    light: LightConfig | None = None  #: the sun and the air (default settings when absent)
     vision: VisionConfig | None = None
     baro: BaroConfig | None = None
     radar_altimeter: RadarAltimeterConfig | None = None

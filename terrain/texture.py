@@ -69,7 +69,7 @@ def _upsample(field: np.ndarray, mapx: np.ndarray, mapy: np.ndarray) -> np.ndarr
 
 
 def build_texture(heightfield, seed: int, config, x0: float, y0: float, size_m: float, texel_m: float,
-                  water: bool = True):
+                  water: bool = True, baked_shade: bool = True):
     """Colour texture and class map of one tile.
 
     Parameters
@@ -200,7 +200,7 @@ def build_texture(heightfield, seed: int, config, x0: float, y0: float, size_m: 
     # fine detail on land (texture at the ground sample distance), then hill-shade
     land = ~waterm
     detail = 1.0 + 0.07 * fine(seed + 409, 40.0, 3)
-    lit = (1.0 - HILLSHADE_WEIGHT) + HILLSHADE_WEIGHT * shade / math.sin(SUN_ELEVATION_RAD)
+    lit = (1.0 - HILLSHADE_WEIGHT) + HILLSHADE_WEIGHT * shade / math.sin(SUN_ELEVATION_RAD) if baked_shade else 1.0
     factor = np.where(land, detail * lit, 1.0)
     rgb *= factor[..., None]
 

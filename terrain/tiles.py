@@ -161,6 +161,8 @@ class TerrainModel:
         self.tiles_built = 0
         self.tiles_evicted = 0
         self._nseg = int(round(config.tile_size_m / config.mesh_spacing_m))
+        #: bake the fixed hill-shade into the texture (False when the renderer lights the ground itself)
+        self.baked_hillshade = True
 
     @classmethod
     def from_scenario(cls, scenario, camera_gsd_m: float | None = None) -> "TerrainModel":
@@ -252,7 +254,8 @@ class TerrainModel:
         """Texture (n, n, 3) uint8 and class map (n, n) uint8 of tile ``(ix, iy)``."""
         s = self.config.tile_size_m
         x0, y0 = ix * s, iy * s
-        rgb, cls = build_texture(self.heightfield, self.seed, self.config, x0, y0, s, self.texel_m, water=self._water)
+        rgb, cls = build_texture(self.heightfield, self.seed, self.config, x0, y0, s, self.texel_m, water=self._water,
+                                 baked_shade=self.baked_hillshade)
         if self.orthophoto is not None:
             from oins.terrain.dem import drape_orthophoto
 
