@@ -148,6 +148,15 @@ def _register_render(sub) -> None:  # issue 5: `oins render`
 EXTRA_COMMANDS.append(_register_render)
 
 
+def _register_terrain(sub) -> None:  # issue 12: `oins terrain export`
+    from oins.terrain.cli import register
+
+    register(sub)
+
+
+EXTRA_COMMANDS.append(_register_terrain)
+
+
 def _register_vision(sub) -> None:  # issue 6: `oins dataset`, `oins detectors`, `oins regress`
     from oins.vision.cli import REGISTER
 
