@@ -2,13 +2,16 @@
 
 For 640 x 480 and 1920 x 1280 (the seed's TV channel):
 
-* ``oins``: :meth:`ScenarioRenderer.render` (colour + depth, tile selection, frustum
-  culling, per-tile float64 poses), tiles already built;
+* ``oins``: :meth:`ScenarioRenderer.render_time` with everything on (the sun's light per vertex,
+  aerial perspective, vignetting, auto exposure, motion blur, shot and read noise; colour +
+  depth, tile selection, frustum culling, per-tile float64 poses), tiles and their light built;
+* ``oins clean``: the lit render alone (:meth:`ScenarioRenderer.render_clean`, no cache);
 * ``bare pyrender``: ``OffscreenRenderer.render`` of a scene holding the same tile meshes,
   only the camera node moved (what the renderer costs at least);
 * ``open3d ray-cast depth``: :meth:`TerrainRaycaster.depth_image` (one ray per pixel) and
   a bare ``RaycastingScene.cast_rays`` of the same rays;
-* the tile build time (mesh + texture) at the texel size the camera uses;
+* the tile build time (mesh + texture) at the texel size the camera uses, and the time to light
+  a tile (normals, cast shadows: done once per tile and ``[light] sun_step_s``);
 * the agreement of the depth buffer with the ray cast (median / 99.9 % of |difference|).
 
 The four are timed interleaved frame by frame (so that other load on a shared machine
@@ -48,6 +51,10 @@ def bench(width, height, frames, truth, sc):
     tiles = [r.terrain.tile(*k) for k in keys]
     build_ms = 1000.0 * (time.perf_counter() - t0) / len(tiles)
     tris = sum(len(t.faces) for t in tiles)
+    t0 = time.perf_counter()
+    for t in tiles:
+        r.tile_light(t, float(times[0]))
+    light_ms = 1000.0 * (time.perf_counter() - t0) / len(tiles)
 
     # bare pyrender: same meshes, fixed world (ECEF axes at the first camera), only the camera moves
     pr = r.tiles.pyrender
@@ -83,8 +90,10 @@ def bench(width, height, frames, truth, sc):
         return rc._scene.cast_rays(rays)
 
     # interleaved, so that other load on the machine hits both alike; medians
-    timings = {"oins": [], "bare": [], "rc": [], "o3d": []}
-    fns = {"oins": lambda i: r.render(*poses[i % len(poses)]), "bare": bare,
+    timings = {"oins": [], "clean": [], "bare": [], "rc": [], "o3d": []}
+    fns = {"oins": lambda i: r.render_time(truth, float(times[i % len(times)])),
+           "clean": lambda i: r.render_clean(*poses[i % len(poses)], t_s=float(times[i % len(times)])),
+           "bare": bare,
            "rc": lambda i: rc.depth_image(*poses[i % len(poses)], r.camera), "o3d": bare_cast}
     for key in fns:
         fns[key](0)  # warm up (uploads, scene build)
@@ -96,14 +105,15 @@ def bench(width, height, frames, truth, sc):
             fn(i)
             timings[key].append(1000.0 * (time.perf_counter() - t0))
     gl.delete()
-    oins_ms, bare_ms, rc_ms, o3d_ms = (float(np.median(timings[k])) for k in ("oins", "bare", "rc", "o3d"))
+    oins_ms, clean_ms, bare_ms, rc_ms, o3d_ms = (float(np.median(timings[k]))
+                                                 for k in ("oins", "clean", "bare", "rc", "o3d"))
 
     f = r.render(*poses[0])
     dr = rc.depth_image(*poses[0], r.camera)
     both = (f.depth_m > 0) & (dr > 0)
     err = np.abs(f.depth_m - dr)[both]
     r.close()
-    return dict(width=width, height=height, oins_ms=oins_ms, bare_ms=bare_ms, rc_ms=rc_ms, o3d_ms=o3d_ms,
+    return dict(width=width, height=height, oins_ms=oins_ms, clean_ms=clean_ms, light_ms=light_ms, bare_ms=bare_ms, rc_ms=rc_ms, o3d_ms=o3d_ms,
                 build_ms=build_ms, tiles=len(tiles), tris=tris, texel=r.terrain.texel_m,
                 err_med=float(np.median(err)), err_999=float(np.quantile(err, 0.999)))
 
@@ -120,11 +130,12 @@ def main():
     for size in args.sizes.split(","):
         w, h = (int(v) for v in size.split("x"))
         b = bench(w, h, args.frames, truth, sc)
-        print(f"{w}x{h}: oins {b['oins_ms']:.1f} ms/frame (colour+depth) | bare pyrender {b['bare_ms']:.1f} ms "
-              f"| overhead x{b['oins_ms'] / b['bare_ms']:.2f} | open3d ray-cast depth {b['rc_ms']:.1f} ms "
+        print(f"{w}x{h}: oins {b['oins_ms']:.1f} ms/frame (light + air + sensor, colour+depth) | lit render alone "
+              f"{b['clean_ms']:.1f} ms | bare pyrender {b['bare_ms']:.1f} ms "
+              f"| overhead x{b['oins_ms'] / b['bare_ms']:.2f} (lit render alone x{b['clean_ms'] / b['bare_ms']:.2f}) | open3d ray-cast depth {b['rc_ms']:.1f} ms "
               f"(bare cast_rays {b['o3d_ms']:.1f} ms)")
         print(f"    {b['tiles']} tiles, {b['tris'] / 1e6:.2f} M triangles in the scene, texel {b['texel']:g} m, "
-              f"tile build {b['build_ms']:.0f} ms/tile; |depth buffer - ray cast| median {1000 * b['err_med']:.1f} mm, "
+              f"tile build {b['build_ms']:.0f} ms/tile, tile light {b['light_ms']:.0f} ms/tile; |depth buffer - ray cast| median {1000 * b['err_med']:.1f} mm, "
               f"99.9 % {1000 * b['err_999']:.1f} mm")
 
 

@@ -41,8 +41,10 @@ def test_runs_with_other_seeds_render_each_frame_once(cheap_toml, tmp_path):
     runs = []
     for seed in (5, 6):
         out = tmp_path / f"run{seed}"
+        # the sensor's shot and read noise are drawn per run seed (after the cache): off here, so that
+        # the two runs see the same images
         assert main(["fly", str(cheap_toml), "--out", str(out), "--duration", "4", "--seed", str(seed),
-                     "--frame-cache", str(cache)]) == 0
+                     "--frame-cache", str(cache), "--set", "camera.sensor=off"]) == 0
         runs.append(json.loads((out / "metrics.json").read_text()))
     n = runs[0]["render"]["frames"]
     assert n == 9 and runs[0]["vision"]["frames"] == n
