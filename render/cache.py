@@ -2,8 +2,9 @@
 
 What is cached
     The CLEAN render of a camera pose: colour (H, W, 3) uint8 and, when asked for, the
-    z-depth (H, W) float32. Image effects (noise, blur, JPEG) are the camera's sensor
-    errors, drawn per run seed: they are applied after the cache
+    z-depth (H, W) float32, lit by the sun. The air (haze), the motion (blur, rolling shutter)
+    and the sensor (exposure, shot and read noise) and the image effects (noise, blur, JPEG)
+    depend on the depth, the truth's motion and the run seed: they are applied after the cache
     (:meth:`oins.render.renderer.ScenarioRenderer.render`), never stored.
 Key
     SHA-256 of everything the clean image depends on: :data:`RENDER_VERSION`, the source
@@ -11,7 +12,9 @@ Key
     GL stack (pyrender, PyOpenGL, the OpenGL vendor / renderer / version strings), the
     terrain (its ``[terrain]`` keys but ``max_tiles``, its seed, texel size, plane origin,
     ellipsoid, and the contents of a DEM or orthophoto file), the true camera's size,
-    intrinsics and distortion, the render settings (near / far planes, backend, flags) and
+    intrinsics and distortion, the render settings (near / far planes, backend, flags), the
+    ``[light]`` keys and (with ``model = "sun"``) the sun's time grid point
+    (:meth:`~oins.render.renderer.ScenarioRenderer.sun_time_utc`), and
     the exact float64 bits of the camera pose (``cam_pos_e_m``, ``C_ec``). The pose is the
     renderer's only per-frame input, so it stands for the route, the frame time and the
     camera mount: a change of the trajectory generator can never serve a stale frame.
