@@ -82,6 +82,8 @@ def build_texture(heightfield, seed: int, config, x0: float, y0: float, size_m: 
         South-west corner of the tile in the terrain plane, m.
     size_m, texel_m : float
         Tile edge and texel size, m.
+    baked_shade : bool
+        Bake the fixed hill-shade in (False: the albedo alone, for a renderer that lights the ground).
 
     Returns
     -------
