@@ -8,10 +8,12 @@ visibility ``V``) plus Rayleigh scattering (``H`` = 8 km, per colour channel). T
 radiance is ``L T + A E_h (1 - T)``, ``T = exp(-tau)``: the airlight of an optically thick path
 is taken as the radiance of a Lambertian reflector of albedo :data:`AIRLIGHT_ALBEDO` under the
 frame's flat-ground irradiance ``E_h``. Pixels with no terrain (depth 0) are left as they are.
+``T`` is computed on every 4th pixel and interpolated (it varies over hundreds of pixels).
 """
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 #: Rayleigh extinction at sea level, 1/m, for the R, G, B channels (about 610, 550, 465 nm).
@@ -55,10 +57,19 @@ def apply_haze(radiance: np.ndarray, depth_m: np.ndarray, rays_c: np.ndarray, up
     E_h : flat-ground irradiance of the frame (relative), scales the airlight
     visibility_m : meteorological visibility, m
     """
-    norm = np.linalg.norm(rays_c, axis=2)
-    r = depth_m * norm
-    h_g = h_cam_m + depth_m * (rays_c @ up_c)
-    T = transmittance(r, h_g, h_cam_m, visibility_m)
-    out = radiance * T + (AIRLIGHT_ALBEDO * E_h).astype(np.float32) * (1.0 - T)
-    hit = depth_m > 0
-    return np.where(hit[..., None], out, radiance).astype(np.float32)
+    # the transmittance varies slowly over the image: computed on every 4th pixel, interpolated
+    step = 4
+    Hh, Ww = depth_m.shape
+    d_s = depth_m[::step, ::step].astype(np.float64)
+    r_s = rays_c[::step, ::step]
+    r = d_s * np.linalg.norm(r_s, axis=2)
+    h_g = h_cam_m + d_s * (r_s @ up_c)
+    T = cv2.resize(transmittance(r, h_g, h_cam_m, visibility_m), (Ww, Hh), interpolation=cv2.INTER_LINEAR)
+    A = (AIRLIGHT_ALBEDO * E_h).astype(np.float32)
+    out = radiance - A  # L T + A (1 - T) = (L - A) T + A
+    out *= T
+    out += A
+    miss = depth_m <= 0
+    if miss.any():
+        out[miss] = radiance[miss]
+    return out

@@ -24,18 +24,38 @@ MIN_BLUR_PX = 0.05
 MAX_BLUR_SAMPLES = 32
 
 
-def image_motion_px(depth_m, rays_c, camera, pos0_e, C0_ec, pos1_e, C1_ec) -> np.ndarray:
-    """(H, W, 2) displacement, px, of each pixel's ground point from pose 0 to pose 1.
+def image_motion_px(depth_m, rays_c, camera, pos0_e, C0_ec, pos1_e, C1_ec, step_px: int = 8) -> np.ndarray:
+    """(H, W, 2) displacement, px, of each pixel's ground point from pose 0 to pose 1, computed on
+    every ``step_px``-th pixel and interpolated bilinearly (the motion field of terrain seen from
+    above is smooth; 1 = every pixel).
 
     ``depth_m`` (H, W) z-depth at pose 0, ``rays_c`` (H, W, 3) pixel rays (z = 1) of ``camera``;
     positions (3,) ECEF m, ``C_ec`` (3, 3) camera -> ECEF.
     """
+    H, W = depth_m.shape
+    if step_px > 1:
+        rows = np.unique(np.r_[np.arange(0, H, step_px), H - 1])
+        cols = np.unique(np.r_[np.arange(0, W, step_px), W - 1])
+        dep = depth_m[np.ix_(rows, cols)]
+        d = _motion_at(dep, rays_c[np.ix_(rows, cols)], rows, cols, camera, pos0_e, C0_ec, pos1_e, C1_ec)
+        # bilinear interpolation from the sample grid to every pixel
+        fr = np.interp(np.arange(H), rows, np.arange(len(rows))).astype(np.float32)
+        fc = np.interp(np.arange(W), cols, np.arange(len(cols))).astype(np.float32)
+        mc, mr = np.meshgrid(fc, fr)
+        out = np.stack([cv2.remap(d[..., k].astype(np.float32), mc, mr, cv2.INTER_LINEAR,
+                                  borderMode=cv2.BORDER_REPLICATE) for k in range(2)], axis=2)
+        out[depth_m <= 0] = 0.0
+        return out
+    return _motion_at(depth_m, rays_c, np.arange(H), np.arange(W), camera, pos0_e, C0_ec, pos1_e, C1_ec)
+
+
+def _motion_at(depth_m, rays_c, rows, cols, camera, pos0_e, C0_ec, pos1_e, C1_ec):
     h, w = depth_m.shape
     X_c0 = rays_c.reshape(-1, 3) * depth_m.reshape(-1, 1).astype(np.float64)
     X_e = pos0_e + X_c0 @ C0_ec.T
     X_c1 = (X_e - pos1_e) @ C1_ec
     uv1, _ = camera.project(X_c1)
-    uu, vv = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+    uu, vv = np.meshgrid(np.asarray(cols, dtype=np.float64), np.asarray(rows, dtype=np.float64))
     d = uv1.reshape(h, w, 2) - np.stack([uu, vv], axis=2)
     d[depth_m <= 0] = 0.0
     return np.nan_to_num(d, nan=0.0)

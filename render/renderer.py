@@ -386,6 +386,7 @@ class ScenarioRenderer:
                 t.texture = t.classes = None
         self._lights: dict = {}  # (tile index, sun time) -> TileLight, least recently used first
         self._rays_c: np.ndarray | None = None
+        self._vignetting: np.ndarray | None = None
         self._warned_night = False
         self._check_daylight()
         self.effects = effects
@@ -563,7 +564,9 @@ class ScenarioRenderer:
             lat, lon, h = earth.ecef_to_geodetic(*cam, ellipsoid=self.terrain.ellipsoid)
             up_c = C.T @ earth.C_en(float(lat), float(lon))[:, 2]
             L = atmosphere.apply_haze(L, dep, rays, up_c, float(h), E_ref, lc.visibility_km * 1000.0)
-        vig = sensor.vignetting_map(rays, cc.vignetting) if cc.vignetting > 0 else None
+        if self._vignetting is None and cc.vignetting > 0:
+            self._vignetting = sensor.vignetting_map(rays, cc.vignetting)
+        vig = self._vignetting
         if cc.sensor == "off":
             T = None
         else:
