@@ -537,8 +537,17 @@ class ScenarioRenderer:
 
     @property
     def _post(self) -> bool:
-        """True when the frame goes through the light / sensor chain after the cache."""
-        return self.lit or self.camera_config.sensor != "off"
+        """True when the frame goes through the air / sensor chain after the cache."""
+        cc = self.camera_config
+        return ((self.lit and self.light_config.haze) or cc.sensor != "off" or cc.vignetting > 0
+                or cc.rolling_shutter_s > 0)
+
+    @property
+    def _post_needs_depth(self) -> bool:
+        """True when that chain needs the depth (haze: the range; motion: the ground points)."""
+        cc = self.camera_config
+        return ((self.lit and self.light_config.haze) or (cc.sensor != "off" and cc.motion_blur)
+                or cc.rolling_shutter_s > 0)
 
     def _sensor_chain(self, rgb, dep, cam, C, t_s, rng, pose_at):
         """Aerial perspective, motion, vignetting, exposure and noise of a clean frame (see the module
@@ -560,7 +569,7 @@ class ScenarioRenderer:
         scale = E_ref / (RENDER_HEADROOM if self.lit else 1.0)
         L = rgb.astype(np.float32) * np.float32(scale / 255.0)
         rays = self.pixel_rays_c()
-        if self.lit and lc.haze:
+        if self.lit and lc.haze and dep is not None:
             lat, lon, h = earth.ecef_to_geodetic(*cam, ellipsoid=self.terrain.ellipsoid)
             up_c = C.T @ earth.C_en(float(lat), float(lon))[:, 2]
             L = atmosphere.apply_haze(L, dep, rays, up_c, float(h), E_ref, lc.visibility_km * 1000.0)
@@ -571,7 +580,7 @@ class ScenarioRenderer:
             T = None
         else:
             T = sensor.exposure_time_s(L if vig is None else L * vig[..., None], cc)
-        if pose_at is not None and t_s is not None:
+        if pose_at is not None and t_s is not None and dep is not None:
             if cc.motion_blur and T is not None:
                 p0, C0 = pose_at(t_s - 0.5 * T)
                 p1, C1 = pose_at(t_s + 0.5 * T)
@@ -603,7 +612,7 @@ class ScenarioRenderer:
         cam = np.asarray(cam_pos_e_m, dtype=np.float64).copy()
         C = np.asarray(C_ec, dtype=np.float64).copy()
         post = self.effects and self._post
-        rgb, dep = self.render_clean(cam, C, depth=depth or post, t_s=t_s)
+        rgb, dep = self.render_clean(cam, C, depth=depth or (post and self._post_needs_depth), t_s=t_s)
         cc = self.camera_config
         T = None
         sun = None

@@ -84,9 +84,14 @@ def test_cached_frames_bit_identical_to_fresh_renders(cheap, tmp_path):
             assert np.array_equal(f.K, g.K) and np.array_equal(f.C_ec, g.C_ec)
 
 
-def test_depth_is_stored_only_when_asked_for(cheap, renderer, tmp_path):
-    truth = cheap[1]
-    r = with_cache(renderer, tmp_path)
+def test_depth_is_stored_only_when_asked_for(cheap, tmp_path):
+    """(The haze and the motion blur need the depth: both off here, so only the caller asks for it.)"""
+    from oins.render.config import LightConfig
+
+    sc, truth = cheap
+    quiet = sc.model_copy(update={"camera": sc.camera.model_copy(update={"sensor": "off"}),
+                                  "light": LightConfig(haze=False)})
+    r = with_cache(ScenarioRenderer(quiet), tmp_path)
     try:
         a = r.render_time(truth, 2.0, depth=False)
         assert a.depth_m is None
@@ -98,7 +103,7 @@ def test_depth_is_stored_only_when_asked_for(cheap, renderer, tmp_path):
         assert np.array_equal(a.rgb, b.rgb) and np.array_equal(a.rgb, c.rgb) and np.array_equal(c.depth_m, d.depth_m)
         assert (d.depth_m > 3000).all()
     finally:
-        r.frame_cache = None
+        r.close()
 
 
 @pytest.mark.parametrize("damage", ["truncate", "flip", "other_key", "empty"])
@@ -135,7 +140,12 @@ def test_image_noise_is_drawn_per_run_seed_after_the_cache(cheap, tmp_path):
     from oins.render.config import CameraConfig
 
     sc, truth = cheap
-    noisy = sc.model_copy(update={"camera": CameraConfig(width_px=160, height_px=120, noise_sigma_dn=4.0)})
+    from oins.render.config import LightConfig
+
+    # the legacy additive noise alone (no haze, vignetting or electron noise): the residual is it
+    noisy = sc.model_copy(update={"camera": CameraConfig(width_px=160, height_px=120, noise_sigma_dn=4.0, sensor="off",
+                                                         vignetting=0.0),
+                                  "light": LightConfig(haze=False)})
     frames = {}
     for seed in (1, 2, 1):
         r = ScenarioRenderer(noisy, seed=seed, frame_cache=tmp_path)
