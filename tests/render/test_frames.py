@@ -43,7 +43,10 @@ def test_water_frame_has_few_corners(demo_scenario, demo_truth_coarse, demo_fram
 
 
 def test_frames_bit_identical(demo_scenario, demo_truth_coarse):
-    small = demo_scenario.model_copy(update={"terrain": TerrainConfig(texel_m=16.0, mesh_spacing_m=64.0)})
+    # the sensor's noise (drawn per run seed) off: "none here" below
+    quiet = demo_scenario.camera.model_copy(update={"sensor": "off"})
+    small = demo_scenario.model_copy(update={"terrain": TerrainConfig(texel_m=16.0, mesh_spacing_m=64.0),
+                                             "camera": quiet})
     other_ground = small.model_copy(update={"terrain": TerrainConfig(texel_m=16.0, mesh_spacing_m=64.0, seed=8)})
     frames = []
     for sc, seed in ((small, 7), (small, 8), (other_ground, 7)):
