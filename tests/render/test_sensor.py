@@ -28,7 +28,8 @@ def test_auto_exposure_puts_the_99th_percentile_at_the_target():
     cfg = CameraConfig()
     L = np.random.default_rng(2).uniform(0.02, 0.2, (100, 100, 3)).astype(np.float32)
     T = sensor.exposure_time_s(L, cfg)
-    assert np.percentile(L, 99) * sensor.electrons_per_s(cfg) * T == pytest.approx(0.7 * cfg.full_well_e, rel=1e-6)
+    # the percentile of every other row and column (the module docstring)
+    assert np.percentile(L[::2, ::2], 99) * sensor.electrons_per_s(cfg) * T == pytest.approx(0.7 * cfg.full_well_e, rel=1e-6)
     dark = np.full((10, 10, 3), 1e-7, np.float32)
     assert sensor.exposure_time_s(dark, cfg) == cfg.exposure_max_s
 
