@@ -49,10 +49,13 @@ class Tile:
     x0_m, y0_m, size_m : south-west corner and edge in the terrain plane, m
     origin_e_m : (3,) float64 ECEF of the tile centre at h = 0, m
     C_et : (3, 3) float64, tile frame (ENU at the centre) -> ECEF
-    vertices_t_m : (V, 3) float64 vertex positions in the tile frame, m
-    lat_rad, lon_rad, h_m : (V,) float64 exact geodetic coordinates of the vertices
-    faces : (F, 3) int32, counter-clockwise seen from above
-    uv : (V, 2) float32 texture coordinates (u east, v north, 0..1)
+    vertices_t_m : (V, 3) float64 vertex positions in the tile frame, m: the ``n_grid`` = n x n
+        grid vertices (row-major, rows northwards), then the skirt (see :func:`skirt_faces`)
+    lat_rad, lon_rad, h_m : (V,) float64 exact geodetic coordinates of the vertices (the grid's
+        are on the mesh lattice at the model height; the skirt's 0.5 m outside, 2 m below)
+    faces : (F, 3) int32, counter-clockwise seen from above (the grid), then the skirt's
+    uv : (V, 2) float32 texture coordinates (u east, v north, 0..1; a skirt vertex takes its edge vertex's)
+    n_grid : number of grid vertices (the surface; the rest is skirt)
     texture : (n, n, 3) uint8, row 0 = north edge (None until needed)
     classes : (n, n) uint8 land-cover codes (None with the texture)
     """
@@ -71,9 +74,12 @@ class Tile:
     uv: np.ndarray
     texture: np.ndarray | None
     classes: np.ndarray | None
+    n_grid: int = -1
     bbox_t_m: np.ndarray = field(init=False)  # (2, 3) min / max corner in the tile frame
 
     def __post_init__(self):
+        if self.n_grid < 0:
+            self.n_grid = len(self.vertices_t_m)
         self.bbox_t_m = np.stack([self.vertices_t_m.min(axis=0), self.vertices_t_m.max(axis=0)])
 
     def vertices_e_m(self) -> np.ndarray:
@@ -97,6 +103,49 @@ def auto_texel_m(config: TerrainConfig, camera_gsd_m: float | None) -> float:
     while t > 0.25 and abs(config.tile_size_m / t - round(config.tile_size_m / t)) > 1e-9:
         t /= 2.0
     return t
+
+
+#: Skirt of a tile edge: it hangs this far below the edge, m, ...
+SKIRT_DROP_M = 2.0
+#: ... and reaches this far outwards, under the neighbour tile, m (a 76 deg slope).
+SKIRT_OUT_M = 0.5
+
+
+def skirt_ring(n: int) -> np.ndarray:
+    """Indices of the boundary vertices of an n x n grid, counter-clockwise seen from above
+    (south edge eastwards, east edge northwards, north edge westwards, west edge southwards)."""
+    k = np.arange(n - 1)
+    south = k
+    east = (n - 1) + k * n
+    north = n * n - 1 - k
+    west = (n - 1 - k) * n
+    return np.concatenate([south, east, north, west]).astype(np.int64)
+
+
+def skirt_outward(n: int) -> np.ndarray:
+    """(4 (n - 1), 2) outward directions (plane x east, y north) of the ring of :func:`skirt_ring`:
+    the edge normal, the sum of both normals at the corners."""
+    out = np.zeros((4 * (n - 1), 2))
+    m = n - 1
+    out[:m] += (0.0, -1.0)
+    out[m:2 * m] += (1.0, 0.0)
+    out[2 * m:3 * m] += (0.0, 1.0)
+    out[3 * m:] += (-1.0, 0.0)
+    out[[0, m, 2 * m, 3 * m]] += [(-1.0, 0.0), (0.0, -1.0), (1.0, 0.0), (0.0, 1.0)]  # corners: both normals
+    return out
+
+
+def skirt_faces(n: int) -> np.ndarray:
+    """Triangles of the skirt strip: ring vertex i (grid index ``skirt_ring(n)[i]``) and its
+    skirt vertex ``n * n + i``; the upper (outer) side is the front face."""
+    ring = skirt_ring(n)
+    m = len(ring)
+    i = np.arange(m)
+    j = (i + 1) % m
+    top_i, top_j = ring[i], ring[j]
+    bot_i, bot_j = n * n + i, n * n + j
+    # the ring runs counter-clockwise seen from above; the strip's upper side faces up and out
+    return np.concatenate([np.stack([top_i, bot_i, bot_j], 1), np.stack([top_i, bot_j, top_j], 1)]).astype(np.int32)
 
 
 def grid_faces(n: int) -> np.ndarray:
@@ -273,18 +322,27 @@ class TerrainModel:
         X, Y = np.meshgrid(xs.astype(np.float64), ys.astype(np.float64))  # rows northwards
         X = X.ravel()
         Y = Y.ravel()
-        lat, lon = self.plane_to_geodetic(X, Y)
         h = self.height_m(X, Y)
+        uv = np.stack([(X - x0) / s, (Y - y0) / s], axis=1).astype(np.float32)
+        # the skirt: a strip from the boundary ring outwards and down, under the neighbours (it
+        # closes the sub-pixel cracks between tiles drawn with different float32 model matrices)
+        ring = skirt_ring(n)
+        out = skirt_outward(n)
+        X = np.concatenate([X, X[ring] + SKIRT_OUT_M * out[:, 0]])
+        Y = np.concatenate([Y, Y[ring] + SKIRT_OUT_M * out[:, 1]])
+        h = np.concatenate([h, h[ring] - SKIRT_DROP_M])
+        uv = np.concatenate([uv, uv[ring]])
+        faces = np.concatenate([grid_faces(n), skirt_faces(n)])
+        lat, lon = self.plane_to_geodetic(X, Y)
         xe, ye, ze = earth.geodetic_to_ecef(lat, lon, h, self.ellipsoid)
         latc, lonc = self.plane_to_geodetic(x0 + 0.5 * s, y0 + 0.5 * s)
         origin = np.array(earth.geodetic_to_ecef(latc, lonc, 0.0, self.ellipsoid), dtype=np.float64)
         C_et = earth.C_en(float(latc), float(lonc))
         local = (np.stack([xe, ye, ze], axis=1) - origin) @ C_et
-        uv = np.stack([(X - x0) / s, (Y - y0) / s], axis=1).astype(np.float32)
         rgb, cls = self.build_texture(ix, iy) if texture else (None, None)
         log.debug("built tile %s", (ix, iy))
-        return Tile((ix, iy), float(x0), float(y0), float(s), origin, C_et, local, lat, lon, h, grid_faces(n), uv,
-                    rgb, cls)
+        return Tile((ix, iy), float(x0), float(y0), float(s), origin, C_et, local, lat, lon, h, faces, uv,
+                    rgb, cls, n_grid=n * n)
 
     # -- which tiles a camera sees -----------------------------------------------------------
     def view_footprint_plane(self, cam_pos_e_m, C_ec, camera, max_range_m: float | None = None):

@@ -53,15 +53,17 @@ def test_dem_tile_vertices_follow_the_dem():
     with rasterio.open(DEM) as ds:
         raw = ds.read(1).astype(float)
         inv = ~ds.transform
-    E, N = pyproj.Transformer.from_crs(4326, 32611, always_xy=True).transform(np.degrees(t.lon_rad), np.degrees(t.lat_rad))
+    g = slice(0, t.n_grid)  # the grid (the skirt hangs below the edges)
+    E, N = pyproj.Transformer.from_crs(4326, 32611, always_xy=True).transform(np.degrees(t.lon_rad[g]),
+                                                                             np.degrees(t.lat_rad[g]))
     c, r = inv @ (np.asarray(E), np.asarray(N))
     c, r = np.asarray(c) - 0.5, np.asarray(r) - 0.5
     c0, r0 = np.floor(c).astype(int), np.floor(r).astype(int)
     a, b = c - c0, r - r0
     h = (raw[r0, c0] * (1 - a) * (1 - b) + raw[r0, c0 + 1] * a * (1 - b) + raw[r0 + 1, c0] * (1 - a) * b
          + raw[r0 + 1, c0 + 1] * a * b)
-    np.testing.assert_allclose(t.h_m, h, atol=1e-6)
-    assert 589.0 <= t.h_m.min() and t.h_m.max() <= 1887.0 and np.ptp(t.h_m) > 300.0
+    np.testing.assert_allclose(t.h_m[g], h, atol=1e-6)
+    assert 589.0 <= t.h_m[g].min() and t.h_m[g].max() <= 1887.0 and np.ptp(t.h_m[g]) > 300.0
 
 
 def test_hgt_reader(tmp_path):

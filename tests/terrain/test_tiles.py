@@ -27,9 +27,10 @@ def test_vertices_are_exact_geodetic_points(model):
     np.testing.assert_allclose(h, t.h_m, atol=1e-4)
     np.testing.assert_allclose(lat, t.lat_rad, atol=1e-11)
     # plane -> geodetic of the vertex grid and the model height
-    x, y = model.geodetic_to_plane(t.lat_rad, t.lon_rad)
+    g = slice(0, t.n_grid)
+    x, y = model.geodetic_to_plane(t.lat_rad[g], t.lon_rad[g])
     assert np.abs(x - np.round(x / 64.0) * 64.0).max() < 1e-6
-    np.testing.assert_allclose(model.height_m(x, y), t.h_m, atol=1e-6)
+    np.testing.assert_allclose(model.height_m(x, y), t.h_m[g], atol=1e-6)
     # tile frame: float32 keeps sub-millimetre
     assert np.abs(t.vertices_t_m.astype(np.float32) - t.vertices_t_m).max() < 2e-4
 
@@ -37,7 +38,8 @@ def test_vertices_are_exact_geodetic_points(model):
 def test_neighbour_edges_coincide(model):
     a, b, c = model.tile(0, 0), model.tile(1, 0), model.tile(0, 1)
     n = int(round(model.config.tile_size_m / model.config.mesh_spacing_m)) + 1
-    va, vb, vc = a.vertices_e_m().reshape(n, n, 3), b.vertices_e_m().reshape(n, n, 3), c.vertices_e_m().reshape(n, n, 3)
+    assert a.n_grid == n * n
+    va, vb, vc = (t.vertices_e_m()[:n * n].reshape(n, n, 3) for t in (a, b, c))
     np.testing.assert_allclose(va[:, -1], vb[:, 0], atol=1e-6)  # east edge of a = west edge of b
     np.testing.assert_allclose(va[-1, :], vc[0, :], atol=1e-6)  # north edge of a = south edge of c
 
@@ -89,7 +91,7 @@ def test_mesh_height_by_vertical_ray_cast(model):
 
     t = model.tile(2, 2)
     rc = TerrainRaycaster(model)
-    idx = np.array([0, 17, 100, len(t.h_m) - 40])
+    idx = np.array([0, 17, 100, t.n_grid - 40])  # grid vertices (the skirt lies under the neighbours)
     h = rc.mesh_height_m(t.lat_rad[idx], t.lon_rad[idx])
     np.testing.assert_allclose(h, t.h_m[idx], atol=0.02)  # at the vertices the mesh is the model
     # between vertices: close to the analytic model (32..64 m linear interpolation of smooth relief)
