@@ -25,6 +25,8 @@ Keys (all optional)::
                                  # .prj, a GeoTIFF without CRS); default: the file's, else lon/lat degrees
     orthophoto_path = "..."      # optional GeoTIFF draped as texture where it covers the ground
     max_tiles = 64               # tiles kept in memory (least recently used are evicted)
+    bake_hillshade = true        # bake the relief's shading (sun from the north-west) into the texture;
+                                 # false for a renderer that lights the mesh itself
 """
 
 from __future__ import annotations
@@ -58,6 +60,7 @@ class TerrainConfig(Section):
     dem_crs: str | None = None
     orthophoto_path: str | None = None
     max_tiles: int = Field(default=64, ge=4, le=4096)
+    bake_hillshade: bool = True
 
     @model_validator(mode="after")
     def _check(self):

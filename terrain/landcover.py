@@ -49,15 +49,36 @@ def smooth_fields(x, y, seed: int, relief, forest_fraction: float, village_fract
     out["stand"] = noise.fbm(x, y, seed + 105, 600.0, octaves=2)
     v = noise.fbm(x, y, seed + 107, 1400.0, octaves=3)  # villages 0.3..1 km across
     out["village_v"] = v + fraction_threshold(village_fraction) if village_fraction > 0 else np.full(x.shape, -1.0)
-    eps = 2.0
-    for key, s, wl, warp_m in (("road_a_d", seed + 109, 7000.0, 300.0), ("road_b_d", seed + 113, 11000.0, 150.0)):
-        def g(a, b, s=s, wl=wl, warp_m=warp_m):
-            aw, bw = noise.warp(a, b, s + 1, 4000.0, warp_m, octaves=2)
-            return noise.fbm(aw, bw, s, wl, octaves=2)
-
-        g0 = g(x, y)
-        out[key] = _signed_line_distance(g0, (g(x + eps, y) - g0) / eps, (g(x, y + eps) - g0) / eps)
+    for key, net in (("road_a_d", 0), ("road_b_d", 1)):
+        g0, gx, gy = _road_field(x, y, seed, net)
+        out[key] = _signed_line_distance(g0, gx, gy)
     return out
+
+
+#: The two road networks: seed offset, wavelength and warp amplitude, m.
+_ROAD_NETS = ((109, 7000.0, 300.0), (113, 11000.0, 150.0))
+
+
+def _road_field(x, y, seed: int, net: int):
+    """Road field of network ``net`` (roads on its zero contour) and its finite-difference gradient, per m."""
+    so, wl, warp_m = _ROAD_NETS[net]
+    s = seed + so
+    eps = 2.0
+
+    def g(a, b):
+        aw, bw = noise.warp(a, b, s + 1, 4000.0, warp_m, octaves=2)
+        return noise.fbm(aw, bw, s, wl, octaves=2)
+
+    g0 = g(x, y)
+    return g0, (g(x + eps, y) - g0) / eps, (g(x, y + eps) - g0) / eps
+
+
+def road_normal(x, y, seed: int, net: int = 0):
+    """Unit (east, north) normal of the main road network's lines at plane points (the road runs
+    perpendicular to it), float64 arrays."""
+    _, gx, gy = _road_field(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64), seed, net)
+    nrm = np.maximum(np.hypot(gx, gy), 1e-12)
+    return gx / nrm, gy / nrm
 
 
 def parcels(x, y, seed: int, x_min: float, y_min: float, x_max: float, y_max: float):
@@ -73,6 +94,8 @@ def parcels(x, y, seed: int, x_min: float, y_min: float, x_max: float, y_max: fl
     parcel_id : (H, W) uint64 hash of the parcel (stable across tiles)
     border_m : (H, W) float64, half the gap between nearest and second-nearest site
         distances, m (~distance to the parcel border)
+    site : (H, W) int64 index of the parcel's site in ``site_x``, ``site_y``
+    site_x, site_y : (S,) float64 plane coordinates of the sites, m
     """
     c = PARCEL_CELL_M
     i0 = int(math.floor(x_min / c)) - 2
@@ -104,15 +127,18 @@ def parcels(x, y, seed: int, x_min: float, y_min: float, x_max: float, y_max: fl
             d2 = np.where(closer, d1, np.minimum(d2, d))
             best = np.where(closer, k, best)
             d1 = np.where(closer, d, d1)
-    return sid.ravel()[best], 0.5 * (np.sqrt(d2.astype(np.float64)) - np.sqrt(d1.astype(np.float64)))
+    border = 0.5 * (np.sqrt(d2.astype(np.float64)) - np.sqrt(d1.astype(np.float64)))
+    return sid.ravel()[best], border, best, sx.ravel(), sy.ravel()
 
 
-def houses(x, y, seed: int):
+def houses(x, y, seed: int, theta=None):
     """Houses and streets inside villages (evaluate only on village texels).
 
     Parameters
     ----------
     x, y : (N,) float64 plane coordinates, m.
+    theta : "road" or None: the street grid of a block runs along the main road network at the
+        block's centre (:func:`road_normal`), so that houses line it; None: a random angle per block.
 
     Returns
     -------
@@ -121,9 +147,14 @@ def houses(x, y, seed: int):
     """
     bx = np.floor(x / VILLAGE_BLOCK_M).astype(np.int64)
     by = np.floor(y / VILLAGE_BLOCK_M).astype(np.int64)
-    theta = noise.hash_uniform(bx, by, seed + 301) * (0.5 * math.pi)
     cx = (bx + 0.5) * VILLAGE_BLOCK_M
     cy = (by + 0.5) * VILLAGE_BLOCK_M
+    if theta is None:
+        theta = noise.hash_uniform(bx, by, seed + 301) * (0.5 * math.pi)
+    else:  # one angle per block, from the road at its centre
+        keys, inv = np.unique(np.stack([bx, by], 1), axis=0, return_inverse=True)
+        ne, nn = road_normal((keys[:, 0] + 0.5) * VILLAGE_BLOCK_M, (keys[:, 1] + 0.5) * VILLAGE_BLOCK_M, seed)
+        theta = (np.arctan2(nn, ne) + 0.5 * math.pi)[inv.ravel()]
     c, s = np.cos(theta), np.sin(theta)
     lx = c * (x - cx) + s * (y - cy) + 1000.0
     ly = -s * (x - cx) + c * (y - cy) + 1000.0
@@ -136,7 +167,12 @@ def houses(x, y, seed: int):
     oy = np.mod(ly, HOUSE_CELL_M) - 0.5 * HOUSE_CELL_M
     half_a = 3.5 + 4.0 * w
     half_b = 3.0 + 2.5 * u
-    house = (u < 0.6) & (np.abs(ox) < half_a) & (np.abs(oy) < half_b) & ~street
+    # houses front the streets: lots within two house cells of a street
+    mx = np.mod(lx - 0.5 * STREET_WIDTH_M, STREET_EVERY_M)
+    my = np.mod(ly - 0.5 * STREET_WIDTH_M, STREET_EVERY_M)
+    front = 0.5 * STREET_WIDTH_M + 1.5 * HOUSE_CELL_M
+    near = (np.minimum(mx, STREET_EVERY_M - mx) < front) | (np.minimum(my, STREET_EVERY_M - my) < front)
+    house = (u < 0.75) & near & (np.abs(ox) < half_a) & (np.abs(oy) < half_b) & ~street
     roof = (noise.hash_cells(hi, hj, seed + 307) & np.uint64(3)).astype(np.intp)
     shade = np.where(oy > 0, 1.0, 0.72)
     return house, roof, street, shade

@@ -178,3 +178,62 @@ def warp(x, y, seed: int, wavelength_m: float, amplitude_m: float, octaves: int 
     dx = fbm(x, y, seed + 1013, wavelength_m, octaves)
     dy = fbm(x, y, seed + 2027, wavelength_m, octaves)
     return x + amplitude_m * dx, y + amplitude_m * dy
+
+
+def lattice_noise_tile(x0: float, y_top: float, n: int, texel_m: float, seed: int, wavelength_m: float,
+                       angle_rad: float = 0.0, stretch: float = 1.0) -> np.ndarray:
+    """Value noise (hashed lattice, bicubic) on a tile's texel grid, fast (``cv2.warpAffine``).
+
+    Texel ``(r, c)`` is centred at plane ``x = x0 + (c + 0.5) texel_m``,
+    ``y = y_top - (r + 0.5) texel_m``. The lattice has spacing ``wavelength_m`` along the
+    direction ``angle_rad`` (from east, counter-clockwise) and ``stretch * wavelength_m``
+    across it (``stretch > 1``: streaks along ``angle_rad + 90 deg``); its nodes are hashed
+    from their integer indices, so the field is continuous across tiles and depends only on
+    the plane coordinates and the seed (resampling rounds texel positions to 1/32 of a
+    lattice cell).
+
+    Returns (n, n) float32, about [-1, 1] (standard deviation about 0.45).
+    """
+    import cv2
+
+    ca, sa = math.cos(angle_rad), math.sin(angle_rad)
+    lu, lv = float(wavelength_m), float(wavelength_m) * float(stretch)
+    xc, yc = x0 + 0.5 * texel_m, y_top - 0.5 * texel_m  # centre of texel (0, 0)
+    # lattice coordinates (u, v) of texel (r, c): affine in (c, r)
+    u0, uc, ur = (ca * xc + sa * yc) / lu, ca * texel_m / lu, -sa * texel_m / lu
+    v0, vc, vr = (-sa * xc + ca * yc) / lv, -sa * texel_m / lv, -ca * texel_m / lv
+    cu = [u0, u0 + uc * (n - 1), u0 + ur * (n - 1), u0 + (uc + ur) * (n - 1)]
+    cv_ = [v0, v0 + vc * (n - 1), v0 + vr * (n - 1), v0 + (vc + vr) * (n - 1)]
+    i_lo, i_hi = int(math.floor(min(cu))) - 2, int(math.floor(max(cu))) + 3
+    j_lo, j_hi = int(math.floor(min(cv_))) - 2, int(math.floor(max(cv_))) + 3
+    ii, jj = np.meshgrid(np.arange(i_lo, i_hi + 1), np.arange(j_lo, j_hi + 1))  # rows j, columns i
+    lattice = (2.0 * hash_uniform(ii, jj, seed) - 1.0).astype(np.float32)
+    M = np.array([[uc, ur, u0 - i_lo], [vc, vr, v0 - j_lo]], dtype=np.float64)
+    return cv2.warpAffine(lattice, M, (n, n), flags=cv2.INTER_CUBIC | cv2.WARP_INVERSE_MAP,
+                          borderMode=cv2.BORDER_REPLICATE)
+
+
+def pink_noise_tile(x0: float, y_top: float, n: int, texel_m: float, seed: int, longest_m: float,
+                    shortest_m: float, gain: float = 0.9, stretch: float = 1.0,
+                    angle_rad: float | None = None) -> np.ndarray:
+    """Sum of :func:`lattice_noise_tile` octaves from ``longest_m`` down to ``shortest_m`` (halving).
+
+    Octave ``k`` has amplitude ``gain^k``; its radially averaged power then falls as
+    ``k^(-2 - 2 log2(1 / gain))`` (``gain = 1``: ``k^-2``, the spectrum of natural images;
+    ``0.5``: ``k^-4``, smooth fBm). Each octave is rotated by the golden angle (no lattice
+    axes line up), unless ``angle_rad`` fixes one direction for all (with ``stretch``: wind
+    streaks). Returns (n, n) float32, normalised to a standard deviation of about 0.45.
+    """
+    total = np.zeros((n, n), dtype=np.float32)
+    norm = 0.0
+    amp = 1.0
+    wl = float(longest_m)
+    k = 0
+    while wl >= shortest_m * (1.0 - 1e-9) or k == 0:
+        ang = (_GOLDEN_ANGLE * (k + 1) + 0.61803398875 * (seed % 97)) if angle_rad is None else angle_rad
+        total += np.float32(amp) * lattice_noise_tile(x0, y_top, n, texel_m, seed + 7919 * k, wl, ang, stretch)
+        norm += amp * amp
+        amp *= gain
+        wl *= 0.5
+        k += 1
+    return total / np.float32(math.sqrt(norm))

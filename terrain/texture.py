@@ -1,9 +1,22 @@
-"""Texture of a terrain tile: land-cover colours, per-texel detail, baked hill-shade.
+"""Texture of a terrain tile: land-cover colours, detail at every scale, optional baked hill-shade.
 
-The texture is rendered flat (unlit), so the relief's shading is baked in: Lambert
-shading of the heightfield under a sun at azimuth 315 deg (north-west) and elevation
-45 deg, mixed 45 % into the albedo. Water and forest are deliberately poor in features
-(uniform colour, faint low-contrast texture): they are the seed's weak case for Harris.
+Detail at every scale: a sum of hashed-lattice noise octaves (:func:`oins.terrain.noise.pink_noise_tile`,
+equal-ish amplitude per octave from 256 m down to two texels) modulates every land class,
+so rendered frames have the ``k^-2``-like power spectrum of aerial images (see
+``benchmarks/realism.py``). Fields: irregular parcels (a domain-warped Voronoi partition,
+split by roads, rivers and, on slopes, by contour bands), tramlines along the nearest
+road's direction (or across it), soil-moisture and growth patches, grassland instead of
+crops on slopes above :data:`CROP_MAX_SLOPE`, per-parcel borders (tracks, hedges or none).
+Forest: tree crowns (a lattice of blobs) with their own shading on the sun side, gaps and
+clearings. Water: a wind-streaked, very low-contrast wave texture. Roads cross rivers on
+bridges. Villages line the roads, their streets follow the road's direction.
+
+Shading: the renderer draws the texture flat (unlit), so by default the relief's shading
+is baked in: Lambert shading of the heightfield under a sun at azimuth 315 deg
+(north-west) and elevation 45 deg, mixed 45 % into the albedo (``[terrain]
+bake_hillshade = false`` leaves it, and the crowns' sun-side shading, out, for a
+renderer that lights the mesh itself). Water and dense forest are deliberately poor in
+stable corners (low-contrast texture only): they are the seed's weak case for Harris.
 
 Image layout: row 0 is the tile's north edge (largest plane y), column 0 its west edge;
 texel (r, c) is centred at ``x = x0 + (c + 0.5) texel``, ``y = y0 + size - (r + 0.5) texel``.
@@ -22,6 +35,12 @@ from oins.terrain import noise
 SUN_AZIMUTH_RAD = math.radians(315.0)
 SUN_ELEVATION_RAD = math.radians(45.0)
 HILLSHADE_WEIGHT = 0.45
+#: Ground steeper than this (rise over run) carries grassland, not crops (about 8.5 deg).
+CROP_MAX_SLOPE = 0.15
+#: Villages lie within this distance of a road, m.
+VILLAGE_ROAD_M = 220.0
+#: Contour band of the parcels on slopes (terraces follow the contour lines), m.
+PARCEL_CONTOUR_M = 40.0
 #: Coarse-grid spacing for the smooth fields: 4 texels, within 16..32 m (never finer than a texel).
 _COARSE_MIN_M = 16.0
 _COARSE_MAX_M = 32.0
@@ -33,6 +52,10 @@ ROAD_RGB = np.array([72.0, 72.0, 74.0])  # asphalt
 ROAD_EDGE_RGB = np.array([150.0, 146.0, 132.0])  # gravel shoulders
 STREET_RGB = np.array([128.0, 124.0, 116.0])
 GARDEN_RGB = np.array([92.0, 108.0, 64.0])
+BRIDGE_RGB = np.array([150.0, 148.0, 142.0])  # concrete deck
+GAP_RGB = np.array([70.0, 84.0, 44.0])  # forest clearings (grass, shrubs)
+HEDGE_RGB = np.array([48.0, 66.0, 36.0])
+GRASS_RGB = np.array([[96.0, 120.0, 60.0], [110.0, 124.0, 70.0], [84.0, 106.0, 54.0], [122.0, 128.0, 80.0]])
 TRACK_RGB = np.array([150.0, 140.0, 110.0])
 ROOF_RGB = np.array([[158.0, 72.0, 52.0], [118.0, 58.0, 48.0], [150.0, 150.0, 150.0], [96.0, 88.0, 84.0]])
 FIELD_RGB = np.array(
@@ -49,7 +72,7 @@ FIELD_RGB = np.array(
 )
 
 
-def hillshade(h_m: np.ndarray, spacing_m: float) -> np.ndarray:
+def hillshade_grid(h_m: np.ndarray, spacing_m: float) -> np.ndarray:
     """Lambert shade in [0, 1] of a height grid (rows = north to south, columns = west to east)."""
     dzdy_rows, dzdx = np.gradient(h_m, spacing_m)
     dzdy = -dzdy_rows  # rows run southwards
@@ -69,7 +92,7 @@ def _upsample(field: np.ndarray, mapx: np.ndarray, mapy: np.ndarray) -> np.ndarr
 
 
 def build_texture(heightfield, seed: int, config, x0: float, y0: float, size_m: float, texel_m: float,
-                  water: bool = True):
+                  water: bool = True, hillshade: bool | None = None):
     """Colour texture and class map of one tile.
 
     Parameters
@@ -82,12 +105,17 @@ def build_texture(heightfield, seed: int, config, x0: float, y0: float, size_m: 
         South-west corner of the tile in the terrain plane, m.
     size_m, texel_m : float
         Tile edge and texel size, m.
+    hillshade : bool, optional
+        Bake the hill-shade and the crowns' sun-side shading (default ``config.bake_hillshade``).
 
     Returns
     -------
     rgb : (n, n, 3) uint8, class_map : (n, n) uint8 (codes of :mod:`oins.terrain.landcover`)
     """
+    if hillshade is None:
+        hillshade = bool(getattr(config, "bake_hillshade", True))
     n = int(round(size_m / texel_m))
+    y_top = y0 + size_m
     # the smooth fields (relief wavelengths >= 190 m, masks, signed distances) need no finer grid
     coarse = max(min(max(4.0 * texel_m, _COARSE_MIN_M), _COARSE_MAX_M), texel_m)
     nc = int(math.ceil(size_m / coarse)) + 3
@@ -102,11 +130,13 @@ def build_texture(heightfield, seed: int, config, x0: float, y0: float, size_m: 
         fields = {"h_m": h, "relief": np.clip((h - h.min()) / max(float(np.ptp(h)), 1.0), 0, 1),
                   "lake_v": np.full(h.shape, np.inf), "river_d": np.full(h.shape, np.inf)}
     sm = lc.smooth_fields(CX, CY, seed, fields["relief"], config.forest_fraction, config.village_fraction)
-    shade_c = hillshade(fields["h_m"], coarse)
+    shade_c = hillshade_grid(fields["h_m"], coarse)
+    gr, gc = np.gradient(fields["h_m"], coarse)
+    slope_c = np.hypot(gr, gc)
 
     # texel centres and their fractional coarse-grid coordinates
     tx = x0 + (np.arange(n) + 0.5) * texel_m
-    ty = y0 + size_m - (np.arange(n) + 0.5) * texel_m
+    ty = y_top - (np.arange(n) + 0.5) * texel_m
     X, Y = np.meshgrid(tx, ty)
     mapx = ((X - cxs[0]) / coarse).astype(np.float32)
     mapy = ((cys[0] - Y) / coarse).astype(np.float32)
@@ -114,99 +144,147 @@ def build_texture(heightfield, seed: int, config, x0: float, y0: float, size_m: 
     def up(a):
         return _upsample(a, mapx, mapy)
 
-    # a medium grid (>= 4 m) for the fine noise: its smallest wavelength is 10 m
-    mid = max(texel_m, 4.0)
-    if mid > texel_m:
-        nm = int(math.ceil(size_m / mid)) + 3
-        mxs = x0 - mid + mid * np.arange(nm)
-        mys = y0 + size_m + mid - mid * np.arange(nm)
-        MX, MY = np.meshgrid(mxs, mys)
-        mmapx = ((X - mxs[0]) / mid).astype(np.float32)
-        mmapy = ((mys[0] - Y) / mid).astype(np.float32)
-
-        def fine(s_, wl, octs):
-            return _upsample(noise.fbm(MX, MY, s_, wl, octaves=octs), mmapx, mmapy)
-    else:
-        def fine(s_, wl, octs):
-            return noise.fbm(X, Y, s_, wl, octaves=octs)
+    def pink(s_, longest, shortest=2.0 * texel_m, gain=0.95, **kw):
+        return noise.pink_noise_tile(x0, y_top, n, texel_m, s_, longest, max(shortest, 2.0 * texel_m), gain, **kw)
 
     h_t = up(fields["h_m"])
-    shade = up(shade_c)
+    slope = up(slope_c)
     lake = up(fields["lake_v"]) < 0 if water else np.zeros(X.shape, bool)
-    river = np.abs(up(fields["river_d"])) < 0.5 * config.river_width_m if water else np.zeros(X.shape, bool)
-    forest = up(sm["forest_v"]) > 0
-    village = up(sm["village_v"]) > 0
+    river_d = up(fields["river_d"]) if water else np.full(X.shape, np.inf)
+    river = np.abs(river_d) < 0.5 * config.river_width_m
+    forest = up(sm["forest_v"]) + 0.6 * np.maximum(slope - 0.35, 0.0) > 0  # the steepest ground is wooded
     half_road = 0.5 * config.road_width_m
-    da = np.abs(up(sm["road_a_d"]))
-    db = np.abs(up(sm["road_b_d"]))
+    road_a = up(sm["road_a_d"])
+    road_b = up(sm["road_b_d"])
+    da, db = np.abs(road_a), np.abs(road_b)
+    village = (up(sm["village_v"]) > 0) & (np.minimum(da, db) < VILLAGE_ROAD_M)
     road = (da < half_road) | (db < half_road * 0.8)
     shoulder = ((da < half_road + 2.5) | (db < half_road * 0.8 + 2.0)) & ~road
-    # roads stop at forests only for the minor network; villages sit on both
     waterm = lake | river
+    detail = pink(seed + 409, 256.0)  # every scale, down to two texels
+    patch = pink(seed + 421, 512.0, 24.0, gain=0.7)  # soil moisture, growth
 
     rgb = np.empty(X.shape + (3,), dtype=np.float64)
     cls = np.full(X.shape, lc.FIELD, dtype=np.uint8)
 
-    # fields: Voronoi parcels, per-parcel colour, brightness and ploughing stripes
-    pid, border = lc.parcels(X, Y, seed, float(tx[0]), float(ty[-1]), float(tx[-1]), float(ty[0]))
+    # fields: irregular parcels (warped Voronoi), split by roads, rivers and contour bands on slopes
+    wx = 70.0 * lattice(x0, y_top, n, texel_m, seed + 431, 260.0)
+    wy = 70.0 * lattice(x0, y_top, n, texel_m, seed + 433, 260.0)
+    pid, border, site, sxs, sys_ = lc.parcels(X + wx, Y + wy, seed, float(tx[0]) - 80.0, float(ty[-1]) - 80.0,
+                                              float(tx[-1]) + 80.0, float(ty[0]) + 80.0)
+    used = np.unique(site)
+    ne_s, nn_s = np.zeros(sxs.shape), np.zeros(sxs.shape)
+    ne_s[used], nn_s[used] = lc.road_normal(sxs[used], sys_[used], seed)  # road direction at each site
+    sx, sy, ae, an = sxs[site], sys_[site], ne_s[site], nn_s[site]
+    side = (road_a > 0).astype(np.int64) + 2 * (road_b > 0) + 4 * (river_d > 0)
+    band = np.where(slope > 0.05, np.floor((h_t + 8.0 * patch) / PARCEL_CONTOUR_M).astype(np.int64), -1)
+    pid = noise.hash_cells(pid.astype(np.int64), side * 100003 + band, seed + 207)
+    u8 = lambda shift: ((pid >> np.uint64(shift)) & np.uint64(255)).astype(np.float64) / 255.0  # noqa: E731
     pal = (pid & np.uint64(7)).astype(np.intp)
-    bright = 0.86 + 0.28 * ((pid >> np.uint64(8)) & np.uint64(255)).astype(np.float64) / 255.0
-    ang = ((pid >> np.uint64(16)) & np.uint64(1023)).astype(np.float64) * (math.pi / 1024.0)
-    period = 7.0 + 9.0 * ((pid >> np.uint64(26)) & np.uint64(255)).astype(np.float64) / 255.0
-    stripe_amp = 0.10 * (((pid >> np.uint64(34)) & np.uint64(3)) != 0)
-    proj = X * np.cos(ang) + Y * np.sin(ang)
+    bright = 0.86 + 0.28 * u8(8)
+    # tramlines / ploughing along the road nearest the parcel's site (or across it), +-12 deg
+    jit = (u8(16) - 0.5) * math.radians(24.0)
+    across = u8(24) < 0.5
+    cj, sj = np.cos(jit), np.sin(jit)
+    ge, gn = ae * cj - an * sj, ae * sj + an * cj
+    ge, gn = np.where(across, -gn, ge), np.where(across, ge, gn)
+    proj = (X - sx) * ge + (Y - sy) * gn
+    period = 8.0 + 14.0 * u8(32)
+    fade = np.clip((period / texel_m - 2.0) / 2.0, 0.0, 1.0)  # no rows finer than the texels can carry
+    stripe_amp = 0.11 * (u8(40) > 0.25) * fade
     stripes = 1.0 + stripe_amp * np.sin((2.0 * math.pi) * proj / period)
-    # half of the parcels are cut into long strips (60..140 m wide) along the ploughing direction
-    split = ((pid >> np.uint64(40)) & np.uint64(1)) == 0
-    width = 60.0 + 80.0 * ((pid >> np.uint64(44)) & np.uint64(255)).astype(np.float64) / 255.0
+    # half of the parcels are cut into long strips (60..140 m wide) along the rows
+    split = u8(48) < 0.5
+    width = 60.0 + 80.0 * u8(56)
     strip = np.floor(proj / width).astype(np.int64)
-    sub = lc.noise.hash_cells(strip, (pid >> np.uint64(1)).astype(np.int64), seed + 211)
+    sub = noise.hash_cells(strip, (pid >> np.uint64(1)).astype(np.int64), seed + 211)
     pal = np.where(split, (sub & np.uint64(7)).astype(np.intp), pal)
     bright = np.where(split, 0.86 + 0.28 * ((sub >> np.uint64(8)) & np.uint64(255)).astype(np.float64) / 255.0,
                       bright)
-    rgb[:] = FIELD_RGB[pal] * (bright * stripes)[..., None]
-    track = (border < 2.0) | (split & (proj - strip * width < 1.5))
-    rgb[track] = TRACK_RGB
+    col = FIELD_RGB[pal]
+    # moisture / growth patches: darker, greener where wetter, within the parcel
+    col = col * (1.0 + 0.16 * patch)[..., None] + (12.0 * np.clip(patch, 0, None))[..., None] * np.array([-1, 0.6, -0.8])
+    # no crops on steep ground: grassland (with shrubs)
+    steep = slope > CROP_MAX_SLOPE
+    col[steep] = GRASS_RGB[(pid[steep] >> np.uint64(3) & np.uint64(3)).astype(np.intp)] * (
+        1.0 + 0.10 * patch[steep])[:, None]
+    stripes = np.where(steep, 1.0, stripes)
+    rgb[:] = col * (bright * stripes)[..., None]
+    # borders: a track, a hedge or nothing, by parcel
+    style = (pid >> np.uint64(60)) & np.uint64(3)
+    track_w = np.where(style == 0, 2.0, np.where(style == 1, 1.0, 0.0))
+    hedge = (style == 2) & (border < 2.5)
+    track = ((border < track_w) | (split & (proj - strip * width < 1.2) & ~steep)) & ~hedge
+    rgb[track] = TRACK_RGB * (1.0 + 0.08 * detail[track])[:, None]
+    rgb[hedge] = HEDGE_RGB
 
-    # forest: dark, faint canopy texture
-    # faint crowns, and smooth stands of lighter / darker trees (no corners either way)
-    canopy = (1.0 + 0.05 * fine(seed + 401, 24.0, 2)) * (1.0 + 0.12 * up(sm["stand"]))
+    # forest: crowns (blobs of a 7 m lattice) shaded on the sun side, gaps and clearings
     fmask = forest & ~village
-    rgb[fmask] = FOREST_RGB * canopy[fmask][:, None]
-    cls[fmask] = lc.FOREST
+    if fmask.any():
+        crown = lattice(x0, y_top, n, texel_m, seed + 401, 7.0)
+        crown2 = lattice(x0, y_top, n, texel_m, seed + 403, 4.0, 0.7)
+        canopy = 1.0 + 0.07 * crown + 0.04 * crown2 + 0.10 * up(sm["stand"]) + 0.05 * detail
+        if hillshade:  # the crown's sun side (north-west) lighter, the far side darker
+            ce = np.gradient(crown, axis=1)
+            cn = -np.gradient(crown, axis=0)
+            canopy += 0.06 * (ce * math.sin(SUN_AZIMUTH_RAD) + cn * math.cos(SUN_AZIMUTH_RAD))
+        gaps = pink(seed + 405, 180.0, 12.0, gain=0.8)
+        gap = gaps > 0.62
+        rgb[fmask] = FOREST_RGB * canopy[fmask][:, None]
+        g = fmask & gap
+        rgb[g] = GAP_RGB * (1.0 + 0.12 * detail[g])[:, None]
+        cls[fmask] = lc.FOREST
 
-    # villages: gardens, streets, houses
+    # villages along the roads: gardens, streets parallel / across the road, houses fronting them
     vmask = village & ~waterm
     if vmask.any():
-        hs, roof, street, rshade = lc.houses(X[vmask], Y[vmask], seed)
-        col = np.tile(GARDEN_RGB, (hs.size, 1))
-        col[street] = STREET_RGB
-        col[hs] = ROOF_RGB[roof[hs]] * rshade[hs][:, None]
-        rgb[vmask] = col
+        hs, roof, street, rshade = lc.houses(X[vmask], Y[vmask], seed, theta="road")
+        colv = GARDEN_RGB * (1.0 + 0.15 * detail[vmask])[:, None]
+        colv[street] = STREET_RGB
+        if not hillshade:
+            rshade = np.ones_like(rshade)
+        colv[hs] = ROOF_RGB[roof[hs]] * rshade[hs][:, None]
+        rgb[vmask] = colv
         cls[vmask] = lc.VILLAGE
 
-    # roads on land
+    # roads on land, and over rivers on bridges (not across lakes)
     rgb[shoulder & ~waterm & ~village] = ROAD_EDGE_RGB
+    bridge = road & river & ~lake
     rmask = road & ~waterm
-    rgb[rmask] = ROAD_RGB
-    cls[rmask] = lc.ROAD
+    rgb[rmask] = ROAD_RGB * (1.0 + 0.05 * detail[rmask])[:, None]
+    rgb[bridge] = BRIDGE_RGB
+    cls[rmask | bridge] = lc.ROAD
 
     # snow above the snow line
     if config.snow_line_m > 0:
         smask = (h_t > config.snow_line_m) & ~waterm
-        rgb[smask] = SNOW_RGB
+        rgb[smask] = SNOW_RGB * (1.0 + 0.03 * detail[smask])[:, None]
         cls[smask] = lc.SNOW
 
-    # fine detail on land (texture at the ground sample distance), then hill-shade
-    land = ~waterm
-    detail = 1.0 + 0.07 * fine(seed + 409, 40.0, 3)
-    lit = (1.0 - HILLSHADE_WEIGHT) + HILLSHADE_WEIGHT * shade / math.sin(SUN_ELEVATION_RAD)
-    factor = np.where(land, detail * lit, 1.0)
+    # fine detail on land (every scale), then the hill-shade
+    land = ~waterm | bridge
+    factor = np.where(land, 1.0 + 0.09 * detail, 1.0)
+    if hillshade:
+        shade = up(shade_c)
+        factor = factor * np.where(land, (1.0 - HILLSHADE_WEIGHT) + HILLSHADE_WEIGHT * shade
+                                   / math.sin(SUN_ELEVATION_RAD), 1.0)
     rgb *= factor[..., None]
 
-    # water: uniform, a faint very smooth ripple (feature-poor)
-    if waterm.any():
-        ripple = 1.0 + 0.015 * noise.fbm(X[waterm], Y[waterm], seed + 419, 300.0, octaves=2)
-        rgb[waterm] = WATER_RGB * ripple[:, None]
-        cls[waterm] = lc.WATER
+    # water: a faint wind-streaked wave texture (feature-poor)
+    wm = waterm & ~bridge
+    if wm.any():
+        wind = 2.0 * math.pi * float(noise.hash_uniform(np.array([seed]), np.array([17]), seed + 419)[0])
+        waves = noise.pink_noise_tile(x0, y_top, n, texel_m, seed + 419, 48.0, 2.0 * texel_m, 0.8, stretch=4.0,
+                                      angle_rad=wind)
+        swell = 0.4 * lattice(x0, y_top, n, texel_m, seed + 423, 300.0)
+        rgb[wm] = WATER_RGB * (1.0 + 0.02 * waves[wm] + 0.01 * swell[wm])[:, None]
+        cls[wm] = lc.WATER
     return np.clip(np.rint(rgb), 0, 255).astype(np.uint8), cls
+
+
+def lattice(x0, y_top, n, texel_m, seed, wavelength_m, stretch=1.0):
+    """One value-noise octave on the tile's texel grid, float64 (see :func:`oins.terrain.noise.lattice_noise_tile`)."""
+    ang = 0.61803398875 * (seed % 97)
+    return noise.lattice_noise_tile(x0, y_top, n, texel_m, seed, max(wavelength_m, 2.0 * texel_m), ang,
+                                    stretch).astype(np.float64)
+

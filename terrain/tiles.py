@@ -173,7 +173,7 @@ class TerrainModel:
 
     def __init__(self, config: TerrainConfig, seed: int, ellipsoid: earth.Ellipsoid = earth.WGS84,
                  origin_lat_rad: float = math.radians(45.0), origin_lon_rad: float = math.radians(45.0),
-                 camera_gsd_m: float | None = None):
+                 camera_gsd_m: float | None = None, tile_cache="auto"):
         self.config = config
         self.texel_m = auto_texel_m(config, camera_gsd_m)
         self.seed = int(seed)
@@ -210,15 +210,22 @@ class TerrainModel:
         self.tiles_built = 0
         self.tiles_evicted = 0
         self._nseg = int(round(config.tile_size_m / config.mesh_spacing_m))
+        # textures on disk (oins.terrain.tilecache): "auto" = $OINS_TILE_CACHE / ~/.cache/oins/tiles
+        from oins.terrain.tilecache import TileCache, resolve_tile_cache_dir, terrain_key_material
+
+        root = resolve_tile_cache_dir() if isinstance(tile_cache, str) and tile_cache == "auto" else tile_cache
+        self.tile_cache = None if root is None else TileCache(root, terrain_key_material(self))
 
     @classmethod
-    def from_scenario(cls, scenario, camera_gsd_m: float | None = None) -> "TerrainModel":
+    def from_scenario(cls, scenario, camera_gsd_m: float | None = None, tile_cache="auto") -> "TerrainModel":
         """The terrain of a scenario (``scenario.terrain``, default section if absent).
 
         Its seed is ``[terrain] seed``, else the scenario file's ``seed`` key: never the run's
         seed (``oins fly --seed``), which draws the sensor noise, so that runs over seeds fly
         over the same ground (and share cached frames). ``camera_gsd_m`` (ground sample distance of the camera at the flight height) sets the
-        texel size when ``[terrain] texel_m`` is not given (see :func:`auto_texel_m`).
+        texel size when ``[terrain] texel_m`` is not given (see :func:`auto_texel_m`). ``tile_cache``:
+        a folder for :class:`oins.terrain.tilecache.TileCache`, None (no disk cache) or "auto"
+        (``$OINS_TILE_CACHE``, else ``~/.cache/oins/tiles``).
         """
         cfg = getattr(scenario, "terrain", None) or TerrainConfig()
         tseed = cfg.seed if cfg.seed is not None else scenario.seed
@@ -228,7 +235,8 @@ class TerrainModel:
         else:
             w = scenario.route.waypoints[0]
             lat0, lon0 = round(w.lat_deg, 1), round(w.lon_deg, 1)
-        return cls(cfg, tseed, ell, math.radians(lat0), math.radians(lon0), camera_gsd_m=camera_gsd_m)
+        return cls(cfg, tseed, ell, math.radians(lat0), math.radians(lon0), camera_gsd_m=camera_gsd_m,
+                   tile_cache=tile_cache)
 
     # -- plane <-> geodetic -----------------------------------------------------------------
     def plane_to_geodetic(self, x_m, y_m):
@@ -298,7 +306,12 @@ class TerrainModel:
         return t
 
     def build_texture(self, ix: int, iy: int):
-        """Texture (n, n, 3) uint8 and class map (n, n) uint8 of tile ``(ix, iy)``."""
+        """Texture (n, n, 3) uint8 and class map (n, n) uint8 of tile ``(ix, iy)`` (from the disk
+        cache :attr:`tile_cache` when it holds them)."""
+        if self.tile_cache is not None:
+            got = self.tile_cache.get((ix, iy), "texture")
+            if got is not None:
+                return got["texture"], got["classes"]
         s = self.config.tile_size_m
         x0, y0 = ix * s, iy * s
         rgb, cls = build_texture(self.heightfield, self.seed, self.config, x0, y0, s, self.texel_m, water=self._water)
@@ -306,6 +319,8 @@ class TerrainModel:
             from oins.terrain.dem import drape_orthophoto
 
             drape_orthophoto(rgb, self.orthophoto, self, x0, y0, s, self.texel_m)
+        if self.tile_cache is not None:
+            self.tile_cache.put((ix, iy), "texture", {"texture": rgb, "classes": cls})
         return rgb, cls
 
     def build_tile(self, ix: int, iy: int, texture: bool = True) -> Tile:

@@ -11,13 +11,15 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
 def _frame_cache_in_tmp(tmp_path_factory):
     """``oins fly`` caches rendered frames (oins.render.cache): the tests' runs use a folder of
     their own session, never the user's ~/.cache (and runs of one session share it, as a sweep would)."""
-    old = os.environ.get("OINS_FRAME_CACHE")
+    old = {k: os.environ.get(k) for k in ("OINS_FRAME_CACHE", "OINS_TILE_CACHE")}
     os.environ["OINS_FRAME_CACHE"] = str(tmp_path_factory.mktemp("frame-cache"))
+    os.environ["OINS_TILE_CACHE"] = str(tmp_path_factory.mktemp("tile-cache"))  # terrain tiles likewise
     yield
-    if old is None:
-        os.environ.pop("OINS_FRAME_CACHE", None)
-    else:
-        os.environ["OINS_FRAME_CACHE"] = old
+    for k, v in old.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
 
 
 @pytest.fixture(scope="session")
