@@ -194,8 +194,9 @@ class TerrainModel:
             from oins.terrain.dem import DemHeightfield, load_dem
 
             self.dem = load_dem(config.dem_path, crs=config.dem_crs)
-            self.heightfield = DemHeightfield(self.dem, self, fallback_m=config.base_height_m)
-            lo, hi = self.dem.height_range_m()
+            self.heightfield = DemHeightfield(self.dem, self, fallback_m=config.base_height_m,
+                                              vertical=config.dem_vertical)
+            lo, hi = self.heightfield.height_range_m()
             self.height_range_m = (min(lo, config.base_height_m), max(hi, config.base_height_m))
             self._water = False
         else:
