@@ -287,11 +287,14 @@ class TileRenderer:
 
 def nadir_gsd_m(camera: PinholeCamera, scenario) -> float:
     """Ground sample distance, m, of the camera looking straight down from the lowest waypoint
-    height above the default terrain's valley floor (``K[0, 0]`` pixels per radian)."""
+    height above the middle of the ground's height range (a DEM's real range, see
+    :func:`oins.terrain.tiles.ground_height_range_m`; ``K[0, 0]`` pixels per radian)."""
     from oins.terrain.config import TerrainConfig
+    from oins.terrain.tiles import ground_height_range_m
 
     cfg = getattr(scenario, "terrain", None) or TerrainConfig()
-    h = min(w.h_m for w in scenario.route.waypoints) - cfg.base_height_m - 0.5 * cfg.relief_m
+    lo, hi = ground_height_range_m(cfg)
+    h = min(w.h_m for w in scenario.route.waypoints) - 0.5 * (lo + hi)
     return max(h, 1.0) / camera.K[0, 0]
 
 

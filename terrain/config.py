@@ -7,9 +7,10 @@ Keys (all optional)::
     seed = 7                     # default: the scenario file's seed key (not `oins fly --seed`)
     tile_size_m = 2048.0         # square tiles in the terrain plane
     mesh_spacing_m = 32.0        # vertex spacing (tile_size_m / mesh_spacing_m must be an integer)
-    texel_m = 4.0                # texture sample distance; default: the largest power of two <= the
-                                 # camera's ground sample distance at the flight height (4 m for
-                                 # 640 px at 4000 m, 2 m for 1920 px), 2 m without a camera
+    texel_m = 4.0                # texture sample distance; default: the largest tile_size_m / k (k integer)
+                                 # <= the camera's ground sample distance over the middle of the ground's
+                                 # height range (6.78 m for 640 px at 4000 m, 2.25 m for 1920 px), 2 m
+                                 # without a camera
     base_height_m = 200.0        # height of water surfaces and valley floors above the ellipsoid
     relief_m = 600.0             # peak-to-valley scale of the procedural relief (0 = flat)
     lake_fraction = 0.06         # share of the ground under lakes (1.0 = all water)

@@ -16,6 +16,7 @@ procedural texture remains elsewhere.
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 import warnings
@@ -349,6 +350,24 @@ def dem_latlon_bounds_deg(dem: DemGrid):
     return (float(np.min(lat)), float(np.max(lat))), (float(np.min(lon)), float(np.max(lon)))
 
 
+@functools.lru_cache(maxsize=8)
+def _dem_height_range_cached(path: str, mtime_ns: int, crs, vertical: str) -> tuple[float, float]:
+    dem = load_dem(path, crs=crs)
+    lo, hi = dem.height_range_m()
+    if vertical == "geoid":
+        n = GeoidModel(*dem_latlon_bounds_deg(dem)).grid
+        n = n[np.isfinite(n)]
+        lo, hi = lo + float(n.min()), hi + float(n.max())
+    return lo, hi
+
+
+def dem_height_range_m(path, crs=None, vertical: str = "geoid") -> tuple[float, float]:
+    """Lowest and highest height above the ellipsoid of a DEM file, m (see :class:`DemHeightfield`)."""
+    p = Path(path)
+    mtime = p.stat().st_mtime_ns if p.is_file() else 0
+    return _dem_height_range_cached(str(p), mtime, crs, vertical)
+
+
 class DemHeightfield:
     """Heights above the ellipsoid of a DEM at terrain-plane points (``height_m(x, y)``), ``fallback_m`` outside it.
 
@@ -425,6 +444,36 @@ def load_orthophoto(path) -> Orthophoto:
         raise DataFormatError(str(p), None, f"cannot read GeoTIFF: {exc}") from None
     rgb8 = np.clip(rgb, 0, 255).astype(np.uint8)
     return Orthophoto(rgb8, DemGrid(valid, np.array([t.c, t.a, t.b, t.f, t.d, t.e]), crs, str(p)))
+
+
+#: An orthophoto whose pixels are more than this many times the camera's ground sample distance is reported.
+ORTHO_COARSE_FACTOR = 2.0
+
+
+def orthophoto_pixel_m(ortho: Orthophoto) -> float:
+    """Ground size of an orthophoto's pixels at its centre, m (the larger side; geodesic on WGS-84)."""
+    from geographiclib.geodesic import Geodesic
+
+    H, W = ortho.rgb.shape[:2]
+    t = ortho.grid.transform
+    c = np.array([0.5 * W, 0.5 * W + 1.0, 0.5 * W])
+    r = np.array([0.5 * H, 0.5 * H, 0.5 * H + 1.0])
+    tf = pyproj.Transformer.from_crs(ortho.grid.crs, pyproj.CRS.from_epsg(4326), always_xy=True)
+    lon, lat = tf.transform(t[0] + c * t[1] + r * t[2], t[3] + c * t[4] + r * t[5])
+    g = Geodesic.WGS84
+    return max(g.Inverse(lat[0], lon[0], lat[k], lon[k])["s12"] for k in (1, 2))
+
+
+def check_orthophoto_resolution(ortho: Orthophoto, camera_gsd_m: float | None) -> str | None:
+    """A warning text when the orthophoto's pixels are much coarser than the camera's ground sample
+    distance (:data:`ORTHO_COARSE_FACTOR`), else None."""
+    if camera_gsd_m is None or not camera_gsd_m > 0:
+        return None
+    px = orthophoto_pixel_m(ortho)
+    if px > ORTHO_COARSE_FACTOR * camera_gsd_m:
+        return (f"{ortho.grid.path}: orthophoto pixels are {px:.3g} m, {px / camera_gsd_m:.0f} times the camera's "
+                f"ground sample distance ({camera_gsd_m:.3g} m): the frames will show it blurred (interpolated)")
+    return None
 
 
 def drape_orthophoto(texture: np.ndarray, ortho: Orthophoto, terrain, x0: float, y0: float, size_m: float,

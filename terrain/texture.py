@@ -35,6 +35,14 @@ from oins.terrain import noise
 SUN_AZIMUTH_RAD = math.radians(315.0)
 SUN_ELEVATION_RAD = math.radians(45.0)
 HILLSHADE_WEIGHT = 0.45
+#: Contrast of the every-scale detail on land (x its standard deviation, about 0.45), and its
+#: octave gain (1 = equal amplitude per octave, the k^-2 of natural images).
+DETAIL_AMP = 0.09
+DETAIL_GAIN = 0.95
+#: Contrast of the texel-scale grain on open land (soil, stubble, crop clumps: white noise).
+GRAIN_AMP = 0.05
+#: Contrast of the tree crowns (kept low: dense forest stays poor in stable corners).
+CROWN_AMP = 0.07
 #: Ground steeper than this (rise over run) carries grassland, not crops (about 8.5 deg).
 CROP_MAX_SLOPE = 0.15
 #: Villages lie within this distance of a road, m.
@@ -161,7 +169,7 @@ def build_texture(heightfield, seed: int, config, x0: float, y0: float, size_m: 
     road = (da < half_road) | (db < half_road * 0.8)
     shoulder = ((da < half_road + 2.5) | (db < half_road * 0.8 + 2.0)) & ~road
     waterm = lake | river
-    detail = pink(seed + 409, 256.0)  # every scale, down to two texels
+    detail = pink(seed + 409, 256.0, gain=DETAIL_GAIN)  # every scale, down to two texels
     patch = pink(seed + 421, 512.0, 24.0, gain=0.7)  # soil moisture, growth
 
     rgb = np.empty(X.shape + (3,), dtype=np.float64)
@@ -223,13 +231,13 @@ def build_texture(heightfield, seed: int, config, x0: float, y0: float, size_m: 
     if fmask.any():
         crown = lattice(x0, y_top, n, texel_m, seed + 401, 7.0)
         crown2 = lattice(x0, y_top, n, texel_m, seed + 403, 4.0, 0.7)
-        canopy = 1.0 + 0.07 * crown + 0.04 * crown2 + 0.10 * up(sm["stand"]) + 0.05 * detail
+        canopy = 1.0 + CROWN_AMP * (crown + 0.6 * crown2 + 0.7 * detail) + 0.10 * up(sm["stand"])
         if hillshade:  # the crown's sun side (north-west) lighter, the far side darker
             ce = np.gradient(crown, axis=1)
             cn = -np.gradient(crown, axis=0)
-            canopy += 0.06 * (ce * math.sin(SUN_AZIMUTH_RAD) + cn * math.cos(SUN_AZIMUTH_RAD))
+            canopy += 0.85 * CROWN_AMP * (ce * math.sin(SUN_AZIMUTH_RAD) + cn * math.cos(SUN_AZIMUTH_RAD))
         gaps = pink(seed + 405, 180.0, 12.0, gain=0.8)
-        gap = gaps > 0.62
+        gap = gaps > 0.75
         rgb[fmask] = FOREST_RGB * canopy[fmask][:, None]
         g = fmask & gap
         rgb[g] = GAP_RGB * (1.0 + 0.12 * detail[g])[:, None]
@@ -263,7 +271,10 @@ def build_texture(heightfield, seed: int, config, x0: float, y0: float, size_m: 
 
     # fine detail on land (every scale), then the hill-shade
     land = ~waterm | bridge
-    factor = np.where(land, 1.0 + 0.09 * detail, 1.0)
+    grain = noise.hash_uniform(np.floor(X / texel_m).astype(np.int64), np.floor(Y / texel_m).astype(np.int64),
+                               seed + 439) - 0.5
+    open_land = land & (cls != lc.FOREST)
+    factor = np.where(open_land, 1.0 + DETAIL_AMP * detail + GRAIN_AMP * 2.0 * grain, 1.0)
     if hillshade:
         shade = up(shade_c)
         factor = factor * np.where(land, (1.0 - HILLSHADE_WEIGHT) + HILLSHADE_WEIGHT * shade

@@ -92,17 +92,25 @@ class Tile:
 
 
 def auto_texel_m(config: TerrainConfig, camera_gsd_m: float | None) -> float:
-    """Texel size, m: ``config.texel_m`` if set, else the largest power of two <= the camera's
-    ground sample distance (clamped to 1..16 m and to a divisor of the tile), else 2 m."""
+    """Texel size, m: ``config.texel_m`` if set, else the largest divisor ``tile_size_m / k`` of the
+    tile (k an integer) that is <= the camera's ground sample distance (clamped to 1..16 m), else 2 m.
+
+    A texel close to the pixel's footprint: a texture much finer than the pixels is averaged
+    away by the renderer's mip-map filter (a 4 m texture seen at 6.8 m pixels lost its fine
+    detail: power spectrum slope -2.8 in the frames against -2.3 in the texture) and costs
+    build time for nothing.
+    """
     if config.texel_m is not None:
         return float(config.texel_m)
+    s = config.tile_size_m
     if camera_gsd_m is None or not camera_gsd_m > 0:
         t = 2.0
-    else:
-        t = 2.0 ** math.floor(math.log2(min(max(camera_gsd_m, 1.0), 16.0)))
-    while t > 0.25 and abs(config.tile_size_m / t - round(config.tile_size_m / t)) > 1e-9:
-        t /= 2.0
-    return t
+        while t > 0.25 and abs(s / t - round(s / t)) > 1e-9:
+            t /= 2.0
+        return t
+    g = min(max(float(camera_gsd_m), 1.0), 16.0)
+    k = max(8, math.ceil(s / g - 1e-9))
+    return s / k
 
 
 #: Skirt of a tile edge: it hangs this far below the edge, m, ...
@@ -146,6 +154,22 @@ def skirt_faces(n: int) -> np.ndarray:
     bot_i, bot_j = n * n + i, n * n + j
     # the ring runs counter-clockwise seen from above; the strip's upper side faces up and out
     return np.concatenate([np.stack([top_i, bot_i, bot_j], 1), np.stack([top_i, bot_j, top_j], 1)]).astype(np.int32)
+
+
+def ground_height_range_m(config: TerrainConfig) -> tuple[float, float]:
+    """Lowest and highest ground height above the ellipsoid, m, of a ``[terrain]`` section: the
+    DEM's real range (with the geoid, read once per file) for ``source = "dem"``, else
+    ``base_height_m .. base_height_m + relief_m`` (also for a DEM that cannot be read)."""
+    if config.source == "dem":
+        from oins.errors import OinsError
+        from oins.terrain.dem import dem_height_range_m
+
+        try:
+            lo, hi = dem_height_range_m(config.dem_path, config.dem_crs, config.dem_vertical)
+            return min(lo, config.base_height_m), max(hi, config.base_height_m)
+        except (OinsError, OSError):  # an unreadable DEM is refused by the preflight (scenarios.preflight), by name
+            pass
+    return config.base_height_m, config.base_height_m + config.relief_m
 
 
 def grid_faces(n: int) -> np.ndarray:
@@ -207,6 +231,11 @@ class TerrainModel:
             from oins.terrain.dem import load_orthophoto
 
             self.orthophoto = load_orthophoto(config.orthophoto_path)
+            from oins.terrain.dem import check_orthophoto_resolution
+
+            msg = check_orthophoto_resolution(self.orthophoto, camera_gsd_m)
+            if msg:
+                log.warning(msg)
         self._tiles: OrderedDict[tuple[int, int], Tile] = OrderedDict()
         self.tiles_built = 0
         self.tiles_evicted = 0

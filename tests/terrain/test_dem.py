@@ -189,3 +189,39 @@ def test_render_over_the_dem():
     # z-depth of the terrain = 4000 m minus heights of 589..1887 m (plus the off-nadir stretch)
     assert 4000 - 1887 - 5 < f.depth_m.min() and f.depth_m[120, 160] < 4000 - 589
     assert np.ptp(f.depth_m) > 200.0
+
+
+def test_texel_follows_the_dem_height_range():
+    from types import SimpleNamespace
+
+    from oins.render.camera import PinholeCamera
+    from oins.render.config import CameraConfig
+    from oins.render.renderer import nadir_gsd_m
+    from oins.terrain.tiles import auto_texel_m, ground_height_range_m
+
+    lat, lon = _dem_centre_latlon()
+    cfg = TerrainConfig(source="dem", dem_path=str(DEM), origin_lat_deg=lat, origin_lon_deg=lon)
+    lo, hi = ground_height_range_m(cfg)
+    assert lo == cfg.base_height_m  # the ground outside the DEM
+    assert 1887.0 - 34.0 < hi < 1887.0 - 31.0  # the DEM's highest H + N, N about -33 m
+    cam = PinholeCamera.from_config(CameraConfig())
+    sc = SimpleNamespace(terrain=cfg, route=SimpleNamespace(waypoints=[SimpleNamespace(h_m=3000.0)]))
+    gsd = nadir_gsd_m(cam, sc)
+    assert gsd == pytest.approx((3000.0 - 0.5 * (lo + hi)) / cam.K[0, 0])
+    # 3.85 m from 3000 m over ground at 1030 m (the procedural default's 500 m would give 4.9 m)
+    assert 3.6 < gsd < 4.0
+    texel = auto_texel_m(cfg, gsd)
+    assert texel == cfg.tile_size_m / math.ceil(cfg.tile_size_m / gsd) and texel <= gsd
+
+
+def test_coarse_orthophoto_is_reported(caplog):
+    lat, lon = _dem_centre_latlon()
+    cfg = TerrainConfig(source="dem", dem_path=str(DEM), orthophoto_path=str(ORTHO), texel_m=64.0,
+                        mesh_spacing_m=256.0, origin_lat_deg=lat, origin_lon_deg=lon)
+    with caplog.at_level("WARNING", logger="oins.terrain.tiles"):
+        TerrainModel(cfg, 1, earth.WGS84, math.radians(lat), math.radians(lon), camera_gsd_m=5.0)
+    assert any("300 m" in r.getMessage() and "60 times" in r.getMessage() for r in caplog.records)
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="oins.terrain.tiles"):
+        TerrainModel(cfg, 1, earth.WGS84, math.radians(lat), math.radians(lon), camera_gsd_m=200.0)
+    assert not caplog.records
