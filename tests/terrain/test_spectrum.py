@@ -22,8 +22,10 @@ def test_white_noise_is_flat_and_spectrum_has_the_variance():
     rng = np.random.default_rng(2)
     img = rng.normal(0.0, 10.0, (256, 256))
     assert abs(spectral_slope(img)) < 0.1
-    k, p = radial_power_spectrum(img, k_lo=0.05, k_hi=0.45)
-    assert np.allclose(p, 100.0, rtol=0.25)  # |FFT|^2 / sum(window^2) of white noise = its variance
+    # |FFT|^2 / sum(window^2) of white noise is its variance; a bin at k >= 0.15 averages >= ~150
+    # independent coefficients (8 % spread), so 35 % is > 4 sigma per bin (P(fail) < 1e-3 for 16 bins)
+    k, p = radial_power_spectrum(img, bins=16, k_lo=0.15, k_hi=0.45)
+    assert np.allclose(p, 100.0, rtol=0.35) and abs(np.mean(p) - 100.0) < 6.0
 
 
 def test_landsat_scene_falls_as_natural_images():
