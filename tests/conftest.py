@@ -13,7 +13,7 @@ def _frame_cache_in_tmp(tmp_path_factory):
     their own session, never the user's ~/.cache (and runs of one session share it, as a sweep would)."""
     old = {k: os.environ.get(k) for k in ("OINS_FRAME_CACHE", "OINS_TILE_CACHE")}
     os.environ["OINS_FRAME_CACHE"] = str(tmp_path_factory.mktemp("frame-cache"))
-    os.environ["OINS_TILE_CACHE"] = str(tmp_path_factory.mktemp("tile-cache"))  # terrain tiles likewise
+    os.environ["OINS_TILE_CACHE"] = "off"  # terrain tiles: built in every test (the cache has tests of its own)
     yield
     for k, v in old.items():
         if v is None:
