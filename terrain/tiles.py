@@ -50,10 +50,13 @@ class Tile:
     x0_m, y0_m, size_m : south-west corner and edge in the terrain plane, m
     origin_e_m : (3,) float64 ECEF of the tile centre at h = 0, m
     C_et : (3, 3) float64, tile frame (ENU at the centre) -> ECEF
-    vertices_t_m : (V, 3) float64 vertex positions in the tile frame, m
-    lat_rad, lon_rad, h_m : (V,) float64 exact geodetic coordinates of the vertices
-    faces : (F, 3) int32, counter-clockwise seen from above
-    uv : (V, 2) float32 texture coordinates (u east, v north, 0..1)
+    vertices_t_m : (V, 3) float64 vertex positions in the tile frame, m: the ``n_grid`` = n x n
+        grid vertices (row-major, rows northwards), then the skirt (see :func:`skirt_faces`)
+    lat_rad, lon_rad, h_m : (V,) float64 exact geodetic coordinates of the vertices (the grid's
+        are on the mesh lattice at the model height; the skirt's 0.5 m outside, 2 m below)
+    faces : (F, 3) int32, counter-clockwise seen from above (the grid), then the skirt's
+    uv : (V, 2) float32 texture coordinates (u east, v north, 0..1; a skirt vertex takes its edge vertex's)
+    n_grid : number of grid vertices (the surface; the rest is skirt)
     texture : (n, n, 3) uint8, row 0 = north edge (None until needed)
     classes : (n, n) uint8 land-cover codes (None with the texture)
     """
@@ -72,9 +75,12 @@ class Tile:
     uv: np.ndarray
     texture: np.ndarray | None
     classes: np.ndarray | None
+    n_grid: int = -1
     bbox_t_m: np.ndarray = field(init=False)  # (2, 3) min / max corner in the tile frame
 
     def __post_init__(self):
+        if self.n_grid < 0:
+            self.n_grid = len(self.vertices_t_m)
         self.bbox_t_m = np.stack([self.vertices_t_m.min(axis=0), self.vertices_t_m.max(axis=0)])
 
     def vertices_e_m(self) -> np.ndarray:
@@ -87,17 +93,84 @@ class Tile:
 
 
 def auto_texel_m(config: TerrainConfig, camera_gsd_m: float | None) -> float:
-    """Texel size, m: ``config.texel_m`` if set, else the largest power of two <= the camera's
-    ground sample distance (clamped to 1..16 m and to a divisor of the tile), else 2 m."""
+    """Texel size, m: ``config.texel_m`` if set, else the largest divisor ``tile_size_m / k`` of the
+    tile (k an integer) that is <= the camera's ground sample distance (clamped to 1..16 m), else 2 m.
+
+    A texel close to the pixel's footprint: a texture much finer than the pixels is averaged
+    away by the renderer's mip-map filter (a 4 m texture seen at 6.8 m pixels lost its fine
+    detail: power spectrum slope -2.8 in the frames against -2.3 in the texture) and costs
+    build time for nothing.
+    """
     if config.texel_m is not None:
         return float(config.texel_m)
+    s = config.tile_size_m
     if camera_gsd_m is None or not camera_gsd_m > 0:
         t = 2.0
-    else:
-        t = 2.0 ** math.floor(math.log2(min(max(camera_gsd_m, 1.0), 16.0)))
-    while t > 0.25 and abs(config.tile_size_m / t - round(config.tile_size_m / t)) > 1e-9:
-        t /= 2.0
-    return t
+        while t > 0.25 and abs(s / t - round(s / t)) > 1e-9:
+            t /= 2.0
+        return t
+    g = min(max(float(camera_gsd_m), 1.0), 16.0)
+    k = max(8, math.ceil(s / g - 1e-9))
+    return s / k
+
+
+#: Skirt of a tile edge: it hangs this far below the edge, m, ...
+SKIRT_DROP_M = 2.0
+#: ... and reaches this far outwards, under the neighbour tile, m (a 76 deg slope).
+SKIRT_OUT_M = 0.5
+
+
+def skirt_ring(n: int) -> np.ndarray:
+    """Indices of the boundary vertices of an n x n grid, counter-clockwise seen from above
+    (south edge eastwards, east edge northwards, north edge westwards, west edge southwards)."""
+    k = np.arange(n - 1)
+    south = k
+    east = (n - 1) + k * n
+    north = n * n - 1 - k
+    west = (n - 1 - k) * n
+    return np.concatenate([south, east, north, west]).astype(np.int64)
+
+
+def skirt_outward(n: int) -> np.ndarray:
+    """(4 (n - 1), 2) outward directions (plane x east, y north) of the ring of :func:`skirt_ring`:
+    the edge normal, the sum of both normals at the corners."""
+    out = np.zeros((4 * (n - 1), 2))
+    m = n - 1
+    out[:m] += (0.0, -1.0)
+    out[m:2 * m] += (1.0, 0.0)
+    out[2 * m:3 * m] += (0.0, 1.0)
+    out[3 * m:] += (-1.0, 0.0)
+    out[[0, m, 2 * m, 3 * m]] += [(-1.0, 0.0), (0.0, -1.0), (1.0, 0.0), (0.0, 1.0)]  # corners: both normals
+    return out
+
+
+def skirt_faces(n: int) -> np.ndarray:
+    """Triangles of the skirt strip: ring vertex i (grid index ``skirt_ring(n)[i]``) and its
+    skirt vertex ``n * n + i``; the upper (outer) side is the front face."""
+    ring = skirt_ring(n)
+    m = len(ring)
+    i = np.arange(m)
+    j = (i + 1) % m
+    top_i, top_j = ring[i], ring[j]
+    bot_i, bot_j = n * n + i, n * n + j
+    # the ring runs counter-clockwise seen from above; the strip's upper side faces up and out
+    return np.concatenate([np.stack([top_i, bot_i, bot_j], 1), np.stack([top_i, bot_j, top_j], 1)]).astype(np.int32)
+
+
+def ground_height_range_m(config: TerrainConfig) -> tuple[float, float]:
+    """Lowest and highest ground height above the ellipsoid, m, of a ``[terrain]`` section: the
+    DEM's real range (with the geoid, read once per file) for ``source = "dem"``, else
+    ``base_height_m .. base_height_m + relief_m`` (also for a DEM that cannot be read)."""
+    if config.source == "dem":
+        from oins.errors import OinsError
+        from oins.terrain.dem import dem_height_range_m
+
+        try:
+            lo, hi = dem_height_range_m(config.dem_path, config.dem_crs, config.dem_vertical)
+            return min(lo, config.base_height_m), max(hi, config.base_height_m)
+        except (OinsError, OSError):  # an unreadable DEM is refused by the preflight (scenarios.preflight), by name
+            pass
+    return config.base_height_m, config.base_height_m + config.relief_m
 
 
 def grid_faces(n: int) -> np.ndarray:
@@ -125,7 +198,7 @@ class TerrainModel:
 
     def __init__(self, config: TerrainConfig, seed: int, ellipsoid: earth.Ellipsoid = earth.WGS84,
                  origin_lat_rad: float = math.radians(45.0), origin_lon_rad: float = math.radians(45.0),
-                 camera_gsd_m: float | None = None):
+                 camera_gsd_m: float | None = None, tile_cache="auto"):
         self.config = config
         self.texel_m = auto_texel_m(config, camera_gsd_m)
         self.seed = int(seed)
@@ -146,8 +219,9 @@ class TerrainModel:
             from oins.terrain.dem import DemHeightfield, load_dem
 
             self.dem = load_dem(config.dem_path, crs=config.dem_crs)
-            self.heightfield = DemHeightfield(self.dem, self, fallback_m=config.base_height_m)
-            lo, hi = self.dem.height_range_m()
+            self.heightfield = DemHeightfield(self.dem, self, fallback_m=config.base_height_m,
+                                              vertical=config.dem_vertical)
+            lo, hi = self.heightfield.height_range_m()
             self.height_range_m = (min(lo, config.base_height_m), max(hi, config.base_height_m))
             self._water = False
         else:
@@ -161,22 +235,35 @@ class TerrainModel:
             from oins.terrain.dem import load_orthophoto
 
             self.orthophoto = load_orthophoto(config.orthophoto_path)
+            from oins.terrain.dem import check_orthophoto_resolution
+
+            msg = check_orthophoto_resolution(self.orthophoto, camera_gsd_m)
+            if msg:
+                log.warning(msg)
         self._tiles: OrderedDict[tuple[int, int], Tile] = OrderedDict()
         self._tiles_lock = threading.RLock()  # the renderer's thread and the ray caster share the tiles
         self.tiles_built = 0
         self.tiles_evicted = 0
         self._nseg = int(round(config.tile_size_m / config.mesh_spacing_m))
-        #: bake the fixed hill-shade into the texture (False when the renderer lights the ground itself)
-        self.baked_hillshade = True
+        #: bake the fixed hill-shade into the texture (``[terrain] bake_hillshade``; the renderer turns
+        #: it off when it lights the ground itself)
+        self.baked_hillshade = bool(config.bake_hillshade)
+        # textures on disk (oins.terrain.tilecache): "auto" = $OINS_TILE_CACHE / ~/.cache/oins/tiles
+        from oins.terrain.tilecache import TileCache, resolve_tile_cache_dir, terrain_key_material
+
+        root = resolve_tile_cache_dir() if isinstance(tile_cache, str) and tile_cache == "auto" else tile_cache
+        self.tile_cache = None if root is None else TileCache(root, terrain_key_material(self))
 
     @classmethod
-    def from_scenario(cls, scenario, camera_gsd_m: float | None = None) -> "TerrainModel":
+    def from_scenario(cls, scenario, camera_gsd_m: float | None = None, tile_cache="auto") -> "TerrainModel":
         """The terrain of a scenario (``scenario.terrain``, default section if absent).
 
         Its seed is ``[terrain] seed``, else the scenario file's ``seed`` key: never the run's
         seed (``oins fly --seed``), which draws the sensor noise, so that runs over seeds fly
         over the same ground (and share cached frames). ``camera_gsd_m`` (ground sample distance of the camera at the flight height) sets the
-        texel size when ``[terrain] texel_m`` is not given (see :func:`auto_texel_m`).
+        texel size when ``[terrain] texel_m`` is not given (see :func:`auto_texel_m`). ``tile_cache``:
+        a folder for :class:`oins.terrain.tilecache.TileCache`, None (no disk cache) or "auto"
+        (``$OINS_TILE_CACHE``, else ``~/.cache/oins/tiles``).
         """
         cfg = getattr(scenario, "terrain", None) or TerrainConfig()
         tseed = cfg.seed if cfg.seed is not None else scenario.seed
@@ -186,7 +273,8 @@ class TerrainModel:
         else:
             w = scenario.route.waypoints[0]
             lat0, lon0 = round(w.lat_deg, 1), round(w.lon_deg, 1)
-        return cls(cfg, tseed, ell, math.radians(lat0), math.radians(lon0), camera_gsd_m=camera_gsd_m)
+        return cls(cfg, tseed, ell, math.radians(lat0), math.radians(lon0), camera_gsd_m=camera_gsd_m,
+                   tile_cache=tile_cache)
 
     # -- plane <-> geodetic -----------------------------------------------------------------
     def plane_to_geodetic(self, x_m, y_m):
@@ -257,16 +345,28 @@ class TerrainModel:
             return t
 
     def build_texture(self, ix: int, iy: int):
-        """Texture (n, n, 3) uint8 and class map (n, n) uint8 of tile ``(ix, iy)``."""
+        """Texture (n, n, 3) uint8 and class map (n, n) uint8 of tile ``(ix, iy)`` (from the disk
+        cache :attr:`tile_cache` when it holds them)."""
+        if self.tile_cache is not None:
+            got = self.tile_cache.get((ix, iy), self._texture_kind())
+            if got is not None:
+                return got["texture"], got["classes"]
         s = self.config.tile_size_m
         x0, y0 = ix * s, iy * s
         rgb, cls = build_texture(self.heightfield, self.seed, self.config, x0, y0, s, self.texel_m, water=self._water,
-                                 baked_shade=self.baked_hillshade)
+                                 hillshade=self.baked_hillshade)
         if self.orthophoto is not None:
             from oins.terrain.dem import drape_orthophoto
 
             drape_orthophoto(rgb, self.orthophoto, self, x0, y0, s, self.texel_m)
+        if self.tile_cache is not None:
+            self.tile_cache.put((ix, iy), self._texture_kind(), {"texture": rgb, "classes": cls})
         return rgb, cls
+
+    def _texture_kind(self) -> str:
+        """Disk-cache name of a tile's texture: with or without the baked hill-shade (the renderer
+        switches it after the terrain's key material was taken)."""
+        return "texture" if self.baked_hillshade else "texture-albedo"
 
     def build_tile(self, ix: int, iy: int, texture: bool = True) -> Tile:
         """Build tile ``(ix, iy)`` (no caching)."""
@@ -282,18 +382,27 @@ class TerrainModel:
         X, Y = np.meshgrid(xs.astype(np.float64), ys.astype(np.float64))  # rows northwards
         X = X.ravel()
         Y = Y.ravel()
-        lat, lon = self.plane_to_geodetic(X, Y)
         h = self.height_m(X, Y)
+        uv = np.stack([(X - x0) / s, (Y - y0) / s], axis=1).astype(np.float32)
+        # the skirt: a strip from the boundary ring outwards and down, under the neighbours (it
+        # closes the sub-pixel cracks between tiles drawn with different float32 model matrices)
+        ring = skirt_ring(n)
+        out = skirt_outward(n)
+        X = np.concatenate([X, X[ring] + SKIRT_OUT_M * out[:, 0]])
+        Y = np.concatenate([Y, Y[ring] + SKIRT_OUT_M * out[:, 1]])
+        h = np.concatenate([h, h[ring] - SKIRT_DROP_M])
+        uv = np.concatenate([uv, uv[ring]])
+        faces = np.concatenate([grid_faces(n), skirt_faces(n)])
+        lat, lon = self.plane_to_geodetic(X, Y)
         xe, ye, ze = earth.geodetic_to_ecef(lat, lon, h, self.ellipsoid)
         latc, lonc = self.plane_to_geodetic(x0 + 0.5 * s, y0 + 0.5 * s)
         origin = np.array(earth.geodetic_to_ecef(latc, lonc, 0.0, self.ellipsoid), dtype=np.float64)
         C_et = earth.C_en(float(latc), float(lonc))
         local = (np.stack([xe, ye, ze], axis=1) - origin) @ C_et
-        uv = np.stack([(X - x0) / s, (Y - y0) / s], axis=1).astype(np.float32)
         rgb, cls = self.build_texture(ix, iy) if texture else (None, None)
         log.debug("built tile %s", (ix, iy))
-        return Tile((ix, iy), float(x0), float(y0), float(s), origin, C_et, local, lat, lon, h, grid_faces(n), uv,
-                    rgb, cls)
+        return Tile((ix, iy), float(x0), float(y0), float(s), origin, C_et, local, lat, lon, h, faces, uv,
+                    rgb, cls, n_grid=n * n)
 
     # -- which tiles a camera sees -----------------------------------------------------------
     def view_footprint_plane(self, cam_pos_e_m, C_ec, camera, max_range_m: float | None = None):
