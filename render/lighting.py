@@ -80,7 +80,7 @@ def _height_mosaic(terrain, ix0: int, ix1: int, iy0: int, iy1: int) -> np.ndarra
             t = terrain.tile(ix, iy, texture=False)
             r0 = (iy - iy0) * nseg + 1
             c0 = (ix - ix0) * nseg + 1
-            out[r0:r0 + n, c0:c0 + n] = t.h_m.reshape(n, n)
+            out[r0:r0 + n, c0:c0 + n] = t.h_m[:n * n].reshape(n, n)  # the grid (a skirt may follow)
     kc = np.arange(cols) + ix0 * nseg - 1
     kr = np.arange(rows) + iy0 * nseg - 1
     xs, ys = kc * sp, kr * sp  # the vertex grid's exact coordinates (as in TerrainModel.build_tile)
@@ -113,13 +113,14 @@ def tile_light(terrain, tile, when_utc, config) -> TileLight:
     ce = math.cos(el)
     sun = np.array([ce * math.sin(az_p), ce * math.cos(az_p), math.sin(el)])  # plane axes
     if E_h <= 0.0:  # night: no light at all
-        return TileLight(np.zeros(n * n, np.float32), az, el, E_b, E_d)
+        return TileLight(np.zeros(len(tile.h_m), np.float32), az, el, E_b, E_d)
 
     # a mosaic wide enough for the normals (one vertex around) and the shadows (towards the sun)
     ix, iy = tile.index
     reach = 0.0
     if E_b > 0 and el > 0:  # no shadow longer than the highest ground can cast on this tile
-        reach = min(config.shadow_range_m, max(height_ceiling_m(terrain) - float(tile.h_m.min()), 0.0) / math.tan(el))
+        reach = min(config.shadow_range_m,
+                    max(height_ceiling_m(terrain) - float(tile.h_m[:n * n].min()), 0.0) / math.tan(el))
     ux, uy = (sun[0] / ce, sun[1] / ce) if ce > 1e-9 else (0.0, 0.0)  # horizontal unit vector to the sun
     dx, dy = reach * ux, reach * uy
     ix0 = ix - (int(math.ceil(-dx / s)) if dx < 0 else 0)
@@ -152,4 +153,8 @@ def tile_light(terrain, tile, when_utc, config) -> TileLight:
         lit = np.clip(0.5 + (el - horizon) / SUN_DISC_RAD, 0.0, 1.0)
     E = E_b * cos_i * lit + E_d * 0.5 * (1.0 + nz)
     mult = (RENDER_HEADROOM * E / E_h).astype(np.float32).ravel()
+    if len(tile.h_m) > n * n:  # the skirt's vertices take the light of their edge vertex
+        from oins.terrain.tiles import skirt_ring
+
+        mult = np.concatenate([mult, mult[skirt_ring(n)]])
     return TileLight(mult, az, el, E_b, E_d)

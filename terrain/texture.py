@@ -239,6 +239,9 @@ def build_texture(heightfield, seed: int, config, x0: float, y0: float, size_m: 
             canopy += 0.85 * CROWN_AMP * (ce * math.sin(SUN_AZIMUTH_RAD) + cn * math.cos(SUN_AZIMUTH_RAD))
         gaps = pink(seed + 405, 180.0, 12.0, gain=0.8)
         gap = gaps > 0.75
+        cover = getattr(heightfield, "cover", None)
+        if cover:  # a forced forest ([[terrain.cover]]) is dense: no clearings
+            gap &= ~(cover.inside_m(X, Y, "forest") > 0)
         rgb[fmask] = FOREST_RGB * canopy[fmask][:, None]
         g = fmask & gap
         rgb[g] = GAP_RGB * (1.0 + 0.12 * detail[g])[:, None]

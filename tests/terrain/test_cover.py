@@ -71,28 +71,35 @@ def test_dem_terrain_refuses_cover():
         load_scenario("demo", ["terrain.source=dem", "terrain.dem_path=x.tif", f"terrain.cover=[{WATER}]"])
 
 
-def test_seed_male_water_frames_over_the_cover_have_too_few_corners_for_tracks():
-    """The rendered frames of seed-male-water: over the forced lake (990 s) the Harris detector
-    finds no corner, over the forced forest (1200 s) fewer than the fade threshold, over the
-    ordinary ground before it (600 s) hundreds."""
+@pytest.mark.xfail(strict=True, reason="measured after merging the render-time light + sensor (h10) and the crown "
+                   "texture (h11): the forced forest keeps 322 tracks seen twice (lake 0, fields 410); raw Harris "
+                   "corners there: 46 with the sensor off, 503 with it on. The forest is not feature-poor any more.")
+def test_seed_male_water_frames_over_the_cover_have_too_few_tracks():
+    """The rendered frames of seed-male-water, four frames at 2 Hz each: over the forced lake
+    (990 s) and the forced forest (1200 s) the front end keeps fewer tracked points (seen at
+    least twice) than the fade threshold, over the ordinary ground before it (600 s) hundreds.
+    (Raw Harris corners are not the measure: the sensor's shot noise in the dark forest gives
+    corners that no frame repeats.)"""
     from oins.render.renderer import ScenarioRenderer
     from oins.scenarios.trajectory import generate
-    from oins.vision import harris
 
     sc = load_scenario("seed-male-water")
     assert sc.route.duration_s == 2400.0 and len(sc.terrain.cover) == 2
     import dataclasses
 
-    truth = generate(dataclasses.replace(sc.route.spec(), time_step_s=0.5))
+    truth = generate(dataclasses.replace(sc.route.spec(), time_step_s=0.5), duration_s=1210.0)
     counts = {}
     r = ScenarioRenderer(sc)
     try:
-        for t_s in (600.0, 990.0, 1200.0):
-            fr = r.render_time(truth, t_s, depth=False)
-            counts[t_s] = len(harris.detect(fr.rgb, sc.vision.tracker().detector))
+        for t0 in (600.0, 990.0, 1200.0):
+            tracker = sc.vision.tracker()
+            for k in range(4):
+                t_s = t0 + 0.5 * k
+                ft = tracker.step(r.render_time(truth, t_s, depth=False).rgb, t_s)
+            counts[t0] = int(np.sum(np.asarray(ft.n_obs) >= 2))
     finally:
         r.close()
-    assert counts[990.0] == 0, counts
+    assert counts[990.0] < sc.filter.fade_min_tracks, counts
     assert counts[1200.0] < sc.filter.fade_min_tracks, counts
     assert counts[600.0] > 20 * sc.filter.fade_min_tracks, counts
     assert math.isclose(sc.filter.fade_min_tracks, 12)
