@@ -112,7 +112,7 @@ def vertex_colors(tile) -> np.ndarray:
     import cv2
 
     tex = tile.texture
-    n = int(round(math.sqrt(len(tile.uv))))
+    n = int(round(math.sqrt(tile.n_grid)))
     small = cv2.resize(tex, (n, n), interpolation=cv2.INTER_AREA)  # row 0 = north
     rgb = small[::-1].reshape(-1, 3)  # vertex rows run northwards
     return np.column_stack([rgb, np.full(len(rgb), 255, np.uint8)])
@@ -144,13 +144,16 @@ def export_terrain(terrain, indices, out: str | Path) -> dict:
     meshes = []
     for ix, iy in indices:
         tile = terrain.tile(ix, iy)
-        v_n = (tile.vertices_e_m() - origin) @ C_en  # ENU at the origin
+        # the surface only: the skirt under the tile edges is a rendering device (no cracks)
+        ng = tile.n_grid
+        faces = tile.faces[np.all(tile.faces < ng, axis=1)]
+        v_n = (tile.vertices_e_m()[:ng] - origin) @ C_en  # ENU at the origin
         if fmt == ".glb":
-            visual = trimesh.visual.TextureVisuals(uv=tile.uv, image=Image.fromarray(tile.texture))
+            visual = trimesh.visual.TextureVisuals(uv=tile.uv[:ng], image=Image.fromarray(tile.texture))
             v = np.column_stack([v_n[:, 0], v_n[:, 2], -v_n[:, 1]])  # glTF is Y-up
-            meshes.append((f"tile_{ix}_{iy}", trimesh.Trimesh(v, tile.faces, visual=visual, process=False)))
+            meshes.append((f"tile_{ix}_{iy}", trimesh.Trimesh(v, faces, visual=visual, process=False)))
         else:
-            meshes.append((f"tile_{ix}_{iy}", trimesh.Trimesh(v_n, tile.faces, vertex_colors=vertex_colors(tile),
+            meshes.append((f"tile_{ix}_{iy}", trimesh.Trimesh(v_n, faces, vertex_colors=vertex_colors(tile),
                                                               process=False)))
     summary_v = sum(len(m.vertices) for _, m in meshes)
     summary_f = sum(len(m.faces) for _, m in meshes)
