@@ -93,7 +93,10 @@ class Tile:
 
 def auto_texel_m(config: TerrainConfig, camera_gsd_m: float | None) -> float:
     """Texel size, m: ``config.texel_m`` if set, else the largest divisor ``tile_size_m / k`` of the
-    tile (k an integer) that is <= the camera's ground sample distance (clamped to 1..16 m), else 2 m.
+    tile (k a multiple of 4) that is <= the camera's ground sample distance (clamped to 1..16 m),
+    else 2 m. (k not a multiple of 4 gave RGB rows that are not 4-byte aligned: uploaded with
+    OpenGL's default unpack alignment, the texture read past its rows, and two renders of the
+    same frame differed.)
 
     A texel close to the pixel's footprint: a texture much finer than the pixels is averaged
     away by the renderer's mip-map filter (a 4 m texture seen at 6.8 m pixels lost its fine
@@ -110,6 +113,7 @@ def auto_texel_m(config: TerrainConfig, camera_gsd_m: float | None) -> float:
         return t
     g = min(max(float(camera_gsd_m), 1.0), 16.0)
     k = max(8, math.ceil(s / g - 1e-9))
+    k = 4 * math.ceil(k / 4)  # texture rows of a multiple of 4 bytes: OpenGL's default unpack alignment
     return s / k
 
 

@@ -211,7 +211,8 @@ def test_texel_follows_the_dem_height_range():
     # 3.85 m from 3000 m over ground at 1030 m (the procedural default's 500 m would give 4.9 m)
     assert 3.6 < gsd < 4.0
     texel = auto_texel_m(cfg, gsd)
-    assert texel == cfg.tile_size_m / math.ceil(cfg.tile_size_m / gsd) and texel <= gsd
+    k = cfg.tile_size_m / texel
+    assert texel <= gsd and k % 4 == 0 and cfg.tile_size_m / (k - 4) > gsd
 
 
 def test_coarse_orthophoto_is_reported(caplog):
