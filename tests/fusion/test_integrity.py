@@ -204,6 +204,16 @@ def _fly(sc, tmp_path, seed, duration_s, truth_of=None):
     return ctx
 
 
+def _runs(sc, tmp_path_factory, tag: str, duration_s: float) -> list:
+    """``sc`` flown for every seed of SEEDS (the truth shared)."""
+    first, out = None, []
+    for s in SEEDS:
+        ctx = _fly(sc, tmp_path_factory.mktemp(f"{tag}{s}"), s, duration_s, first)
+        first = first or ctx
+        out.append(ctx)
+    return out
+
+
 def _demo(demo_scenario, faults):
     return demo_scenario.model_copy(update={"filter": FilterConfig(), "terrain": None, "camera": None,
                                             "radar_altimeter": None, "vision": None, "faults": faults})
@@ -215,13 +225,7 @@ def spoofed_runs(demo_scenario, tmp_path_factory):
     from oins.sensors.gnss.config import GnssSpoofingFault
 
     f = GnssSpoofingFault(kind="gnss_spoofing", start_s=100.0, offset_rate_enu_mps=(0.6, 0.8, 0.0))
-    sc = _demo(demo_scenario, [f])
-    first, out = None, []
-    for s in SEEDS:
-        ctx = _fly(sc, tmp_path_factory.mktemp(f"spoof{s}"), s, 200.0, first)
-        first = first or ctx
-        out.append(ctx)
-    return out
+    return _runs(_demo(demo_scenario, [f]), tmp_path_factory, "spoof", 200.0)
 
 
 def test_coherent_spoofing_is_detected_and_gnss_excluded(spoofed_runs):
@@ -255,13 +259,7 @@ def wave_runs(demo_scenario, tmp_path_factory):
     from oins.sensors.gnss.config import GnssWaveFault
 
     f = GnssWaveFault(kind="gnss_wave", system="GPS", prn=20, start_s=100.0, end_s=200.0, c1_mps=0.05)
-    sc = _demo(demo_scenario, [f])
-    first, out = None, []
-    for s in SEEDS:
-        ctx = _fly(sc, tmp_path_factory.mktemp(f"wave{s}"), s, 260.0, first)
-        first = first or ctx
-        out.append(ctx)
-    return out
+    return _runs(_demo(demo_scenario, [f]), tmp_path_factory, "wave", 260.0)
 
 
 def test_wave_ramp_is_detected_estimated_and_released(wave_runs):
