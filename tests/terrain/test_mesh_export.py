@@ -43,7 +43,7 @@ def _expected(toml, margin):
     t = TerrainModel.from_scenario(sc)
     idx = route_tiles(t, sc, margin)
     n = int(round(t.config.tile_size_m / t.config.mesh_spacing_m)) + 1
-    h = np.concatenate([t.tile(*i, texture=False).h_m for i in idx])
+    h = np.concatenate([t.tile(*i, texture=False).h_m[:n * n] for i in idx])  # the surface (no skirt)
     return len(idx), n * n, h
 
 
