@@ -25,7 +25,10 @@ import numpy as np
 def run_figures(out: Path, m: dict) -> dict:
     """The outage figures of one finished run folder ``out`` with its ``metrics.json`` ``m``."""
     f = m["filter"]
-    seg = f["segments"][-1] if f.get("segments") else None
+    # the scenario's outage is the longest stretch without a pseudorange row used; a filter that
+    # lost GNSS after it (all rows gated out) has later, shorter segments: counted apart
+    segs = f.get("segments") or []
+    seg = max(segs, key=lambda g: g["t_end_s"] - g["t_start_s"]) if segs else None
     # free inertial over the same length of time as the outage, from its own start
     fi = np.genfromtxt(out / "free_inertial.csv", delimiter=",", names=True)
     out_len = (seg["t_end_s"] - seg["t_start_s"]) if seg else float("nan")
@@ -37,6 +40,7 @@ def run_figures(out: Path, m: dict) -> dict:
         "max_m": seg["horizontal_error_max_m"] if seg else float("nan"),
         "distance_m": seg["distance_m"] if seg else float("nan"),
         "fi_m": fi_err,
+        "lost_gnss_after": len(segs) > 1,
         "nees": {k2: v["mean"] for k2, v in f["nees"].items()},
         "h95_m": f["horizontal_error_m"]["p95"],
         "wall_s": m["timing"]["wall_s"],
@@ -84,7 +88,8 @@ def from_campaigns(folders: list[str]) -> int:
             groups.setdefault(key, []).append(r)
             print(f"{mfile.parent}: end {r['final_m']:.1f} m, drift {r['drift_pct']:.3f} %, max {r['max_m']:.1f} m, "
                   f"free {r['fi_m']:.0f} m, NEES " + "/".join(f"{v:.1f}" for v in r["nees"].values())
-                  + f", {r['rtf']:.2f}x real time")
+                  + f", {r['rtf']:.2f}x real time" + (", GNSS not re-admitted after the outage" if r["lost_gnss_after"]
+                                                       else ""))
     print_header()
     for (grade, cam, k), rs in sorted(groups.items()):
         print_row(grade, cam, k, rs)
