@@ -218,6 +218,11 @@ HELP: dict[str, tuple[str, str]] = {
                   "error, matching score and mean matching accuracy at 1/3/5 px; prints a ranked table.",
                   "example:\n  oins detectors DS --detectors harris,orb,sift --out report\n"
                   "writes into --out: detectors.json, detectors.png"),
+    "terrain": ("Terrain tools: `oins terrain export` writes the scenario's terrain tiles along its route (or a "
+                "lat/lon box) as a mesh to open in Blender or MeshLab.",
+                "examples:\n  oins terrain export demo --out terrain.glb\n"
+                "  oins terrain export demo --out box.ply --bounds 45.0,45.0,45.05,45.1\n"
+                "writes: the mesh given by --out (.glb textured, .ply/.obj with vertex colours), local ENU metres"),
 }
 
 

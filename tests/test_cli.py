@@ -128,7 +128,11 @@ def test_a_shorter_run_is_the_start_of_a_longer_one(tmp_path):
         assert main(["fly", "demo", "--out", str(tmp_path / d), "--duration", d]) == 0
     files = sorted(p.name for p in (tmp_path / "4").glob("*.csv"))
     assert {"nav.csv"} <= set(files)
-    for name in files:
+    series = [f for f in files if "t_s" in (tmp_path / "4" / f).read_text().splitlines()[0].split(",")]
+    # landmarks.csv is one row per landmark, with the filter's covariance at its drop or at the
+    # end of the run: not a time series, so not a prefix of the longer run's
+    assert set(files) - set(series) <= {"landmarks.csv"}
+    for name in series:
         rows = []
         for d in ("4", "8"):
             lines = (tmp_path / d / name).read_text().splitlines()

@@ -30,9 +30,13 @@ SCALES = np.array([10.0, 10.0, 0.01, 0.01, 1e-5, 1e-5, 1e-5, 1e-6, 1e-6, 1e-6, 1
 
 
 def _close_rowwise(A, B, rtol):
+    """``A`` within ``rtol`` of ``B`` row by row, in :data:`SCALES` units. The floor of one ulp of
+    the whole matrix is the reference's own round-off: expm's error is relative to the matrix
+    norm, not to a row (scipy 1.17's expm gives -1.7e-16 where the series has an exact 0)."""
     As, Bs = A * SCALES[None, :], B * SCALES[None, :]
     row = np.max(np.abs(Bs), axis=1)
-    assert np.all(np.abs(As - Bs) <= rtol * row[:, None])
+    floor = np.finfo(float).eps * np.max(np.abs(Bs))
+    assert np.all(np.abs(As - Bs) <= rtol * row[:, None] + floor)
 
 
 @pytest.mark.parametrize("T", [0.01, 1.0, 10.0])

@@ -192,7 +192,9 @@ def test_detectors_rank_on_the_dataset(work, tmp_path):
     assert set(rep["ranking"]) | set(rep["skipped"]) == {"harris", "orb", "akaze"}
     h = rep["detectors"]["harris"]
     assert rep["pairs"] == 37 and h["pairs"] == 37
-    assert h["repeatability"] > 0.6 and h["mma"]["3"] > 0.9
+    # 0.54 since the issue-12 imagery (sun light, electron sensor noise, new texture; 0.6+ on the old
+    # noise-free frames): the bound guards the pipeline, the ranking is the detectors' business
+    assert h["repeatability"] > 0.5 and h["mma"]["3"] > 0.9
     assert rep["correspondence_check_px"] < 0.05  # depth-map correspondences = mesh ray casting
     assert main(["detectors", str(full), "--detectors", "harris,orb", "--out", str(tmp_path / "rep")]) == 0
     out = json.loads((tmp_path / "rep" / "detectors.json").read_text())
