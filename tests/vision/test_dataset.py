@@ -192,9 +192,10 @@ def test_detectors_rank_on_the_dataset(work, tmp_path):
     assert set(rep["ranking"]) | set(rep["skipped"]) == {"harris", "orb", "akaze"}
     h = rep["detectors"]["harris"]
     assert rep["pairs"] == 37 and h["pairs"] == 37
-    # 0.54 since the issue-12 imagery (sun light, electron sensor noise, new texture; 0.6+ on the old
-    # noise-free frames): the bound guards the pipeline, the ranking is the detectors' business
-    assert h["repeatability"] > 0.5 and h["mma"]["3"] > 0.9
+    # the frames carry the electron sensor's shot and read noise since issue 12: measured on this
+    # dataset 0.54 and MMA@3 0.80 (on a 20 s one 0.51 / 0.76; with `[camera] sensor = "off"`
+    # 0.68 / 0.91, the old noise-free bounds 0.6 / 0.9). The bounds guard the pipeline.
+    assert h["repeatability"] > 0.45 and h["mma"]["3"] > 0.7
     assert rep["correspondence_check_px"] < 0.05  # depth-map correspondences = mesh ray casting
     assert main(["detectors", str(full), "--detectors", "harris,orb", "--out", str(tmp_path / "rep")]) == 0
     out = json.loads((tmp_path / "rep" / "detectors.json").read_text())
