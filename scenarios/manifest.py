@@ -15,6 +15,8 @@ input or output (an :class:`oins.errors.OinsError` or an ``OSError``) removes wh
 
 from __future__ import annotations
 
+import contextlib
+
 import json
 import logging
 from pathlib import Path
@@ -120,3 +122,25 @@ def discard_run(manifest: RunManifest, created) -> None:
             d.rmdir()
         except OSError:
             break
+
+
+@contextlib.contextmanager
+def guarded_run(manifest: RunManifest, created):
+    """Around the work of a run: refused on its input or output (:class:`OinsError`, ``OSError``,
+    e.g. a disk that filled up) it leaves nothing behind (:func:`discard_run`); Ctrl-C or SIGTERM
+    keep what is done and mark it ``interrupted``; any other error marks it ``failed``; else
+    ``complete``."""
+    from oins.errors import OinsError
+
+    try:
+        yield
+    except (OinsError, OSError):
+        discard_run(manifest, created)
+        raise
+    except KeyboardInterrupt:
+        manifest.finish("interrupted")
+        raise
+    except BaseException as exc:
+        manifest.finish("failed", f"{type(exc).__name__}: {exc}")
+        raise
+    manifest.finish("complete")

@@ -52,7 +52,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from oins import io
-from oins.errors import DataFormatError, InputError, OinsError, ScenarioError
+from oins.errors import DataFormatError, InputError, ScenarioError
 
 log = logging.getLogger(__name__)
 
@@ -320,7 +320,7 @@ def replay(run_dir: str | Path, overrides: Sequence[str] = (), out_dir: str | Pa
 
     from oins.fusion.filter_stage import run_scenario_filter, write_outputs
     from oins.fusion.radalt_model import RadarAltimeterAiding
-    from oins.scenarios.manifest import RunManifest, discard_run, remove_previous_outputs
+    from oins.scenarios.manifest import RunManifest, guarded_run, remove_previous_outputs
     from oins.scenarios.outputs import stage_outputs
     from oins.scenarios.runner import RunContext, _no_progress
 
@@ -344,7 +344,7 @@ def replay(run_dir: str | Path, overrides: Sequence[str] = (), out_dir: str | Pa
                      truth_rate_hz=float(rr.record.get("truth_rate_hz") or 10.0), progress=progress, truth=truth)
     ctx.products.update(products)
     manifest = RunManifest(out, sc.name, seed)
-    try:
+    with guarded_run(manifest, created):
         with io.recording(manifest.add), threadpool_limits(limits=1, user_api="blas"):
             manifest.write()
             cfg = sc.filter
@@ -380,16 +380,6 @@ def replay(run_dir: str | Path, overrides: Sequence[str] = (), out_dir: str | Pa
             metrics["replay"] = {"run": str(rr.path), "overrides": rr.overrides, "frontend": "recorded"}
             metrics["files"] = sorted(set(manifest.names()) | {"metrics.json", "manifest.json"})
             io.write_json(out / "metrics.json", metrics)
-    except (OinsError, OSError):
-        discard_run(manifest, created)
-        raise
-    except KeyboardInterrupt:
-        manifest.finish("interrupted")
-        raise
-    except BaseException as exc:
-        manifest.finish("failed", f"{type(exc).__name__}: {exc}")
-        raise
-    manifest.finish("complete")
     return metrics
 
 

@@ -19,7 +19,7 @@ from typing import Any, Callable
 import numpy as np
 
 from oins import io
-from oins.errors import OinsError, ValidationError
+from oins.errors import ValidationError
 from oins.scenarios.schema import Scenario
 from oins.render.stage import stage_render, stage_render_summary
 from oins.scenarios.inertial import stage_inertial
@@ -126,7 +126,7 @@ def fly(
     ``trajectory``: a :class:`oins.scenarios.recorded.RecordedTrajectory` (a flight-test track)
     flown instead of the route's waypoints. ``report``: write ``report.html`` after ``metrics.json``.
     """
-    from oins.scenarios.manifest import RunManifest, discard_run, remove_previous_outputs
+    from oins.scenarios.manifest import RunManifest, guarded_run, remove_previous_outputs
     from oins.scenarios.preflight import check_scenario
 
     if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0):
@@ -163,7 +163,7 @@ def fly(
     if overrides:
         ctx.metrics["overrides"] = list(overrides)
     manifest = RunManifest(ctx.out_dir, scenario.name, ctx.seed)
-    try:
+    with guarded_run(manifest, created):
         # BLAS on one thread for the whole run: threaded reductions made the last digit of
         # free_inertial.csv / estimate.tum differ between identical runs, and on a loaded
         # 2-core machine threaded BLAS spins (a 160 x 160 product 60x slower)
@@ -172,17 +172,6 @@ def fly(
         with io.recording(manifest.add), threadpool_limits(limits=1, user_api="blas"):
             manifest.write()
             _run_stages(ctx, manifest, report)
-    except (OinsError, OSError):
-        # refused on its input or its output (a disk that filled up): leave nothing behind
-        discard_run(manifest, created)
-        raise
-    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: keep what is done, say so
-        manifest.finish("interrupted")
-        raise
-    except BaseException as exc:
-        manifest.finish("failed", f"{type(exc).__name__}: {exc}")
-        raise
-    manifest.finish("complete")
     return ctx.metrics
 
 
