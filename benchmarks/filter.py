@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from oins.fusion.filter_config import FilterConfig
-from oins.fusion.strapdown import errors_against_truth
+from oins.fusion.scoring import errors_against_truth
 from oins.scenarios.runner import STAGES, RunContext
 from oins.scenarios.schema import load_scenario
 

@@ -22,7 +22,8 @@ import numpy as np
 
 from oins.fusion import error_model as em
 from oins.fusion.propagation import propagate_covariance
-from oins.fusion.strapdown import Strapdown, errors_against_truth, state_from_truth
+from oins.fusion.scoring import errors_against_truth
+from oins.fusion.strapdown import Strapdown, state_from_truth
 from oins.scenarios.inertial import initial_covariance
 from oins.scenarios.schema import load_scenario
 from oins.scenarios.trajectory import generate

@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-from oins.fusion import spp
+from oins.fusion import scoring, spp
 from oins.scenarios.schema import load_scenario
 from oins.scenarios.trajectory import generate
 from oins.sensors.gnss import iono, tropo
@@ -136,7 +136,7 @@ def main() -> None:
                   f"{np.sqrt(np.mean(e['code_noise'][b]**2)):6.2f} {np.mean(meas.sigma_pr_m[b]):6.2f}")
 
     gps, glo = meas.count_tracked("GPS"), meas.count_tracked("GLONASS")
-    err = spp.enu_errors(track.pos_m, meas.rx_pos_m, truth.ellipsoid)
+    err = scoring.enu_errors(track.pos_m, meas.rx_pos_m, truth.ellipsoid)
     ok = track.valid
     print(f"\nsatellites tracked: GPS mean {gps.mean():.1f} (min {gps.min()}, max {gps.max()}), "
           f"GLONASS mean {glo.mean():.1f} (min {glo.min()}, max {glo.max()})")
@@ -146,7 +146,7 @@ def main() -> None:
                "matched x 2": scaled(matched, 2.0), "matched x 0.5": scaled(matched, 0.5)}
     for label, budget in budgets.items():
         tk = track if budget is None else spp.spp_track(meas, cfg.raim_pfa, cfg.raim, truth.ellipsoid, budget)
-        err = spp.enu_errors(tk.pos_m, meas.rx_pos_m, truth.ellipsoid)
+        err = scoring.enu_errors(tk.pos_m, meas.rx_pos_m, truth.ellipsoid)
         ok = tk.valid
         dof = tk.n_used[ok] - 5.0
         print(f"\nSPP + RAIM weighted with the {label} error budget:")

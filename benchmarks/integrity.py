@@ -81,7 +81,7 @@ def fly_seed(sc, seed: int, out: Path, duration_s=None, base=None):
 
 def figures(ctx) -> dict:
     """Per-seed figures from the run's metrics and filter result (scoring side)."""
-    from oins.fusion.strapdown import errors_against_truth
+    from oins.fusion.scoring import errors_against_truth
 
     m = ctx.metrics["integrity"]
     res = ctx.products["filter"]

@@ -28,7 +28,8 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
-from oins.fusion.strapdown import Strapdown, errors_against_truth, segment_carry, state_from_truth  # noqa: E402
+from oins.fusion.scoring import errors_against_truth
+from oins.fusion.strapdown import Strapdown, segment_carry, state_from_truth  # noqa: E402
 from oins.scenarios.schema import load_scenario  # noqa: E402
 from oins.scenarios.trajectory import generate  # noqa: E402
 from oins.sensors import imu  # noqa: E402

@@ -743,11 +743,5 @@ def _wave_step(wave_m, T: float) -> np.ndarray:
     return w
 
 
-def nees(err_pos_enu_m, err_v_mps, err_att_rad, P_nees) -> np.ndarray:
-    """(N,) normalized estimation error squared of position + velocity + attitude (9 dof)."""
-    e = np.column_stack([err_pos_enu_m, err_v_mps, err_att_rad])
-    return np.array([float(x @ np.linalg.solve(P, x)) for x, P in zip(e, P_nees)])
-
-
-__all__ = ["ErrorStateFilter", "FilterResult", "Rejection", "run_filter", "epoch_models", "nees", "check_covariance",
+__all__ = ["ErrorStateFilter", "FilterResult", "Rejection", "run_filter", "epoch_models", "check_covariance",
            "NEES_IDX"]

@@ -24,9 +24,10 @@ from scipy import stats
 
 from oins.errors import ScenarioError
 from oins.fusion import error_model as em
-from oins.fusion.filter import common_model_sigmas, nees, run_filter
+from oins.fusion.filter import common_model_sigmas, run_filter
 from oins.fusion.measurements import ICB, ICD, IBARO, IIONO, IISB, ITROPO, N_X
-from oins.fusion.strapdown import errors_against_truth, state_from_truth
+from oins.fusion.scoring import errors_against_truth, nees
+from oins.fusion.strapdown import state_from_truth
 from oins.sensors import imu as imu_model
 
 NAV_FILTER_COLUMNS = (

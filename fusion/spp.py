@@ -268,10 +268,3 @@ def spp_track(meas, pfa: float = 1e-4, raim: bool = True, ellipsoid: earth.Ellip
         fd[k] = f.fault_detected
         ts[k], th[k] = f.test_statistic, f.threshold
     return SppTrack(meas.t_s, valid, pos, n_used, pdop, hdop, vdop, fd, excl, ts, th)
-
-
-def enu_errors(pos_m, truth_pos_m, ellipsoid: earth.Ellipsoid):
-    """(N,3) ENU errors of fixes ``pos_m`` (N,3) against ``truth_pos_m`` (N,3), both ECEF."""
-    lat, lon, _ = earth.ecef_to_geodetic(truth_pos_m[:, 0], truth_pos_m[:, 1], truth_pos_m[:, 2], ellipsoid)
-    C = earth.C_en(lat, lon)
-    return np.einsum("nji,nj->ni", C, pos_m - truth_pos_m)

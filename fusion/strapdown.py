@@ -653,35 +653,3 @@ def segment_carry(sol: NavSolution, dtheta_rad, dv_mps):
     i = len(sol) - 2
     return ((np.asarray(dtheta_rad[-1], float), np.asarray(dv_mps[-1], float)),
             (float(sol.lat_rad[i]), float(sol.h_m[i]), *(float(x) for x in sol.v_n_mps[i])))
-
-
-def errors_against_truth(sol: NavSolution, traj, stride: int = 1, ellipsoid: earth.Ellipsoid | None = None):
-    """Errors of a solution against the truth (a Trajectory or another NavSolution) at the same epochs.
-
-    ``ellipsoid`` is needed when ``traj`` is a NavSolution (default: ``traj.ellipsoid``).
-    ``traj`` must be sampled at the solution's epochs times ``stride`` (i.e.
-    ``traj.t_s[::stride]`` == ``sol.t_s`` for the first ``len(sol)`` epochs).
-
-    Returns a dict of arrays: ``east_m``, ``north_m``, ``up_m``, ``v_n_mps`` (K, 3),
-    ``attitude_rad`` (K, 3) (small-angle ENU misalignment ``phi``,
-    ``C_nb_hat = (I - [phi x]) C_nb``), ``horizontal_m``.
-    """
-    idx = np.arange(len(sol)) * stride
-    lat = traj.lat_rad[idx]
-    h = traj.h_m[idx]
-    m_m, n_m = earth.radii_of_curvature(lat, ellipsoid or traj.ellipsoid)
-    dlon = (sol.lon_rad - traj.lon_rad[idx] + np.pi) % (2 * np.pi) - np.pi
-    east = dlon * (n_m + h) * np.cos(lat)
-    north = (sol.lat_rad - lat) * (m_m + h)
-    C_hat = sol.C_nb
-    if hasattr(traj, "roll_rad"):
-        C = C_nb_from_euler(traj.roll_rad[idx], traj.pitch_rad[idx], traj.heading_rad[idx])
-    else:  # another NavSolution as the reference
-        C = dcm_from_quat(traj.q_nb_wxyz[idx])
-    from oins.rotations import rotvec_from_dcm
-
-    phi = -rotvec_from_dcm(np.einsum("kij,klj->kil", C_hat, C))
-    return {
-        "east_m": east, "north_m": north, "up_m": sol.h_m - h, "v_n_mps": sol.v_n_mps - traj.v_n_mps[idx],
-        "attitude_rad": phi, "horizontal_m": np.hypot(east, north),
-    }

@@ -205,7 +205,7 @@ def outage_figures(ctx) -> dict:
     drift of the free-inertial error over the same interval.
     """
     from oins.fusion import error_model as em
-    from oins.fusion.strapdown import errors_against_truth
+    from oins.fusion.scoring import errors_against_truth
 
     res = ctx.products["filter"]
     out = np.flatnonzero(res.n_used[:, 0] == 0)

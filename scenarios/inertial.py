@@ -17,7 +17,8 @@ import numpy as np
 from oins import io
 from oins.fusion import error_model as em
 from oins.fusion.propagation import propagate_covariance
-from oins.fusion.strapdown import NAV_COLUMNS, Strapdown, errors_against_truth, state_from_truth
+from oins.fusion.scoring import errors_against_truth
+from oins.fusion.strapdown import NAV_COLUMNS, Strapdown, state_from_truth
 from oins.sensors import imu as imu_model
 
 #: Extra columns of ``free_inertial.csv``.

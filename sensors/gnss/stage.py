@@ -24,7 +24,7 @@ import logging
 import numpy as np
 
 from oins import earth, io
-from oins.fusion import spp
+from oins.fusion import scoring, spp
 from oins.sensors.gnss import timescale
 from oins.sensors.gnss.almanac import GLONASS, GPS, epoch_gps_s, load_almanacs
 from oins.sensors.gnss.faults import gnss_faults
@@ -147,7 +147,7 @@ def measurements_from_log(columns, data, scenario, duration_s: float, source: st
 
 def summarize(meas, track, ellipsoid, faults=()) -> dict:
     """The ``metrics["gnss"]`` figures of a run."""
-    err = spp.enu_errors(track.pos_m, meas.rx_pos_m, ellipsoid)
+    err = scoring.enu_errors(track.pos_m, meas.rx_pos_m, ellipsoid)
     ok = track.valid
     h = np.hypot(err[ok, 0], err[ok, 1])
     v = np.abs(err[ok, 2])
@@ -228,7 +228,7 @@ def stage_gnss(ctx) -> None:
         np.full(len(meas.t_s), meas.isb_m), np.where(np.isfinite(meas.js_db), meas.js_db, np.nan),
         meas.spoof_offset_enu_m, meas.count_tracked(GPS), meas.count_tracked(GLONASS),
     ]), fmt="%.6f")
-    err = spp.enu_errors(track.pos_m, meas.rx_pos_m, truth.ellipsoid)
+    err = scoring.enu_errors(track.pos_m, meas.rx_pos_m, truth.ellipsoid)
     lat, lon, hgt = earth.ecef_to_geodetic(track.pos_m[:, 0], track.pos_m[:, 1], track.pos_m[:, 2], truth.ellipsoid)
     io.write_csv(ctx.out_dir / "spp.csv", SPP_COLUMNS, np.column_stack([
         track.t_s, track.valid, track.pos_m, np.degrees(lat), np.degrees(lon), hgt, err, track.n_used, track.pdop,

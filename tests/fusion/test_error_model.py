@@ -10,7 +10,8 @@ from scipy.spatial.transform import Rotation
 from oins import earth
 from oins.fusion import error_model as em
 from oins.fusion.propagation import propagate_covariance, propagate_state
-from oins.fusion.strapdown import Strapdown, errors_against_truth, mechanization_rhs, state_from_truth
+from oins.fusion.scoring import errors_against_truth
+from oins.fusion.strapdown import Strapdown, mechanization_rhs, state_from_truth
 from oins.rotations import C_nb_from_euler
 from oins.sensors import imu
 

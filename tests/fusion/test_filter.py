@@ -17,7 +17,8 @@ from oins.fusion.filter import check_covariance
 from oins.fusion.filter_config import FilterConfig
 from oins.fusion.measurements import (N_X, BaroHeightModel, Nominal, PseudorangeModel, RangeRateModel,
                                       numerical_jacobian)
-from oins.fusion.strapdown import NavState, Strapdown, errors_against_truth, segment_carry, state_from_truth
+from oins.fusion.scoring import errors_against_truth
+from oins.fusion.strapdown import NavState, Strapdown, segment_carry, state_from_truth
 from oins.rotations import C_nb_from_euler, quat_from_dcm
 
 PIPE = ("truth", "baro", "inertial", "gnss", "filter")

@@ -286,7 +286,7 @@ def test_nominal_runs_raise_no_alarm_and_the_protection_levels_bound_the_error(s
     any kind: at the configured false-alarm rates (spoofing 1e-6 per epoch; wave 1e-6 per
     satellite and epoch, about 20 satellites) the chance of one is about 1e-2 in all; and the
     horizontal / vertical errors stay inside the protection levels at every epoch."""
-    from oins.fusion.strapdown import errors_against_truth
+    from oins.fusion.scoring import errors_against_truth
 
     for ctx in spoofed_runs + wave_runs:
         res = ctx.products["filter"]

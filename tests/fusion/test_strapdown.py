@@ -7,7 +7,8 @@ import pytest
 
 from oins import earth
 from oins.errors import InputError, ValidationError
-from oins.fusion.strapdown import Strapdown, errors_against_truth, mechanization_rhs, state_from_truth
+from oins.fusion.scoring import errors_against_truth
+from oins.fusion.strapdown import Strapdown, mechanization_rhs, state_from_truth
 from oins.rotations import quat_from_dcm
 from oins.fusion.strapdown import NavState
 

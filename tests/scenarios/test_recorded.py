@@ -9,7 +9,8 @@ import pytest
 
 from oins import earth, io
 from oins.cli import main
-from oins.fusion.strapdown import NavSolution, errors_against_truth
+from oins.fusion.scoring import errors_against_truth
+from oins.fusion.strapdown import NavSolution
 from oins.rotations import quat_from_dcm
 from oins.scenarios.recorded import FlightSamples, RecordedTrajectory, noise_sigma, read_flight_csv
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from oins import io
-from oins.fusion import spp
+from oins.fusion import scoring
 from oins.scenarios.schema import load_scenario, parse_scenario
 from oins.sensors.gnss.config import GnssJammingFault, GnssSpoofingFault, GnssStepFault, GnssWaveFault
 from oins.sensors.gnss.faults import jamming_js_db, satellite_fault, spoofing_offset
@@ -105,7 +105,7 @@ def spoofing_run(demo_truth_coarse):
 def test_spoofing_pulls_spp_onto_the_false_trajectory(spoofing_run):
     sc, (meas, track) = spoofing_run
     s = [f for f in sc.faults if f.kind == "gnss_spoofing"][0]
-    err = spp.enu_errors(track.pos_m, meas.rx_pos_m, load_scenario("demo").route.spec().ellipsoid)
+    err = scoring.enu_errors(track.pos_m, meas.rx_pos_m, load_scenario("demo").route.spec().ellipsoid)
     on = meas.spoofed
     assert on.sum() > 200 and not on[meas.t_s < s.start_s].any()
     # SPP follows truth + offset within its nominal accuracy; the error against the truth grows at the rate

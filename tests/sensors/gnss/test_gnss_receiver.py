@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from oins import earth
-from oins.fusion import spp
+from oins.fusion import scoring
 from oins.sensors.gnss import C_MPS, clock, iono, signal, timescale, tropo
 from oins.sensors.gnss.almanac import default_almanacs
 from oins.sensors.gnss.config import Gnss
@@ -42,7 +42,7 @@ def test_seed_male_satellites_in_view(gnss_seed_male_run):
 def test_seed_male_spp_meets_sps(gnss_seed_male_run):
     sc, truth, meas, track = gnss_seed_male_run
     assert track.valid.all()
-    err = spp.enu_errors(track.pos_m, meas.rx_pos_m, truth.ellipsoid)
+    err = scoring.enu_errors(track.pos_m, meas.rx_pos_m, truth.ellipsoid)
     h95 = np.percentile(np.hypot(err[:, 0], err[:, 1]), 95)
     v95 = np.percentile(np.abs(err[:, 2]), 95)
     assert h95 <= 9.0 and v95 <= 15.0
