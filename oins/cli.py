@@ -259,7 +259,7 @@ EXTRA_COMMANDS.append(_register_vision)
 
 
 def _register_outputs(sub) -> None:  # issue 11: `oins report`, `oins export`, `oins campaign`
-    from oins.commands import REGISTER
+    from oins.cli_commands import REGISTER
 
     for register in REGISTER:
         register(sub)

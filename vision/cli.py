@@ -166,6 +166,6 @@ def register_detectors(sub) -> None:
     s.set_defaults(func=_cmd_detectors)
 
 
-# ``oins regress`` (front end + navigation) is registered by :mod:`oins.commands`: its navigation
+# ``oins regress`` (front end + navigation) is registered by :mod:`oins.cli_commands`: its navigation
 # half flies whole runs (oins.scenarios), which the vision subsystem does not import.
 REGISTER = [register_dataset, register_detectors]

@@ -1,7 +1,9 @@
-"""Sub-commands that read or multiply runs: ``oins report``, ``oins export``, ``oins campaign``,
-``oins replay``.
+"""Command-line layer of the sub-commands that read or multiply runs: ``oins report``,
+``oins export``, ``oins campaign``, ``oins replay``, ``oins regress``.
 
-Registered into :mod:`oins.cli` through its ``EXTRA_COMMANDS`` (each a separate function).
+Part of the CLI (like :mod:`oins.cli`): it parses options, calls the library
+(:mod:`oins.scenarios`) and prints the results for the user; the library itself logs and
+never prints. Registered into :mod:`oins.cli` through its ``EXTRA_COMMANDS``.
 """
 
 from __future__ import annotations
