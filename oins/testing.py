@@ -35,10 +35,11 @@ except ImportError:  # pragma: no cover - the helpers work without pytest, only 
     pytest = None
 
 
-def small_demo_toml(path, width_px: int = 320, height_px: int = 240):
+def small_demo_toml(path, width_px: int = 320, height_px: int = 240, sensor: str | None = None):
     """Write a scenario file with the built-in ``demo`` route and seed and a small ``[camera]``
-    (``width_px`` x ``height_px`` at 2 Hz, no previews; the other sections at their defaults):
-    a quick scenario for dataset tests. Returns ``path`` (a :class:`pathlib.Path`)."""
+    (``width_px`` x ``height_px`` at 2 Hz, no previews, ``sensor`` if given, e.g. ``"off"``; the
+    other sections at their defaults): a quick scenario for dataset tests. Returns ``path``
+    (a :class:`pathlib.Path`)."""
     import json
     import tomllib
     from importlib import resources
@@ -54,7 +55,7 @@ def small_demo_toml(path, width_px: int = 320, height_px: int = 240):
         "{ lat_deg = %r, lon_deg = %r, h_m = %r }" % (w["lat_deg"], w["lon_deg"], w["h_m"]) for w in r["waypoints"])
         + "]")
     lines += ["", "[camera]", f"width_px = {int(width_px)}", f"height_px = {int(height_px)}", "frame_rate_hz = 2.0",
-              "preview_frames = 0"]
+              "preview_frames = 0"] + ([f"sensor = {json.dumps(sensor)}"] if sensor is not None else [])
     path.write_text("\n".join(lines) + "\n")
     return path
 

@@ -27,7 +27,11 @@ DURATION = "9.5"  # 20 frames at 2 Hz
 
 
 def _toml(path: Path) -> Path:
-    return small_demo_toml(path)
+    # noise-free frames (the electron sensor off): these tests check the dataset pipeline and the
+    # evaluation against bounds set on clean frames; with the sensor's shot and read noise the
+    # Harris repeatability / MMA@3 of the same dataset read 0.54 / 0.80 (tests/render/test_sensor.py
+    # covers the noise itself)
+    return small_demo_toml(path, sensor="off")
 
 
 def _hashes(root: Path) -> dict:
@@ -192,10 +196,7 @@ def test_detectors_rank_on_the_dataset(work, tmp_path):
     assert set(rep["ranking"]) | set(rep["skipped"]) == {"harris", "orb", "akaze"}
     h = rep["detectors"]["harris"]
     assert rep["pairs"] == 37 and h["pairs"] == 37
-    # the frames carry the electron sensor's shot and read noise since issue 12: measured on this
-    # dataset 0.54 and MMA@3 0.80 (on a 20 s one 0.51 / 0.76; with `[camera] sensor = "off"`
-    # 0.68 / 0.91, the old noise-free bounds 0.6 / 0.9). The bounds guard the pipeline.
-    assert h["repeatability"] > 0.45 and h["mma"]["3"] > 0.7
+    assert h["repeatability"] > 0.6 and h["mma"]["3"] > 0.9
     assert rep["correspondence_check_px"] < 0.05  # depth-map correspondences = mesh ray casting
     assert main(["detectors", str(full), "--detectors", "harris,orb", "--out", str(tmp_path / "rep")]) == 0
     out = json.loads((tmp_path / "rep" / "detectors.json").read_text())
