@@ -236,3 +236,25 @@ if pytest is not None:
     def oins_demo_segment() -> Segment:
         """3 s of the built-in ``demo`` scenario, rendered at 2 Hz with ground truth."""
         return render_segment("demo", duration_s=3.0)
+
+
+#: The stages the filter needs (no camera): what :func:`fly_filter_stages` runs.
+FILTER_STAGES = ("truth", "baro", "inertial", "gnss", "filter")
+
+
+def fly_filter_stages(scenario, out_dir, seed=None, duration_s=None, truth_of=None):
+    """Run the stages of :data:`FILTER_STAGES` into ``out_dir``; returns the run context
+    (metrics and products). ``truth_of``: an earlier context of the same route and duration
+    whose truth is reused (the truth depends on neither the seed nor the sensors)."""
+    from oins.scenarios.runner import STAGES, RunContext
+
+    ctx = RunContext(scenario=scenario, seed=scenario.seed if seed is None else seed, out_dir=out_dir,
+                     duration_s=duration_s)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if truth_of is not None:
+        ctx.truth = truth_of.truth
+        ctx.products["truth_fine"] = truth_of.products["truth_fine"]
+    for name, stage in STAGES:
+        if name in FILTER_STAGES and not (name == "truth" and truth_of is not None):
+            stage(ctx)
+    return ctx

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from oins.testing import fly_filter_stages
 from oins import earth
 from oins.errors import ValidationError
 from oins.fusion import error_model as em
@@ -20,27 +21,6 @@ from oins.fusion.measurements import (N_X, BaroHeightModel, Nominal, Pseudorange
 from oins.fusion.scoring import errors_against_truth
 from oins.fusion.strapdown import NavState, Strapdown, segment_carry, state_from_truth
 from oins.rotations import C_nb_from_euler, quat_from_dcm
-
-PIPE = ("truth", "baro", "inertial", "gnss", "filter")
-
-
-def _fly(scenario, tmp_path, seed=None, duration_s=None, truth_of=None):
-    """Run the stages the filter needs; returns the context (metrics and products).
-
-    ``truth_of``: an earlier context of the same route and duration whose truth is reused
-    (the truth depends on neither the seed nor the sensors)."""
-    from oins.scenarios.runner import STAGES, RunContext
-
-    ctx = RunContext(scenario=scenario, seed=scenario.seed if seed is None else seed, out_dir=tmp_path,
-                     duration_s=duration_s)
-    tmp_path.mkdir(parents=True, exist_ok=True)
-    if truth_of is not None:
-        ctx.truth = truth_of.truth
-        ctx.products["truth_fine"] = truth_of.products["truth_fine"]
-    for name, stage in STAGES:
-        if name in PIPE and not (name == "truth" and truth_of is not None):
-            stage(ctx)
-    return ctx
 
 
 def _matched(gnss):
@@ -146,7 +126,7 @@ def test_noiseless_run_keeps_the_error_near_zero(demo_scenario, tmp_path):
     sc = _demo(demo_scenario, baro=False, seed_initial_errors=False, iono_residual=0.0, tropo_residual=0.0,
                multipath_zenith_m=0.0, multipath_low_m=0.0, sis_sigma_m=0.0, dll_bandwidth_hz=0.01, oscillator="OCXO")
     sc = sc.model_copy(update={"gnss": g, "imu": sc.imu.model_copy(update={"grade": "ideal"}), "baro": None})
-    ctx = _fly(sc, tmp_path, duration_s=90.0)
+    ctx = fly_filter_stages(sc, tmp_path, duration_s=90.0)
     m = ctx.metrics["filter"]
     assert m["horizontal_error_m"]["max"] < 0.3
     assert m["vertical_error_m"]["p95"] < 0.3
@@ -165,7 +145,7 @@ def test_noiseless_run_keeps_the_error_near_zero(demo_scenario, tmp_path):
 def nominal_runs(demo_scenario, tmp_path_factory):
     """Tactical IMU + nominal GNSS + baro on the whole demo, seeds 7 (the scenario's), 1, 2, 3."""
     sc = _demo(demo_scenario)
-    return {s: _fly(sc, tmp_path_factory.mktemp(f"seed{s}"), seed=s) for s in (7, 1, 2, 3)}
+    return {s: fly_filter_stages(sc, tmp_path_factory.mktemp(f"seed{s}"), seed=s) for s in (7, 1, 2, 3)}
 
 
 def test_filter_beats_spp_and_free_inertial(nominal_runs):
@@ -199,7 +179,7 @@ def test_pseudorange_step_is_rejected_by_the_gate(demo_scenario, nominal_runs, t
     fault = GnssStepFault(kind="gnss_step", system="GPS", prn=int(meas.prn[j]), start_s=100.0, end_s=180.0,
                           step_m=30.0)
     sc = _demo(demo_scenario).model_copy(update={"faults": [fault]})
-    ctx = _fly(sc, tmp_path, duration_s=180.0)
+    ctx = fly_filter_stages(sc, tmp_path, duration_s=180.0)
     res = ctx.products["filter"]
     on = [r for r in res.rejections if r.kind == "pr" and r.sat == j and 100 <= r.t_s <= 180]
     n_epochs = int(np.sum((meas.t_s >= 100) & (meas.t_s <= 180)))
@@ -243,7 +223,7 @@ def coast_runs(demo_scenario, tmp_path_factory):
     first = None
     runs = []
     for seed in COAST_SEEDS:
-        ctx = _fly(sc, tmp_path_factory.mktemp(f"coast{seed}"), seed=seed, duration_s=COAST_DURATION_S,
+        ctx = fly_filter_stages(sc, tmp_path_factory.mktemp(f"coast{seed}"), seed=seed, duration_s=COAST_DURATION_S,
                    truth_of=first)
         first = first or ctx
         runs.append(outage_figures(ctx))
@@ -300,6 +280,6 @@ def test_filter_section_is_validated(demo_scenario):
 def test_filter_without_imu_is_skipped(demo_scenario, tmp_path, caplog):
     # (a scenario derived from the demo without [imu] keeps [filter]: the stage warns and does nothing)
     sc = _demo(demo_scenario).model_copy(update={"imu": None})
-    ctx = _fly(sc, tmp_path, duration_s=3.0)
+    ctx = fly_filter_stages(sc, tmp_path, duration_s=3.0)
     assert "filter" not in ctx.metrics and not (tmp_path / "nav.csv").exists()
     assert "skipped" in caplog.text

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from oins.testing import fly_filter_stages
 from oins import earth
 from oins.fusion import error_model as em
 from oins.fusion.filter import ErrorStateFilter, _wave_step
@@ -187,28 +188,14 @@ def test_integrity_csv_collects_the_aiding_sources_logs(tmp_path):
 
 # --- end to end on the demo route (camera off) ---------------------------------------------------
 
-PIPE = ("truth", "baro", "inertial", "gnss", "filter")
 SEEDS = (7, 1, 2)
-
-
-def _fly(sc, tmp_path, seed, duration_s, truth_of=None):
-    from oins.scenarios.runner import STAGES, RunContext
-
-    ctx = RunContext(scenario=sc, seed=seed, out_dir=tmp_path, duration_s=duration_s)
-    if truth_of is not None:
-        ctx.truth = truth_of.truth
-        ctx.products["truth_fine"] = truth_of.products["truth_fine"]
-    for name, stage in STAGES:
-        if name in PIPE and not (name == "truth" and truth_of is not None):
-            stage(ctx)
-    return ctx
 
 
 def _runs(sc, tmp_path_factory, tag: str, duration_s: float) -> list:
     """``sc`` flown for every seed of SEEDS (the truth shared)."""
     first, out = None, []
     for s in SEEDS:
-        ctx = _fly(sc, tmp_path_factory.mktemp(f"{tag}{s}"), s, duration_s, first)
+        ctx = fly_filter_stages(sc, tmp_path_factory.mktemp(f"{tag}{s}"), s, duration_s, first)
         first = first or ctx
         out.append(ctx)
     return out
