@@ -512,7 +512,6 @@ def stage_navigation(ctx) -> None:
         write_landmarks(ctx.out_dir, lmap, err_lm, nees_lm, {"scenario": sc.name, "seed": ctx.seed})
         ctx.metrics["mapping"] = mapping
         ctx.products["landmarks"] = lmap
-        ctx.products.setdefault("integrity_sources", []).append(cam.integrity)
         ctx.metrics["filter"]["camera"] = cam.summary()
         ctx.metrics.setdefault("timing", {})["camera_rows_ms_per_frame"] = (
             float(np.mean(cam.ms_rows)) if cam.ms_rows else 0.0)

@@ -129,7 +129,14 @@ def test_fade_over_forced_water_is_reported_and_survived(tmp_path):
     (2-dof NEES below chi2(2)'s 1 - 1e-4 quantile: failure probability < 1e-2 over the fade's
     epochs for a consistent filter) and the share of epochs inside 3 sigma per axis is high."""
     ctx = _run(_exact([f"terrain.cover=[{LAKE}]"]), tmp_path, 180.0)
-    events = ctx.products["integrity_sources"][0].events
+    # the camera's events as the run wrote them into integrity.csv (beside the GNSS monitor's)
+    import csv
+    from types import SimpleNamespace
+
+    with open(tmp_path / "integrity.csv", newline="") as fh:
+        events = [SimpleNamespace(**{**r, "t_s": float(r["t_s"]), "statistic": float(r["statistic"]),
+                                     "threshold": float(r["threshold"])})
+                  for r in csv.DictReader(fh) if r["source"] == "camera"]
     assert [e.event for e in events] == ["vision_fade", "vision_recovered"]
     fade, back = events
     assert fade.source == "camera" and fade.statistic < fade.threshold == 12.0 <= back.statistic
