@@ -110,6 +110,9 @@ class FilterConfig(Section):
     radalt_beam_half_angle_deg: float = Field(default=20.0, gt=0.0, lt=80.0)
     radalt_bias_sigma_m: float = Field(default=15.0, gt=0.0)  #: map error + unmapped relief, 1 sigma
     radalt_bias_tau_s: float = Field(default=120.0, gt=0.0)  #: its correlation time
+    #: no radar-altimeter row while 5.3 horizontal sigmas (the reach of its statistical
+    #: linearization grid) exceed this: the map then says next to nothing, at K x 49 ranges a row
+    radalt_max_reach_m: float = Field(default=3000.0, gt=0.0, le=1e5)
 
     # -- GNSS integrity monitor (oins.fusion.gnss_integrity) --
     integrity: bool = True

@@ -74,6 +74,48 @@ def test_radar_altimeter_row_matches_finite_differences_and_slope():
     assert abs(row.predict(nom)[0] - expected) < 1.0
 
 
+def _wavy_nodes(nom, spacing_m=30.0, half_m=2600.0):
+    r_e, _, C_en = nom.ecef()
+    E, N = np.meshgrid(np.arange(-half_m, half_m + 1, spacing_m), np.arange(-half_m, half_m + 1, spacing_m))
+    U = -3600.0 + 40.0 * np.sin(2 * np.pi * E / 900.0) + 25.0 * np.cos(2 * np.pi * N / 650.0) + 0.05 * N
+    return r_e + np.column_stack([E.ravel(), N.ravel(), U.ravel()]) @ C_en.T
+
+
+def test_radar_altimeter_row_is_first_order_for_a_small_position_uncertainty():
+    nom = _nominal()
+    nodes = _wavy_nodes(nom)
+    first = RadarAltimeterRow(3590.0, nodes, math.radians(20.0), 8.0)
+    stat = RadarAltimeterRow(3590.0, nodes, math.radians(20.0), 8.0, P_en_m2=np.diag([0.3**2, 0.2**2]))
+    y1, H1, R1 = first(nom)
+    y2, H2, R2 = stat(nom)
+    np.testing.assert_allclose(H2, H1, atol=1e-3)
+    np.testing.assert_allclose(y2, y1, atol=0.02)
+    assert R2[0, 0] - R1[0, 0] < 0.01
+
+
+def test_radar_altimeter_row_over_a_wide_uncertainty_matches_monte_carlo_moments():
+    """With a horizontal sigma of a few hundred metres over terrain waving at 5-6 sigmas, the
+    statistically linearized row must say what the terrain says: the mean, slope and residual
+    scatter of the true ranges at 4000 positions drawn from P. The 7 x 7 quadrature of a
+    minimum over the beam is not exact: its scatter may be larger than the draws' (safe), by
+    at most 1.6x, never smaller than 0.8x (Monte Carlo error about 3 %)."""
+    nom = _nominal()
+    nodes = _wavy_nodes(nom)
+    P = np.array([[160.0**2, 3000.0], [3000.0, 110.0**2]])
+    # a narrow beam (4 degrees: a footprint 500 m across) sees the waves; a wide one smooths them
+    row = RadarAltimeterRow(3590.0, nodes, math.radians(4.0), 8.0, P_en_m2=P)
+    y, H, R = row(nom)
+    rng = np.random.default_rng(11)
+    dx = rng.multivariate_normal(np.zeros(2), P, size=4000)
+    z = np.concatenate([row._ranges_at(nom, dx[i:i + 250]) for i in range(0, len(dx), 250)])
+    zbar, h = z.mean(), np.linalg.solve(P, ((z - z.mean())[:, None] * dx).mean(axis=0))
+    var_res = np.var(z - zbar - dx @ h)
+    assert var_res > 200.0  # the terrain within P is far from a plane: the first-order row's R is 64
+    assert 0.8 * var_res < R[0, 0] - 64.0 < 1.6 * var_res
+    assert abs(y[0] + row.z[0] - 3.0 - zbar) < 0.25 * math.sqrt(R[0, 0])  # bias 3 m of 23 m
+    np.testing.assert_allclose(H[0, :2], h, atol=0.01)
+
+
 def test_onboard_map_error_statistics_and_determinism(demo_scenario):
     from oins.terrain.tiles import TerrainModel
 
