@@ -186,7 +186,8 @@ def _cmd_replay(args) -> int:
     from oins.scenarios.runfiles import RunFolder
 
     old = RunFolder(args.run_dir).metrics if (args.run_dir / "metrics.json").is_file() else {}
-    new = replay(args.run_dir, args.set, args.out, progress=tqdm_progress)
+    new = replay(args.run_dir, args.set, args.out, progress=tqdm_progress, frontend=args.frontend,
+                 frame_cache=args.frame_cache)
     out = args.out if args.out is not None else args.run_dir / "replay"
     t = new["timing"]
     orig = t.get("original_wall_s")
@@ -194,6 +195,8 @@ def _cmd_replay(args) -> int:
           + (f" (the run took {orig:.1f} s)" if orig else "")
           + (f", with {' '.join(args.set)}" if args.set else ", nothing changed"))
     print(comparison_table(old, new))
+    if args.frontend == "rerun":
+        print(comparison_table(old, new, vision=True))
     print(f"wrote {out / 'metrics.json'} and the new estimate ({out / 'nav.csv'}, {out / 'estimate.tum'})")
     return 0
 
@@ -207,16 +210,27 @@ def register_replay(sub) -> None:
                     "and the front end's pixel measurements in features.parquet; scenario.json; replay.json), "
                     "without simulating or rendering. With nothing changed it reproduces the run's filter "
                     "figures bit for bit; with --set filter.KEY=VALUE it writes a new estimate and metrics and "
-                    "prints old, new and delta of the main figures. The pixel tracks are those the original "
-                    "filter steered (the front end is not rerun); the truth is regenerated for scoring only.",
+                    "prints old, new and delta of the main figures. By default the pixel tracks are those the "
+                    "original filter steered; --frontend rerun runs the front end again, in the loop with the "
+                    "replayed filter, on the run's frames read from the frame cache (nothing is rendered: a "
+                    "missing frame refuses the replay), and then --set vision.KEY=VALUE works too. The truth "
+                    "is regenerated for scoring only.",
         epilog="examples:\n  oins replay out/demo\n  oins replay out/demo --set filter.camera=false\n"
                "  oins replay out/demo --set filter.noise_assumption_scale=2 --out out/demo-k2\n"
+               "  oins replay out/demo --frontend rerun --set vision.harris_k=0.06 --out out/demo-k06\n"
                "writes into OUT (default RUN_DIR/replay/): metrics.json, manifest.json, nav.csv, "
-               "filter_rejections.csv,\n  estimate.tum, truth.tum, track.geojson, track.kml, scenario.json")
+               "filter_rejections.csv,\n  estimate.tum, truth.tum, track.geojson, track.kml, scenario.json; "
+               "with --frontend rerun also\n  features.parquet, landmarks.csv, landmarks.geojson")
     s.add_argument("run_dir", type=Path, help="finished run folder (holds metrics.json and the logs)")
     s.add_argument("--set", action="append", default=[], metavar="filter.KEY=VALUE",
-                   help="override a [filter] key of the run's scenario (repeatable), e.g. --set filter.camera=false")
+                   help="override a [filter] key (with --frontend rerun also a [vision] key) of the run's scenario "
+                        "(repeatable), e.g. --set filter.camera=false")
     s.add_argument("--out", type=out_path, default=None, help="output folder (default RUN_DIR/replay)")
+    s.add_argument("--frontend", choices=("recorded", "rerun"), default="recorded",
+                   help="the run's recorded tracks (default) or the front end rerun on its cached frames")
+    s.add_argument("--frame-cache", type=Path, default=None, metavar="DIR",
+                   help="with --frontend rerun: the folder of the run's cached frames (default: the one the run "
+                        "used, from its metrics.json)")
 
 
 # --- oins regress --------------------------------------------------------------------------

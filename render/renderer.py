@@ -25,12 +25,13 @@ from __future__ import annotations
 import logging
 import os
 import weakref
+import zipfile
 import zlib
 from dataclasses import dataclass
 
 import numpy as np
 
-from oins.errors import OinsError
+from oins.errors import InputError, OinsError
 from oins.render.cache import RENDER_VERSION, FrameCache, code_digest, digest_json, file_digest, pose_key
 from oins.render.camera import PinholeCamera
 from oins.render.effects import apply_effects
@@ -399,14 +400,18 @@ class ScenarioRenderer:
         if frame_cache is not None and not isinstance(frame_cache, FrameCache):
             frame_cache = FrameCache(frame_cache)
         self.frame_cache: FrameCache | None = frame_cache
+        #: True: a frame the cache lacks is an error, never rendered (``oins replay --frontend rerun``)
+        self.cache_only = False
         self._static_digest: str | None = None
 
     def clone(self) -> "ScenarioRenderer":
         """A renderer of the same frames with an OpenGL context of its own (for another thread):
         same scenario, seed, cameras, effects and frame cache; the terrain (and its tiles) shared."""
-        return ScenarioRenderer(self.scenario, seed=self.seed, camera=self.camera, terrain=self.terrain,
+        twin = ScenarioRenderer(self.scenario, seed=self.seed, camera=self.camera, terrain=self.terrain,
                                 effects=self.effects, frame_cache=self.frame_cache,
                                 nominal_camera=self.nominal_camera)
+        twin.cache_only = self.cache_only
+        return twin
 
     @property
     def true_camera(self) -> PinholeCamera:
@@ -531,6 +536,9 @@ class ScenarioRenderer:
             got = self.frame_cache.get(key, (self.camera.height_px, self.camera.width_px), depth)
             if got is not None:
                 return got
+        if self.cache_only:
+            where = self.frame_cache.root if self.frame_cache is not None else "no frame cache"
+            raise InputError(f"{where}: the frame of t = {t_s} s is not cached (cache-only renderer)")
         light = (lambda tile: self.tile_light(tile, t_s)) if self.lit else None
         rgb, dep = self.tiles.render(self.visible_tiles(cam, C), cam, C, light=light)
         if key is not None:
@@ -646,6 +654,27 @@ class ScenarioRenderer:
             return camera_pose(truth, min(max(float(t), t0), t1), self.camera)
 
         return self.render(pos, C_ec, t_s=float(t_s), depth=depth, pose_at=pose_at)
+
+    def uncached_times(self, truth, times_s, depth: bool = False) -> list[float]:
+        """The times of ``times_s`` (M,) s whose clean frame (with its depth when ``depth`` or the
+        image chain needs it) the frame cache lacks; all of them without a cache. Reads only the
+        archives' directories."""
+        times = [float(t) for t in np.asarray(times_s, float)]
+        if self.frame_cache is None:
+            return times
+        need_depth = depth or (self.effects and self._post and self._post_needs_depth)
+        missing = []
+        for t in times:
+            pos, C_ec = camera_pose(truth, t, self.camera)
+            p = self.frame_cache.path(self.frame_key(pos, C_ec, t))
+            try:
+                with np.load(p, allow_pickle=False) as z:
+                    ok = "rgb_png" in z.files and (not need_depth or "depth_zlib" in z.files)
+            except (OSError, ValueError, zipfile.BadZipFile):
+                ok = False
+            if not ok:
+                missing.append(t)
+        return missing
 
     def frame_times(self, truth) -> np.ndarray:
         """Frame times (s) at the camera's ``frame_rate_hz`` over the trajectory."""

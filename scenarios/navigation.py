@@ -36,6 +36,7 @@ import time
 import numpy as np
 
 from oins import earth
+from oins.errors import InputError
 from oins.fusion.camera_model import CameraRows, NominalCamera, initialize_landmark, intersect_map
 from oins.fusion.landmark_map import END_ACTIVE, END_LOST, END_REJECTED, LandmarkMap
 from oins.fusion.vision_fade import VisionFadeDetector
@@ -430,6 +431,13 @@ def camera_aiding(ctx, height_map):
     truth = ctx.truth
     depth = caster.source != "raycast"  # the scorer's truth needs the depth buffer only without the ray caster
 
+    if renderer.cache_only:  # a replay that reruns the front end: every frame must be cached
+        missing = renderer.uncached_times(truth, times, depth=depth)
+        if missing:
+            raise InputError(f"{renderer.frame_cache.root if renderer.frame_cache is not None else 'no frame cache'}: "
+                             f"{len(missing)} of the run's {len(times)} frames are not cached (the first at t = "
+                             f"{missing[0]:g} s); rerunning the front end renders nothing: fly the run again with "
+                             f"this --frame-cache, or replay with --frontend recorded")
     # the simulator renders the frames ahead in a thread of its own (render/prefetch.py)
     frames = FramePrefetcher(renderer, truth, times, depth=depth)
 
@@ -502,6 +510,14 @@ def stage_navigation(ctx) -> None:
             getattr(a, "close", lambda: None)()
     ctx.products["filter"] = res
     write_outputs(ctx, res, err, nz, stride, aiding=aiding)
+    finish_camera(ctx, cam, scorer, landmark_truth)
+
+
+def finish_camera(ctx, cam, scorer, landmark_truth) -> None:
+    """After the filter: the landmarks (``landmarks.csv``/``.geojson``, ``metrics["mapping"]``),
+    the camera's summary, and with a front end (``scorer``) ``features.parquet`` and
+    ``metrics["vision"]``; the three are :func:`camera_aiding`'s (None without a camera)."""
+    sc = ctx.scenario
     if cam is not None:
         from oins.fusion.landmark_map import LandmarkMap
         from oins.scenarios.mapping import score_landmarks, write_landmarks

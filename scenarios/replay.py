@@ -15,14 +15,22 @@ its own folder (default ``RUN_DIR/replay/``).
 
 Design points:
 
-- **Recorded tracks, not a rerun front end.** In the closed loop the front end's search
-  windows were steered by the filter's predicted pose. A replay feeds the filter the
-  recorded pixel measurements, as a real flight log holds them: with nothing changed it is
-  exact (the same figures, bit for bit); with a changed ``[filter]`` setting the tracks are
-  still those that the ORIGINAL filter steered (a different filter would have steered the
-  windows a little differently, and may have got other matches). The front end's own
-  figures (``metrics["vision"]``) are carried over unchanged. Rerunning the front end on the
-  cached frames (``--frontend rerun``) is not implemented.
+- **Recorded tracks by default.** In the closed loop the front end's search windows were
+  steered by the filter's predicted pose. A replay feeds the filter the recorded pixel
+  measurements, as a real flight log holds them: with nothing changed it is exact (the same
+  figures, bit for bit); with a changed ``[filter]`` setting the tracks are still those that
+  the ORIGINAL filter steered (a different filter would have steered the windows a little
+  differently, and may have got other matches). The front end's own figures
+  (``metrics["vision"]``, ``metrics["mapping"]``) are carried over unchanged.
+- **Or the front end rerun on the run's frames** (``frontend="rerun"``, ``oins replay
+  --frontend rerun``): the camera's frames are read from the frame cache the run filled
+  (``--frame-cache``, else the folder the run recorded in ``metrics.timing.frame_cache.dir``,
+  else the default), with the image chain after the cache (sensor noise, blur, JPEG) applied
+  again from the same seed, and the front end runs in the loop with the replayed filter as
+  in ``oins fly``: ``[vision]`` overrides are then allowed too, and ``features.parquet``,
+  ``landmarks.csv``, ``metrics["vision"]`` and ``metrics["mapping"]`` are the replay's.
+  Nothing is rendered: a frame missing from the cache refuses the replay before anything is
+  written. With nothing changed it reproduces the run bit for bit as well.
 - **What is not simulated.** The onboard height map is rebuilt from the scenario (it is
   the aircraft's database, a pure function of the terrain seed, as in the run); the GNSS
   satellite columns from the scenario's almanacs (the receiver's own); the epochs and camera
@@ -31,7 +39,8 @@ Design points:
   need the truth: it is regenerated from the route (the waypoint generator, a fraction of a
   second for a short run) and read by the scoring code only. Runs flown on a recorded
   trajectory (``oins fly --trajectory``) are refused: their truth is not in the folder.
-- **Overrides.** ``--set filter.KEY=VALUE`` only (the estimator's settings); the initial
+- **Overrides.** ``--set filter.KEY=VALUE`` (the estimator's settings; with the front end
+  rerun also ``vision.KEY=VALUE``); the initial
   state stays the recorded one even when ``initial_position_sigma_m`` changes (in a new
   flight that sigma also scales the simulated initial error).
 - **Bad input** (no folder, no ``metrics.json``, a missing or truncated log, an override
@@ -122,14 +131,21 @@ def _read_json(path: Path, what: str) -> dict:
     return obj
 
 
-def _check_overrides(overrides: Sequence[str]) -> None:
+#: What a replay may feed the filter: the recorded tracks, or the front end rerun on cached frames.
+FRONTENDS = ("recorded", "rerun")
+
+
+def _check_overrides(overrides: Sequence[str], frontend: str = "recorded") -> None:
     from oins.scenarios.schema import parse_override
 
+    sections = ("filter", "vision") if frontend == "rerun" else ("filter",)
     for text in overrides:
         parts, _ = parse_override(text)
-        if parts[0] != "filter" or len(parts) < 2:
-            raise ScenarioError(f"--set {text}: a replay changes only the estimator's [filter] keys "
-                                f"(filter.KEY=VALUE); '{'.'.join(map(str, parts))}' is not one")
+        if parts[0] not in sections or len(parts) < 2:
+            allowed = ("the estimator's [filter] keys (filter.KEY=VALUE) and, with --frontend rerun, the front "
+                       "end's [vision] keys")
+            raise ScenarioError(f"--set {text}: a replay changes only {allowed}; '{'.'.join(map(str, parts))}' "
+                                f"is not one")
 
 
 def _log(run: Path, stem: str, required: tuple[str, ...], allow_empty: bool = False):
@@ -153,7 +169,7 @@ def _covers(p: Path, t_last: float, duration_s: float, step_s: float) -> None:
         raise DataFormatError(p, None, f"ends at {t_last:g} s, the run lasted {duration_s:g} s (truncated log?)")
 
 
-def open_run(run_dir: str | Path, overrides: Sequence[str] = ()) -> RecordedRun:
+def open_run(run_dir: str | Path, overrides: Sequence[str] = (), frontend: str = "recorded") -> RecordedRun:
     """Check a finished run folder for a replay and read what the estimator needs.
 
     Raises
@@ -168,8 +184,10 @@ def open_run(run_dir: str | Path, overrides: Sequence[str] = ()) -> RecordedRun:
         raise InputError(f"{run}: no such run folder")
     if not (run / "metrics.json").is_file():
         raise InputError(f"{run}: not a finished run folder (no metrics.json)")
+    if frontend not in FRONTENDS:
+        raise InputError(f"--frontend {frontend}: expected one of {', '.join(FRONTENDS)}")
     overrides = list(overrides)
-    _check_overrides(overrides)
+    _check_overrides(overrides, frontend)
     metrics = _read_json(run / "metrics.json", "the run's figures")
     if "trajectory" in metrics:
         raise InputError(f"{run}: flown on a recorded trajectory (oins fly --trajectory): its truth is not in the "
@@ -179,6 +197,10 @@ def open_run(run_dir: str | Path, overrides: Sequence[str] = ()) -> RecordedRun:
                                                           "filter to replay")
     data = _read_json(run / "scenario.json", "the scenario as flown")
     source = str(run / "scenario.json")
+    for text in overrides:  # a section the run left at its defaults is written as null
+        section = text.split(".", 1)[0].strip()
+        if section in data and data[section] is None:
+            data[section] = {}
     touched = apply_overrides(data, overrides, source) if overrides else None
     sc = parse_scenario(data, source, touched)
     if sc.filter is None or sc.imu is None or sc.gnss is None:
@@ -308,24 +330,45 @@ def _height_map(sc):
     return OnboardHeightMap.for_terrain(TerrainModel.from_scenario(sc, camera_gsd_m=gsd), sc.height_map)
 
 
+def _rerun_renderer(rr: RecordedRun, frame_cache):
+    """The run's renderer in cache-only mode, over the cache that holds its frames."""
+    from oins.render.cache import FrameCache, resolve_cache_dir
+    from oins.render.renderer import ScenarioRenderer
+    recorded = ((rr.metrics.get("timing") or {}).get("frame_cache") or {}).get("dir")
+    root = resolve_cache_dir(frame_cache if frame_cache is not None
+                             else (recorded if isinstance(recorded, str) and recorded else None))
+    if root is None or not root.is_dir():
+        raise InputError(f"--frame-cache {root}: no frame cache there; --frontend rerun reads the run's frames "
+                         f"from the cache that its flight filled")
+    renderer = ScenarioRenderer(rr.scenario, seed=int(rr.metrics.get("seed", rr.scenario.seed)),
+                                frame_cache=FrameCache(root))
+    renderer.cache_only = True
+    return renderer
+
+
 def replay(run_dir: str | Path, overrides: Sequence[str] = (), out_dir: str | Path | None = None,
-           progress: Callable[[str], Callable[[float], None]] | None = None) -> dict[str, Any]:
+           progress: Callable[[str], Callable[[float], None]] | None = None, frontend: str = "recorded",
+           frame_cache: str | Path | None = None) -> dict[str, Any]:
     """Replay the estimator of a finished run on its logs; returns the new metrics (also written).
 
-    ``overrides``: ``filter.KEY=VALUE`` texts; ``out_dir``: default ``RUN_DIR/replay``. The
-    returned metrics are the run's, with ``filter``, ``outputs`` and ``timing`` replaced by the
-    replay's and ``replay`` added (``run``, ``overrides``, ``frontend``: ``"recorded"``).
+    ``overrides``: ``filter.KEY=VALUE`` texts (and ``vision.KEY=VALUE`` with ``frontend="rerun"``);
+    ``out_dir``: default ``RUN_DIR/replay``; ``frontend``: ``"recorded"`` (the run's tracks) or
+    ``"rerun"`` (the front end again on the frames of ``frame_cache``, module docstring). The
+    returned metrics are the run's, with ``filter``, ``outputs`` and ``timing`` (and with the
+    front end rerun ``vision`` and ``mapping``) replaced by the replay's and ``replay`` added
+    (``run``, ``overrides``, ``frontend``).
     """
     from threadpoolctl import threadpool_limits
 
     from oins.fusion.filter_stage import run_scenario_filter, write_outputs
     from oins.fusion.radalt_model import RadarAltimeterAiding
     from oins.scenarios.manifest import RunManifest, guarded_run, remove_previous_outputs
+    from oins.scenarios.navigation import camera_aiding, finish_camera
     from oins.scenarios.outputs import stage_outputs
     from oins.scenarios.runner import RunContext, _no_progress
 
     t0 = time.perf_counter()
-    rr = open_run(run_dir, overrides)
+    rr = open_run(run_dir, overrides, frontend)
     out = Path(out_dir) if out_dir is not None else rr.path / REPLAY_DIR
     if out.resolve() == rr.path.resolve():
         raise InputError(f"--out {out}: the run folder itself (its files would be overwritten); give another folder")
@@ -335,51 +378,69 @@ def replay(run_dir: str | Path, overrides: Sequence[str] = (), out_dir: str | Pa
     nav0 = products.pop("nav0")
     sc = rr.scenario
     truth = scoring_truth(rr)
-    t_read = time.perf_counter() - t0
-    created = [d for d in [out, *out.parents] if not d.exists()]
-    out.mkdir(parents=True, exist_ok=True)
-    remove_previous_outputs(out)
     seed = int(rr.metrics.get("seed", sc.seed))
     ctx = RunContext(scenario=sc, seed=seed, out_dir=out, duration_s=rr.record.get("duration_s"),
                      truth_rate_hz=float(rr.record.get("truth_rate_hz") or 10.0), progress=progress, truth=truth)
     ctx.products.update(products)
-    manifest = RunManifest(out, sc.name, seed)
-    with guarded_run(manifest, created):
-        with io.recording(manifest.add), threadpool_limits(limits=1, user_api="blas"):
-            manifest.write()
-            cfg = sc.filter
-            want_cam = sc.camera is not None and cfg.camera
-            want_radalt = cfg.radar_altimeter and "radar_altimeter" in products
-            hm = _height_map(sc) if (want_cam or want_radalt) else None
-            aiding = []
-            cam = _camera_aiding(sc, truth, hm, rr.tables["features"]) if want_cam else None
-            if cam is not None:
-                aiding.append(cam)
-            if want_radalt:
-                aiding.append(RadarAltimeterAiding(products["radar_altimeter"], hm, cfg.with_noise_scaled()))
-            ts = time.perf_counter()
-            res, err, nz, stride = run_scenario_filter(sc, truth, products, ctx.rng, progress("filter"),
-                                                       aiding=aiding, nav0=nav0)
-            t_filter = time.perf_counter() - ts
-            ctx.products["filter"] = res
-            write_outputs(ctx, res, err, nz, stride)
-            if cam is not None:
-                ctx.metrics["filter"]["camera"] = cam.summary()
-            stage_outputs(ctx)
-            metrics = copy.deepcopy(rr.metrics)
-            metrics["filter"] = ctx.metrics["filter"]
-            metrics["outputs"] = ctx.metrics["outputs"]
-            if rr.overrides:
-                metrics["overrides"] = list(rr.metrics.get("overrides", [])) + rr.overrides
-            wall = time.perf_counter() - t0
-            metrics["timing"] = {"wall_s": wall, "read_s": t_read, "filter_s": t_filter,
-                                 "realtime_factor": rr.duration_s / wall if wall > 0 else float("inf"),
-                                 "original_wall_s": pick_wall(rr.metrics)}
-            if cam is not None:
-                metrics["timing"]["camera_rows_ms_per_frame"] = float(np.mean(cam.ms_rows)) if cam.ms_rows else 0.0
-            metrics["replay"] = {"run": str(rr.path), "overrides": rr.overrides, "frontend": "recorded"}
-            metrics["files"] = sorted(set(manifest.names()) | {"metrics.json", "manifest.json"})
-            io.write_json(out / "metrics.json", metrics)
+    cfg = sc.filter
+    want_cam = sc.camera is not None and cfg.camera
+    want_radalt = cfg.radar_altimeter and "radar_altimeter" in products
+    rerun = want_cam and frontend == "rerun"
+    if rerun:
+        ctx.products["renderer"] = _rerun_renderer(rr, frame_cache)
+    hm = _height_map(sc) if (want_cam or want_radalt) else None
+    aiding = []
+    scorer = landmark_truth = None
+    if rerun:  # checks that every frame is cached (before anything is written), starts reading them
+        cam, scorer, landmark_truth = camera_aiding(ctx, hm)
+    else:
+        cam = _camera_aiding(sc, truth, hm, rr.tables["features"]) if want_cam else None
+    if cam is not None:
+        aiding.append(cam)
+    if want_radalt:
+        aiding.append(RadarAltimeterAiding(products["radar_altimeter"], hm, cfg.with_noise_scaled()))
+    t_read = time.perf_counter() - t0
+    created = [d for d in [out, *out.parents] if not d.exists()]
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        remove_previous_outputs(out)
+        manifest = RunManifest(out, sc.name, seed)
+        with guarded_run(manifest, created):
+            with io.recording(manifest.add), threadpool_limits(limits=1, user_api="blas"):
+                manifest.write()
+                ts = time.perf_counter()
+                res, err, nz, stride = run_scenario_filter(sc, truth, products, ctx.rng, progress("filter"),
+                                                           aiding=aiding, nav0=nav0)
+                t_filter = time.perf_counter() - ts
+                ctx.products["filter"] = res
+                write_outputs(ctx, res, err, nz, stride)
+                if rerun:
+                    finish_camera(ctx, cam, scorer, landmark_truth)
+                elif cam is not None:
+                    ctx.metrics["filter"]["camera"] = cam.summary()
+                stage_outputs(ctx)
+                metrics = copy.deepcopy(rr.metrics)
+                for key in ("filter", "outputs") + (("vision", "mapping") if rerun else ()):
+                    if key in ctx.metrics:
+                        metrics[key] = ctx.metrics[key]
+                if rr.overrides:
+                    metrics["overrides"] = list(rr.metrics.get("overrides", [])) + rr.overrides
+                wall = time.perf_counter() - t0
+                metrics["timing"] = {"wall_s": wall, "read_s": t_read, "filter_s": t_filter,
+                                     "realtime_factor": rr.duration_s / wall if wall > 0 else float("inf"),
+                                     "original_wall_s": pick_wall(rr.metrics)}
+                metrics["timing"].update({k: v for k, v in ctx.metrics.get("timing", {}).items()
+                                          if k in ("camera_rows_ms_per_frame", "vision_ms_per_frame")})
+                if cam is not None and "camera_rows_ms_per_frame" not in metrics["timing"]:
+                    metrics["timing"]["camera_rows_ms_per_frame"] = (float(np.mean(cam.ms_rows)) if cam.ms_rows
+                                                                     else 0.0)
+                metrics["replay"] = {"run": str(rr.path), "overrides": rr.overrides,
+                                     "frontend": "rerun" if rerun else "recorded"}
+                metrics["files"] = sorted(set(manifest.names()) | {"metrics.json", "manifest.json"})
+                io.write_json(out / "metrics.json", metrics)
+    finally:
+        for a in aiding:
+            getattr(a, "close", lambda: None)()
     return metrics
 
 
@@ -389,26 +450,32 @@ def pick_wall(metrics: dict) -> float | None:
     return pick(metrics, "timing.wall_s")
 
 
-def compare(old: dict, new: dict) -> list[tuple[str, str, float | None, float | None]]:
-    """``(label, unit, old, new)`` of the filter's main figures of two metrics dicts."""
+#: The front end's main figures, compared after a replay that reran it.
+VISION_FIGURES = ("vision_mean_tracks", "vision_match_precision", "vision_median_track_err_px")
+
+
+def compare(old: dict, new: dict, vision: bool = False) -> list[tuple[str, str, float | None, float | None]]:
+    """``(label, unit, old, new)`` of the filter's (``vision``: the front end's) main figures of
+    two metrics dicts."""
     from oins.scenarios.runfiles import MAIN_FIGURES, pick
 
+    keys = VISION_FIGURES if vision else FILTER_FIGURES
     out = []
     for f in MAIN_FIGURES:
-        if f.key in FILTER_FIGURES:
+        if f.key in keys:
             a, b = pick(old, *f.paths), pick(new, *f.paths)
             if a is not None or b is not None:
                 out.append((f.label, f.unit, a, b))
     return out
 
 
-def comparison_table(old: dict, new: dict) -> str:
+def comparison_table(old: dict, new: dict, vision: bool = False) -> str:
     """Aligned text: label, old, new, delta (new - old) of :func:`compare`."""
     from oins.scenarios.runfiles import format_figure
 
-    rows = compare(old, new)
+    rows = compare(old, new, vision)
     if not rows:
-        return "  (no filter figures)"
+        return "  (no front-end figures)" if vision else "  (no filter figures)"
     w = max(len(r[0]) for r in rows)
     fmt = lambda v, u: "-" if v is None else format_figure(v, u)  # noqa: E731
     lines = [f"  {'figure':<{w}s}  {'run':>12s}  {'replay':>12s}  {'delta':>12s}"]
@@ -419,5 +486,5 @@ def comparison_table(old: dict, new: dict) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["replay", "open_run", "RecordedRun", "RecordedFrontEnd", "scoring_truth", "compare", "comparison_table",
+__all__ = ["replay", "open_run", "FRONTENDS", "RecordedRun", "RecordedFrontEnd", "scoring_truth", "compare", "comparison_table",
            "REPLAY_DIR"]

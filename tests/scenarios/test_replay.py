@@ -18,7 +18,8 @@ def recorded(tmp_path_factory, demo_scenario):
     from oins.scenarios.runner import fly
 
     out = tmp_path_factory.mktemp("recorded") / "run"
-    return out, fly(demo_scenario, out, duration_s=20.0, report=False)
+    cache = tmp_path_factory.mktemp("recorded-frames")  # its frames, for --frontend rerun
+    return out, fly(demo_scenario, out, duration_s=20.0, report=False, frame_cache=cache)
 
 
 def _copy(run, tmp_path):
@@ -121,3 +122,49 @@ def test_recorded_front_end_gives_the_rows_of_each_frame_in_order(recorded):
     assert np.array_equal(n_obs, data[sel, cols.index("n_obs")].astype(np.int64))
     ids, uv, n_obs = fe.observe(float(t5) + 0.25)  # no frame then
     assert ids.shape == (0,) and uv.shape == (0, 2) and n_obs.shape == (0,)
+
+
+def test_front_end_rerun_on_cached_frames_reproduces_the_run_exactly(recorded, tmp_path):
+    """--frontend rerun: the Harris front end again, in the loop with the replayed filter, on the
+    frames the run left in the frame cache (the image chain after the cache drawn again from the
+    seed): the same tracks, landmarks and figures, bit for bit."""
+    run, m = recorded
+    r = replay(run, out_dir=tmp_path / "rep", frontend="rerun")
+    assert r["replay"]["frontend"] == "rerun"
+    assert r["filter"] == m["filter"] and r["vision"] == m["vision"] and r["mapping"] == m["mapping"]
+    for name in ("nav.csv", "features.parquet", "landmarks.csv"):
+        assert (tmp_path / "rep" / name).read_bytes() == (run / name).read_bytes(), name
+
+
+def test_front_end_rerun_with_another_vision_setting_changes_the_tracks(recorded, tmp_path, capsys):
+    run, m = recorded
+    out = tmp_path / "k08"
+    assert main(["replay", str(run), "--frontend", "rerun", "--set", "vision.harris_k=0.08", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    r = json.loads((out / "metrics.json").read_text())
+    assert r["vision"]["mean_tracks"] != m["vision"]["mean_tracks"]
+    assert r["filter"]["horizontal_error_m"] != m["filter"]["horizontal_error_m"]
+    assert (out / "features.parquet").read_bytes() != (run / "features.parquet").read_bytes()
+    assert "tracked points per frame" in text
+    # the recorded tracks cannot follow a front-end setting: refused
+    _refused([run, "--set", "vision.harris_k=0.08", "--out", tmp_path / "o"], capsys, "vision.harris_k", "rerun")
+    assert not (tmp_path / "o").exists()
+
+
+def test_front_end_rerun_refuses_missing_frames_before_writing(recorded, tmp_path, capsys):
+    """Nothing is rendered in a replay: an empty cache, or one with a frame gone, is refused."""
+    run, m = recorded
+    empty = tmp_path / "empty-cache"
+    empty.mkdir()
+    _refused([run, "--frontend", "rerun", "--frame-cache", empty, "--out", tmp_path / "o1"], capsys,
+             "empty-cache", "not cached")
+    _refused([run, "--frontend", "rerun", "--frame-cache", tmp_path / "nowhere", "--out", tmp_path / "o2"], capsys,
+             "nowhere", "no frame cache")
+    cache = tmp_path / "cache"
+    shutil.copytree(m["timing"]["frame_cache"]["dir"], cache)
+    victim = sorted(cache.rglob("*.npz"))[7]
+    victim.unlink()
+    err = _refused([run, "--frontend", "rerun", "--frame-cache", cache, "--out", tmp_path / "o3"], capsys,
+                   "1 of the run's", "not cached")
+    assert "frames" in err
+    assert not any((tmp_path / f"o{i}").exists() for i in (1, 2, 3))
