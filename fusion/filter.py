@@ -577,6 +577,13 @@ def _run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, 
         from oins.fusion.gnss_integrity import GnssIntegrityMonitor
 
         monitor = GnssIntegrityMonitor(cfg, meas, ilog, filt.w_threshold)
+    reacq = None
+    if cfg.reacquisition:
+        from oins.fusion.reacquisition import Reacquisition
+
+        tilt, head = math.radians(cfg.initial_tilt_sigma_deg), math.radians(cfg.initial_heading_sigma_deg)
+        reacq = Reacquisition(cfg.reacquisition_gap_s, cfg.reacquisition_window_s, cfg.gate_probability, ilog,
+                              (tilt, tilt, head))
     was_tracked = np.zeros(S, bool)
     sd = Strapdown(ellipsoid, "free")
     n = len(t_g)
@@ -708,6 +715,10 @@ def _run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, 
             if monitor is not None:
                 monitor.jamming(k, float(t_g[k]))
             if clock_ready and models:
+                if reacq is not None and reacq.step(filt, models, float(t_g[k]),
+                                                    excluded=monitor is not None and monitor.excluded):
+                    if monitor is not None:
+                        monitor.hold_spoofing(float(t_g[k]) + cfg.reacquisition_window_s)
                 use = monitor.screen(filt, models, sats, float(t_g[k])) if monitor is not None else models
                 ids = [s for m, s in zip(models, sats) if any(m is u for u in use)]
                 info = apply(use, ids) if use else None

@@ -19,6 +19,7 @@ Example (all keys optional; the section's presence turns the ``filter`` stage on
     fade_min_tracks = 12          # fading vision: fewer tracks than this in a frame ...
     fade_frames = 4               # ... for 4 frames running raises vision_fade (as many above: vision_recovered)
     integrity = true              # GNSS integrity monitor: wave errors, spoofing, jamming, protection levels
+    reacquisition = true          # GNSS back after a 30 s gap, all gated out but self-consistent: re-open P
 
 Every assumption of the filter is here or in the ``[imu]`` grade's datasheet presets (its
 one-sigma values, not the drawn realization; scaled by ``process_noise_scale``): the
@@ -67,6 +68,11 @@ class FilterConfig(Section):
     #: per-satellite iono / tropo residuals), the rows keeping code noise and multipath
     satellite_bias_states: bool = True
     satellite_bias_tau_s: float = Field(default=600.0, gt=0.0)
+    #: re-open the position/clock covariance when GNSS returns from a gap and its pseudoranges,
+    #: consistent among themselves, all fail the gate (oins.fusion.reacquisition)
+    reacquisition: bool = True
+    reacquisition_gap_s: float = Field(default=30.0, gt=0.0)  #: the GNSS gap (no pseudorange) that arms it
+    reacquisition_window_s: float = Field(default=120.0, gt=0.0)  #: how long it stays armed after the gap
     seed_initial_errors: bool = True  #: draw the initial position/velocity errors from the initial sigmas
     #: multiplies every noise assumption of the filter (its sigma keys, the IMU grade's sigmas,
     #: the clock's): 2 or 0.5 to study a filter whose datasheets are wrong by that factor

@@ -155,11 +155,21 @@ class GnssIntegrityMonitor:
         self.jumps = np.zeros(cfg.max_wave_satellites, int)  # epochs running a slot's pseudorange was rejected
         self.n_jump = 3
         self.theta_hist: deque = deque(maxlen=self.n_spoof)
+        self.spoof_hold_until = -np.inf  #: no spoofing alarm before this time (s): see hold_spoofing
+        self._t_screen = None  # the last epoch screened with GNSS rows
+        self._dt = dt
         self.excluded = False
         self.consistent = 0
         self.jammed = False
         self.last = {}  # the epoch's screen: per GNSS model, normalized innovations
         self.stats = {"spoofing_T1": [], "spoofing_TW": []}
+
+    def hold_spoofing(self, until_s: float) -> None:
+        """After the filter's covariance was re-opened to re-admit GNSS (oins.fusion.reacquisition):
+        the spoofing history, gathered against the diverged state, is dropped, and no spoofing
+        alarm is raised before ``until_s`` while the filter settles on the satellites it trusted."""
+        self.theta_hist.clear()
+        self.spoof_hold_until = float(until_s)
 
     def label(self, col: int) -> str:
         return satellite_label(self.meas.system[col], self.meas.prn[col])
@@ -219,6 +229,9 @@ class GnssIntegrityMonitor:
             # per row: normalized innovation, and 1 / (S^-1)_ii (the variance a single-row bias is seen against)
             self.last[i] = (models[i].kind, np.asarray(sats[i]), nu[o:o + n], 1.0 / d[o:o + n])
             o += n
+        if self._t_screen is not None and t_s - self._t_screen > 2.5 * self._dt:
+            self.theta_hist.clear()  # a GNSS gap: the window's mean must not mix epochs across it
+        self._t_screen = t_s
         G = H[:, COMMON_IDX]
         ok_cols = np.any(G != 0.0, axis=0)
         if int(ok_cols.sum()) < 7 or len(y) < int(ok_cols.sum()) + 2:
@@ -236,7 +249,7 @@ class GnssIntegrityMonitor:
         TW = float(mean @ np.linalg.solve(Cm, mean))
         self.stats["spoofing_T1"].append(T1)
         self.stats["spoofing_TW"].append(TW)
-        alarm = max(T1, TW) > self.spoof_thr
+        alarm = max(T1, TW) > self.spoof_thr and t_s >= self.spoof_hold_until
         if not self.excluded and alarm:
             self.excluded = True
             self.consistent = 0
