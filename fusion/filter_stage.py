@@ -76,11 +76,12 @@ def imu_process_psd(grade: imu_model.ImuGrade, scale: float = 1.0) -> np.ndarray
 
 def initial_state(scenario, truth, rng):
     """The filter's initial navigation state (:class:`~oins.fusion.strapdown.NavState`): the
-    truth at t = 0 with the simulated alignment errors (``[imu]`` attitude errors; position
+    truth at t = 0 with the simulated alignment errors (``[imu]`` attitude errors, the drawn
+    part from stream ``"imu.alignment"`` as the inertial stage draws it; position
     and velocity errors drawn from the ``[filter]`` initial sigmas, stream ``"filter.init"``,
     when ``seed_initial_errors``). Simulator side: a run records it (``replay.json``) so that
     a replay starts from the same state without the truth."""
-    roll_e, pitch_e, head_e = scenario.imu.initial_attitude_error_rad()
+    roll_e, pitch_e, head_e = scenario.imu.initial_attitude_error_rad(rng("imu.alignment"))
     if scenario.filter.seed_initial_errors:
         # the simulated initial error: drawn from the configured (unscaled) sigmas
         r = rng("filter.init")

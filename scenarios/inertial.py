@@ -61,7 +61,7 @@ def stage_inertial(ctx) -> None:
     n_edges = len(data) + 1
     idx = np.arange(n_edges) * dec
     sd = Strapdown(spec.ellipsoid, cfg.vertical)
-    state0 = state_from_truth(truth, 0, cfg.initial_attitude_error_rad())
+    state0 = state_from_truth(truth, 0, cfg.initial_attitude_error_rad(ctx.rng("imu.alignment")))
     # vertical aiding: the baro altimeter for "baro", the outside source (truth) for "external"
     h_ext = truth.h_m[idx]
     if cfg.vertical == "baro":
@@ -78,7 +78,7 @@ def stage_inertial(ctx) -> None:
     # predicted 1-sigma growth by the error model (covariance propagation at its own rate)
     cov_every = max(1, int(round(COVARIANCE_STEP_S / float(data.t_s[1] - data.t_s[0]))))
     grade = imu_model.GRADES[cfg.grade]
-    att_sigma = np.abs(np.array(cfg.initial_attitude_error_rad()))[[1, 0, 2]]
+    att_sigma = cfg.initial_attitude_sigma_rad()[[1, 0, 2]]
     P0 = initial_covariance(errors, grade, att_sigma)
     # one bias state per axis, turn-on bias + bias instability: a random constant of their combined
     # sigma. (As a Gauss-Markov state the turn-on bias decayed with tau and its initial variance

@@ -10,6 +10,7 @@ Example::
     gyro_bias_deg_h = [1.0, -0.5, 0.8]   # per-axis override: fixed values, not drawn
     accel_bias_mg = [1.0, 1.0, -1.0]
     initial_heading_error_deg = 0.1      # initial alignment errors (seed 4.1)
+    initial_attitude_sigma_deg = [0.02, 0.02, 0.1]  # ... plus a draw per seed of these sigmas
 
 Constant errors of the grade (bias, scale factor, misalignment) are drawn per axis from
 ``N(0, sigma^2)`` with the run's ``"imu"`` random stream; a key given here replaces the
@@ -54,6 +55,9 @@ class ImuSection(Section):
     initial_roll_error_deg: float = Field(default=0.0, ge=-30.0, le=30.0)
     initial_pitch_error_deg: float = Field(default=0.0, ge=-30.0, le=30.0)
     initial_heading_error_deg: float = Field(default=0.0, ge=-180.0, le=180.0)
+    #: (roll, pitch, heading) one-sigma of the simulated alignment: drawn per seed (stream
+    #: ``"imu.alignment"``) and added to the fixed errors above; None = the fixed errors only
+    initial_attitude_sigma_deg: Vec3 | None = None
 
     @field_validator("oversample")
     @classmethod
@@ -86,10 +90,20 @@ class ImuSection(Section):
                 kw[field] = np.asarray(v, float) * unit
         return e.with_(**kw) if kw else e
 
-    def initial_attitude_error_rad(self) -> tuple[float, float, float]:
-        """(roll, pitch, heading) alignment errors, rad."""
-        return (math.radians(self.initial_roll_error_deg), math.radians(self.initial_pitch_error_deg),
-                math.radians(self.initial_heading_error_deg))
+    def initial_attitude_error_rad(self, rng: np.random.Generator | None = None) -> tuple[float, float, float]:
+        """(roll, pitch, heading) alignment errors, rad (simulator side): the fixed keys, plus a
+        draw of ``initial_attitude_sigma_deg`` from ``rng`` (the run's ``"imu.alignment"``
+        stream) when both are given."""
+        e = np.radians([self.initial_roll_error_deg, self.initial_pitch_error_deg, self.initial_heading_error_deg])
+        if self.initial_attitude_sigma_deg is not None and rng is not None:
+            e = e + np.radians(self.initial_attitude_sigma_deg) * rng.standard_normal(3)
+        return float(e[0]), float(e[1]), float(e[2])
+
+    def initial_attitude_sigma_rad(self) -> np.ndarray:
+        """(3,) rms of the alignment errors (roll, pitch, heading), rad: fixed and drawn parts."""
+        fixed = np.radians([self.initial_roll_error_deg, self.initial_pitch_error_deg, self.initial_heading_error_deg])
+        drawn = np.radians(self.initial_attitude_sigma_deg) if self.initial_attitude_sigma_deg is not None else 0.0
+        return np.hypot(fixed, drawn)
 
     def decimation(self, time_step_s: float) -> int:
         """Scenario steps per IMU interval; raises if ``rate_hz`` is not step / integer."""

@@ -161,3 +161,24 @@ def test_bad_inputs_name_the_sample(case):
             imu.integrate_rates(t, w, f)
     with pytest.raises(ValidationError):
         imu.integrate_rates(np.arange(11) * 0.01, np.zeros((11, 3)), np.zeros((11, 3)), oversample=3)
+
+
+def test_alignment_errors_drawn_per_seed_have_the_configured_statistics():
+    """``initial_attitude_sigma_deg``: fixed part + N(0, sigma^2) per seed. 2000 seeds: the
+    sample mean within 4 standard errors of the fixed part, the sample sigma within 10 %
+    (its standard error is 1.6 %); the same stream gives the same draw (the inertial stage and
+    the filter start from one realization)."""
+    from oins.scenarios.runner import RunContext
+    from oins.sensors.imu_config import ImuSection
+
+    cfg = ImuSection(initial_heading_error_deg=0.1, initial_attitude_sigma_deg=(0.02, 0.03, 0.3))
+    draws = np.degrees([cfg.initial_attitude_error_rad(np.random.default_rng([s, 7])) for s in range(2000)])
+    sig = np.array([0.02, 0.03, 0.3])
+    assert np.all(np.abs(draws.mean(axis=0) - [0.0, 0.0, 0.1]) < 4 * sig / math.sqrt(2000))
+    assert np.all(np.abs(draws.std(axis=0) / sig - 1.0) < 0.1)
+    ctx = RunContext(scenario=None, seed=5, out_dir=None)
+    assert cfg.initial_attitude_error_rad(ctx.rng("imu.alignment")) == cfg.initial_attitude_error_rad(
+        ctx.rng("imu.alignment"))
+    assert ImuSection(initial_heading_error_deg=0.1).initial_attitude_error_rad(ctx.rng("imu.alignment")) == (
+        0.0, 0.0, math.radians(0.1))
+    np.testing.assert_allclose(np.degrees(cfg.initial_attitude_sigma_rad()), np.hypot([0, 0, 0.1], sig))
