@@ -227,6 +227,12 @@ def write_table(path_stem: str | os.PathLike, columns: Sequence[str], data: np.n
     return written
 
 
+#: Rows per Parquet row group: a table is converted and written a group at a time, so writing
+#: the whole seed route's features (5 million rows x 13 columns, 0.5 GB as float64) holds about
+#: 100 MB of Arrow buffers at once instead of a second copy of the table.
+PARQUET_ROWS_PER_GROUP = 1 << 20
+
+
 def _write_parquet(path: Path, columns: Sequence[str], data: np.ndarray, fmt, decimals: dict[str, int]) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -234,21 +240,36 @@ def _write_parquet(path: Path, columns: Sequence[str], data: np.ndarray, fmt, de
     fmts = [fmt] * len(columns) if isinstance(fmt, str) else list(fmt)
     if len(fmts) != len(columns):
         raise ValueError(f"write_table({path}): {len(fmts)} formats for {len(columns)} columns")
-    arrays, floats = [], []
+    kinds, floats = [], []
     for j, (name, f) in enumerate(zip(columns, fmts)):
         col = np.asarray(data[:, j], dtype=float)
         if f.strip() == "%d" and np.all(np.isfinite(col)) and np.all(col == np.rint(col)) \
                 and np.all(np.abs(col) < 2.0**53):
-            arrays.append(pa.array(col.astype(np.int64)))
+            kinds.append("int")
         elif name in decimals:  # rounded decimals compress best without byte-stream split
-            arrays.append(pa.array(np.round(col, decimals[name])))
+            kinds.append("round")
         else:
-            arrays.append(pa.array(col))
+            kinds.append("float")
             floats.append(name)
-    table = pa.Table.from_arrays(arrays, names=list(columns))
+
+    def group(a: int, b: int):
+        arrays = []
+        for j, (name, kind) in enumerate(zip(columns, kinds)):
+            col = np.asarray(data[a:b, j], dtype=float)
+            arrays.append(pa.array(col.astype(np.int64) if kind == "int"
+                                   else np.round(col, decimals[name]) if kind == "round" else col))
+        return pa.Table.from_arrays(arrays, names=list(columns))
+
+    n = len(data)
     with atomic_path(path) as tmp:
-        pq.write_table(table, tmp, compression=PARQUET_COMPRESSION, use_byte_stream_split=floats or False,
-                       use_dictionary=False, write_statistics=False)
+        first = group(0, min(n, PARQUET_ROWS_PER_GROUP))
+        with pq.ParquetWriter(tmp, first.schema, compression=PARQUET_COMPRESSION,
+                              use_byte_stream_split=floats or False, use_dictionary=False,
+                              write_statistics=False) as writer:
+            writer.write_table(first, row_group_size=PARQUET_ROWS_PER_GROUP)
+            del first
+            for a in range(PARQUET_ROWS_PER_GROUP, n, PARQUET_ROWS_PER_GROUP):
+                writer.write_table(group(a, min(n, a + PARQUET_ROWS_PER_GROUP)), row_group_size=PARQUET_ROWS_PER_GROUP)
 
 
 def table_path(path_stem: str | os.PathLike) -> Path | None:

@@ -288,7 +288,10 @@ class FrontEndScorer:
             pts, hit.astype(float), match_err, track_err]))
 
     def result(self, **extra) -> FrontEndResult:
+        """The scores and the feature table; the per-frame rows are handed over to the table
+        (:attr:`rows` is emptied: on the whole seed route they are half a gigabyte)."""
         table = np.concatenate(self.rows) if self.rows else np.zeros((0, len(FEATURE_COLUMNS)))
+        self.rows = []
         me = np.concatenate(self.match_err) if self.match_err else np.zeros(0)
         te = np.concatenate(self.track_err) if self.track_err else np.zeros(0)
         me_f = me[np.isfinite(me)]

@@ -95,3 +95,27 @@ def test_decimals_round_only_the_named_columns(tmp_path):
     assert np.array_equal(back[:, 1], np.round(data[:, 1], 4)) and not np.array_equal(back[:, 1], data[:, 1])
     with pytest.raises(ValueError, match="unknown columns"):
         io.write_table(tmp_path / "d", ["u_px", "err_px"], data, decimals={"v_px": 4})
+
+
+def test_parquet_is_written_a_row_group_at_a_time_with_exact_values(tmp_path, monkeypatch):
+    """A table longer than PARQUET_ROWS_PER_GROUP: several row groups, every value back bit for
+    bit, the integer columns still int64 (the decision is the whole column's, not a group's)."""
+    import pyarrow.parquet as pq
+
+    from oins import io
+
+    monkeypatch.setattr(io, "PARQUET_ROWS_PER_GROUP", 1000)
+    rng = np.random.default_rng(3)
+    d = np.column_stack([rng.standard_normal(2500), rng.integers(-5, 5, 2500), rng.standard_normal(2500)])
+    d[2400, 1] = 0.5  # one non-integer value in the last group: the whole column is float64
+    d[:, 2] = np.round(d[:, 2], 2) + 1e-9
+    io.write_table(tmp_path / "t", ["a", "b", "c"], d, formats=("parquet",), fmt=["%.17g", "%d", "%.4f"],
+                   decimals={"c": 2})
+    f = pq.ParquetFile(tmp_path / "t.parquet")
+    assert f.metadata.num_row_groups == 3
+    assert [str(t) for t in f.schema_arrow.types] == ["double", "double", "double"]
+    cols, back = io.read_table(tmp_path / "t.parquet")
+    assert np.array_equal(back[:, :2], d[:, :2]) and np.array_equal(back[:, 2], np.round(d[:, 2], 2))
+    d[2400, 1] = 1.0
+    io.write_table(tmp_path / "u", ["a", "b", "c"], d, formats=("parquet",), fmt=["%.17g", "%d", "%.4f"])
+    assert str(pq.ParquetFile(tmp_path / "u.parquet").schema_arrow.types[1]) == "int64"
