@@ -18,8 +18,11 @@ from oins.vision.frontend import FEATURE_COLUMNS, run_scenario_frontend
 
 #: ``features`` number formats (CSV; ``%d`` columns are int64 in Parquet), one per column of FEATURE_COLUMNS.
 FEATURE_FORMATS = ("%.6f", "%d", "%d", "%.4f", "%.4f", "%.4g", "%d", "%.4f", "%.4f", "%.4f", "%d", "%.4f", "%.4f")
-#: Evaluation-only columns kept to 1e-4 px in the Parquet log (the measurements keep every bit).
-FEATURE_DECIMALS = {"match_err_px": 4, "track_err_px": 4}
+#: Evaluation-only columns rounded in the Parquet log (the measurements keep every bit): the
+#: pixel errors to 1e-3 px (medians are 0.15 px), the ray-cast truth points to 1 mm (the ray
+#: caster's float32 is good to about 2 mm, terrain/raycast.py). The whole seed-male route's
+#: features.parquet: 228.6 MB with every bit, 201.1 MB so (the run folder 324 -> 297 MB).
+FEATURE_DECIMALS = {"match_err_px": 3, "track_err_px": 3, "true_x_e_m": 3, "true_y_e_m": 3, "true_z_e_m": 3}
 
 
 def write_features(path, result, formats=None) -> None:
