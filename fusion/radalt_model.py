@@ -23,7 +23,7 @@ the regression slope is ``H``'s east and north entries, and the scatter about th
 (what the line misses of the terrain within the uncertainty) is added to ``R``. For a small
 ``P_en_m2`` this is the first-order row; for a large one the row says little, as it should.
 The first return is a minimum over the beam, not smooth in the position: over terrain waving
-at 5 sigmas the grid's scatter is 1.5x that of 4000 Monte Carlo draws (5 x 5: 1.8x), on the
+at 5 sigmas the grid's scatter is 1.5x that of 4000 Monte Carlo draws, on the
 safe side (``tests/fusion/test_navigation_loop.py``).
 
 The map's height error is correlated over kilometres and the first return sees relief

@@ -125,3 +125,34 @@ def test_landmark_initialization_covariance_matches_monte_carlo():
     cross_pred = P[np.ix_(cols, act[:N_X + 4])]
     tol_x = 5 * np.sqrt(np.outer(np.diag(C_pred), np.diag(P0)[:N_X + 4]) / len(e)) + 1e-9
     assert np.all(np.abs(cross_mc - cross_pred) < tol_x)
+
+
+def test_map_intersection_converges_in_few_lookups(demo_scenario):
+    """intersect_map: 200 rays of a tilted camera over the demo's onboard map all meet the map
+    to 1e-4 m, in at most 8 map lookups (the flat-ground fixed point took 13 and left 12 % of
+    these rays unconverged: its rate is the slope times the tangent of incidence)."""
+    from oins import earth
+    from oins.fusion.camera_model import NominalCamera, intersect_map
+    from oins.fusion.measurements import Nominal
+    from oins.fusion.strapdown import NavState
+    from oins.render.camera import PinholeCamera
+    from oins.rotations import C_nb_from_euler, quat_from_dcm
+    from oins.terrain.onboard_map import OnboardHeightMap
+    from oins.terrain.tiles import TerrainModel
+
+    tm = TerrainModel.from_scenario(demo_scenario)
+    hm = OnboardHeightMap.for_terrain(tm, demo_scenario.height_map)
+    cam = NominalCamera.from_camera(PinholeCamera.from_config(demo_scenario.camera))
+    lat, lon = tm.plane_to_geodetic(np.array([1000.0]), np.array([2000.0]))
+    nav = NavState(float(lat[0]), float(lon[0]), 4000.0, np.array([30.0, 20.0, 0.0]),
+                   quat_from_dcm(C_nb_from_euler(0.1, 0.05, 0.7)))
+    nom = Nominal(nav, earth.WGS84)
+    rng = np.random.default_rng(0)
+    uv = np.column_stack([rng.uniform(20, 620, 200), rng.uniform(20, 460, 200)])
+    calls = []
+    height = hm.height_m
+    hm.height_m = lambda la, lo: calls.append(1) or height(la, lo)
+    X, ok = intersect_map(cam, nom, uv, hm, tol_m=1e-4)
+    assert ok.all() and len(calls) <= 8
+    la, lo, h = earth.ecef_to_geodetic(X[:, 0], X[:, 1], X[:, 2], earth.WGS84)
+    assert np.max(np.abs(h - height(la, lo))) < 1e-4
