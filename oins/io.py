@@ -203,28 +203,30 @@ def write_table(path_stem: str | os.PathLike, columns: Sequence[str], data: np.n
         evaluation-only columns whose last bits carry no information (2-3x smaller there);
         never for what the estimator reads.
 
-    Returns the paths written. Each file is written atomically.
+    Returns the paths written. Each file is written atomically. A table too big to hold goes
+    through :class:`TableWriter` a chunk at a time (the same files).
     """
-    formats = LOG_FORMATS if formats is None else tuple(formats)
-    unknown = set(decimals or {}) - set(columns)
-    if unknown:
-        raise ValueError(f"write_table({path_stem}): decimals for unknown columns {sorted(unknown)}")
-    bad = [f for f in formats if f not in _SUFFIX]
-    if bad or not formats:
-        raise ValueError(f"write_table({path_stem}): formats must be among {sorted(_SUFFIX)}, got {formats!r}")
     data = np.asarray(data)
     if data.ndim != 2 or data.shape[1] != len(columns):
         raise ValueError(f"write_table({path_stem}): data shape {data.shape} does not match {len(columns)} columns")
-    stem = Path(path_stem)
-    written = []
-    for f in formats:
-        path = stem.with_name(stem.name + _SUFFIX[f])
-        if f == "csv":
-            write_csv(path, columns, data, fmt=fmt)
-        else:
-            _write_parquet(path, columns, data, fmt, decimals or {})
-        written.append(path)
-    return written
+    fmts = _formats(path_stem, columns, fmt)
+    ints = [name for j, (name, f) in enumerate(zip(columns, fmts)) if f.strip() == "%d" and _integral(data[:, j])]
+    with TableWriter(path_stem, columns, formats=formats, fmt=fmt, decimals=decimals, int_columns=ints) as w:
+        w.append(data)
+    return w.paths
+
+
+def _formats(where, columns: Sequence[str], fmt) -> list[str]:
+    fmts = [fmt] * len(columns) if isinstance(fmt, str) else list(fmt)
+    if len(fmts) != len(columns):
+        raise ValueError(f"write_table({where}): {len(fmts)} formats for {len(columns)} columns")
+    return fmts
+
+
+def _integral(col) -> bool:
+    """True when every value of ``col`` is an integer that float64 holds exactly."""
+    col = np.asarray(col, dtype=float)
+    return bool(np.all(np.isfinite(col)) and np.all(col == np.rint(col)) and np.all(np.abs(col) < 2.0**53))
 
 
 #: Rows per Parquet row group: a table is converted and written a group at a time, so writing
@@ -233,43 +235,147 @@ def write_table(path_stem: str | os.PathLike, columns: Sequence[str], data: np.n
 PARQUET_ROWS_PER_GROUP = 1 << 20
 
 
-def _write_parquet(path: Path, columns: Sequence[str], data: np.ndarray, fmt, decimals: dict[str, int]) -> None:
-    import pyarrow as pa
-    import pyarrow.parquet as pq
+class TableWriter:
+    """A log table written as it grows: ``append(rows)`` any number of times, then ``close()``
+    (or use it as a context manager; an exception aborts and leaves nothing).
 
-    fmts = [fmt] * len(columns) if isinstance(fmt, str) else list(fmt)
-    if len(fmts) != len(columns):
-        raise ValueError(f"write_table({path}): {len(fmts)} formats for {len(columns)} columns")
-    kinds, floats = [], []
-    for j, (name, f) in enumerate(zip(columns, fmts)):
-        col = np.asarray(data[:, j], dtype=float)
-        if f.strip() == "%d" and np.all(np.isfinite(col)) and np.all(col == np.rint(col)) \
-                and np.all(np.abs(col) < 2.0**53):
-            kinds.append("int")
-        elif name in decimals:  # rounded decimals compress best without byte-stream split
-            kinds.append("round")
-        else:
-            kinds.append("float")
-            floats.append(name)
+    The files are the same as :func:`write_table` of the whole table would write (Parquet
+    row groups of exactly :data:`PARQUET_ROWS_PER_GROUP` rows, the same CSV lines), so a run
+    that streams its big logs holds at most one row group of them in memory. Each file is
+    written to a temporary name and renamed into place on ``close()``.
 
-    def group(a: int, b: int):
+    Parameters
+    ----------
+    path_stem, formats, fmt, decimals : as :func:`write_table`
+    int_columns : columns stored as int64 in Parquet (every appended value must be an
+        integer there: ``ValueError`` otherwise); the others are float64
+    """
+
+    def __init__(self, path_stem: str | os.PathLike, columns: Sequence[str], formats: Sequence[str] | None = None,
+                 fmt: str | Sequence[str] = "%.17g", decimals: dict[str, int] | None = None,
+                 int_columns: Sequence[str] = ()):
+        self.columns = list(columns)
+        self.formats = LOG_FORMATS if formats is None else tuple(formats)
+        self.fmt = fmt
+        self.decimals = dict(decimals or {})
+        self.int_columns = set(int_columns)
+        unknown = (set(self.decimals) | self.int_columns) - set(self.columns)
+        if unknown:
+            raise ValueError(f"TableWriter({path_stem}): decimals or int_columns for unknown columns {sorted(unknown)}")
+        bad = [f for f in self.formats if f not in _SUFFIX]
+        if bad or not self.formats:
+            raise ValueError(f"TableWriter({path_stem}): formats must be among {sorted(_SUFFIX)}, got {self.formats!r}")
+        _formats(path_stem, self.columns, fmt)
+        stem = Path(path_stem)
+        self.paths = [stem.with_name(stem.name + _SUFFIX[f]) for f in self.formats]
+        self._stack = contextlib.ExitStack()
+        self._pending: list[np.ndarray] = []  # Parquet rows not yet in a row group
+        self._n_pending = 0
+        self._parquet = None  # (pyarrow.parquet.ParquetWriter) opened with the first row group
+        self._parquet_tmp = None
+        self._csv = None
+        self._opened = False
+        self.rows = 0
+
+    def _open(self) -> None:
+        """The temporary files, made at the first rows (inside the caller's :func:`recording`)."""
+        self._opened = True
+        for f, path in zip(self.formats, self.paths):
+            tmp = self._stack.enter_context(atomic_path(path))
+            if f == "csv":
+                self._csv = self._stack.enter_context(open(tmp, "w", encoding="utf-8"))
+                self._csv.write(",".join(self.columns) + "\n")
+            else:
+                self._parquet_tmp = tmp
+
+    def append(self, rows: np.ndarray) -> None:
+        """Add rows (n, len(columns)) at the end of the table."""
+        if self._stack is None:
+            raise ValueError(f"TableWriter({self.paths[0]}): append after close")
+        if not self._opened:
+            self._open()
+        rows = np.asarray(rows, dtype=float)
+        if rows.ndim != 2 or rows.shape[1] != len(self.columns):
+            raise ValueError(f"TableWriter({self.paths[0]}): rows of shape {rows.shape}, expected "
+                             f"(n, {len(self.columns)})")
+        for name in self.int_columns:
+            if not _integral(rows[:, self.columns.index(name)]):
+                raise ValueError(f"TableWriter({self.paths[0]}): column {name} is int64 and got a non-integer value")
+        self.rows += len(rows)
+        if self._csv is not None and len(rows):
+            np.savetxt(self._csv, rows, delimiter=",", fmt=self.fmt)
+        if self._parquet_tmp is not None:
+            self._pending.append(rows)
+            self._n_pending += len(rows)
+            while self._n_pending >= PARQUET_ROWS_PER_GROUP:
+                self._write_group(PARQUET_ROWS_PER_GROUP)
+
+    def _write_group(self, n: int) -> None:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        block = (np.concatenate(self._pending) if len(self._pending) > 1 else self._pending[0] if self._pending
+                 else np.zeros((0, len(self.columns))))
+        group, rest = block[:n], block[n:]
+        self._pending = [rest] if len(rest) else []
+        self._n_pending = len(rest)
         arrays = []
-        for j, (name, kind) in enumerate(zip(columns, kinds)):
-            col = np.asarray(data[a:b, j], dtype=float)
-            arrays.append(pa.array(col.astype(np.int64) if kind == "int"
-                                   else np.round(col, decimals[name]) if kind == "round" else col))
-        return pa.Table.from_arrays(arrays, names=list(columns))
+        for j, name in enumerate(self.columns):
+            col = group[:, j]
+            arrays.append(pa.array(col.astype(np.int64) if name in self.int_columns
+                                   else np.round(col, self.decimals[name]) if name in self.decimals else col))
+        table = pa.Table.from_arrays(arrays, names=self.columns)
+        if self._parquet is None:
+            # byte-stream split for the full-precision floats (rounded decimals compress best without)
+            floats = [c for c in self.columns if c not in self.int_columns and c not in self.decimals]
+            self._parquet = pq.ParquetWriter(self._parquet_tmp, table.schema, compression=PARQUET_COMPRESSION,
+                                             use_byte_stream_split=floats or False, use_dictionary=False,
+                                             write_statistics=False)
+        self._parquet.write_table(table, row_group_size=PARQUET_ROWS_PER_GROUP)
 
-    n = len(data)
-    with atomic_path(path) as tmp:
-        first = group(0, min(n, PARQUET_ROWS_PER_GROUP))
-        with pq.ParquetWriter(tmp, first.schema, compression=PARQUET_COMPRESSION,
-                              use_byte_stream_split=floats or False, use_dictionary=False,
-                              write_statistics=False) as writer:
-            writer.write_table(first, row_group_size=PARQUET_ROWS_PER_GROUP)
-            del first
-            for a in range(PARQUET_ROWS_PER_GROUP, n, PARQUET_ROWS_PER_GROUP):
-                writer.write_table(group(a, min(n, a + PARQUET_ROWS_PER_GROUP)), row_group_size=PARQUET_ROWS_PER_GROUP)
+    def close(self) -> list[Path]:
+        """Write what is left and put the files in place; returns their paths."""
+        if self._stack is None:
+            return self.paths
+        try:
+            if not self._opened:
+                self._open()
+            if self._parquet_tmp is not None and (self._n_pending or self._parquet is None):
+                self._write_group(self._n_pending)
+            if self._parquet is not None:
+                self._parquet.close()
+            if self._csv is not None:
+                self._csv.close()
+        except BaseException:
+            self.abort()
+            raise
+        stack, self._stack = self._stack, None
+        stack.close()
+        return self.paths
+
+    def abort(self) -> None:
+        """Drop the table: nothing is put in place."""
+        if self._stack is None:
+            return
+        if self._parquet is not None:
+            with contextlib.suppress(Exception):
+                self._parquet.close()
+        stack, self._stack = self._stack, None
+        with contextlib.suppress(_Aborted):
+            stack.__exit__(_Aborted, _Aborted(), None)
+
+    def __enter__(self) -> "TableWriter":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+
+class _Aborted(Exception):
+    """Raised into the temporary files' contexts by :meth:`TableWriter.abort` (their files are removed)."""
 
 
 def table_path(path_stem: str | os.PathLike) -> Path | None:
@@ -313,6 +419,42 @@ def read_table(path: str | os.PathLike) -> tuple[list[str], np.ndarray]:
     data = np.column_stack([np.asarray(table.column(c).to_numpy(), dtype=float) for c in cols]) if table.num_rows \
         else np.zeros((0, len(cols)))
     return cols, data
+
+
+def iter_table(path: str | os.PathLike, columns: Sequence[str] | None = None) -> Iterator[tuple[list[str], np.ndarray]]:
+    """A log table in blocks: ``(column names, float64 array)`` per Parquet row group (so a
+    big log is read in bounded memory), the whole table at once for CSV. ``columns`` picks
+    some of them (all by default; a missing one raises :class:`oins.errors.DataFormatError`)."""
+    p = table_path(path)
+    if p is None:
+        raise FileNotFoundError(errno.ENOENT, "no such log table (.parquet or .csv)", str(path))
+    from oins.errors import DataFormatError
+
+    if p.suffix == ".csv":
+        cols, data = read_csv(p)
+        pick = list(cols) if columns is None else list(columns)
+        absent = [c for c in pick if c not in cols]
+        if absent:
+            raise DataFormatError(p, 1, f"missing columns {absent}")
+        yield pick, data[:, [cols.index(c) for c in pick]]
+        return
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    try:
+        pf = pq.ParquetFile(p)
+    except (pa.ArrowInvalid, OSError) as exc:
+        raise DataFormatError(p, None, f"not a readable Parquet file: {exc}") from None
+    with pf:
+        names = pf.schema_arrow.names
+        pick = list(names) if columns is None else list(columns)
+        absent = [c for c in pick if c not in names]
+        if absent:
+            raise DataFormatError(p, None, f"missing columns {absent}")
+        for g in range(pf.num_row_groups):
+            t = pf.read_row_group(g, columns=pick)
+            yield pick, (np.column_stack([np.asarray(t.column(c).to_numpy(), dtype=float) for c in pick])
+                         if t.num_rows else np.zeros((0, len(pick))))
 
 
 def export_csv(parquet_path: str | os.PathLike, csv_path: str | os.PathLike) -> Path:

@@ -32,20 +32,32 @@ from oins.exchange import Track, wgs84_lon_lat_h, write_geojson
 from oins.fusion.landmark_map import END_NAMES, LANDMARK_COLUMNS, LANDMARK_FORMATS, LandmarkMap
 
 
-def truth_from_features(lmap: LandmarkMap, frames, columns) -> np.ndarray:
-    """(N, 3) ECEF truth of each landmark from the scorer's feature rows, ``frames`` a list of
-    per-frame tables (rows of ``columns``; :attr:`oins.vision.frontend.FrontEndScorer.rows`).
-    NaN where the track has no ray-cast hit in the frame where the landmark started."""
-    c = {n: i for i, n in enumerate(columns)}
-    by_time = {int(round(f[0, c["t_s"]] * 1e6)): f for f in frames if len(f)}
-    out = np.full((len(lmap), 3), np.nan)
+#: The ``features`` columns the landmarks' truth is read from.
+TRUTH_COLUMNS = ("t_s", "track_id", "true_hit", "true_x_e_m", "true_y_e_m", "true_z_e_m")
+
+
+def truth_from_features(lmap: LandmarkMap, chunks) -> np.ndarray:
+    """(N, 3) ECEF truth of each landmark from the front end's feature rows.
+
+    ``chunks``: an iterable of ``(columns, rows)`` tables of ``features`` rows in any
+    blocks (one per frame, or the row groups of ``features.parquet``: :func:`oins.io.iter_table`),
+    with at least :data:`TRUTH_COLUMNS`. NaN where the track has no ray-cast hit in the frame
+    where the landmark started.
+    """
+    want: dict[tuple[int, int], list[int]] = {}
     for k, r in enumerate(lmap.records):
-        f = by_time.get(int(round(r.t_first_s * 1e6)))
-        if f is None:
+        want.setdefault((int(round(r.t_first_s * 1e6)), int(r.track_id)), []).append(k)
+    times = np.array(sorted({t for t, _ in want}), np.int64)
+    out = np.full((len(lmap), 3), np.nan)
+    for columns, f in chunks:
+        if not len(f) or not len(times):
             continue
-        j = np.flatnonzero(f[:, c["track_id"]] == r.track_id)
-        if j.size and f[j[0], c["true_hit"]] > 0:
-            out[k] = f[j[0], [c["true_x_e_m"], c["true_y_e_m"], c["true_z_e_m"]]]
+        c = {n: i for i, n in enumerate(columns)}
+        t_us = np.rint(f[:, c["t_s"]] * 1e6).astype(np.int64)
+        for j in np.flatnonzero(np.isin(t_us, times)):
+            ks = want.pop((int(t_us[j]), int(f[j, c["track_id"]])), None)
+            if ks is not None and f[j, c["true_hit"]] > 0:
+                out[ks] = f[j, [c["true_x_e_m"], c["true_y_e_m"], c["true_z_e_m"]]]
     return out
 
 

@@ -29,6 +29,7 @@ must then keep every error below 1 cm).
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import time
@@ -424,10 +425,13 @@ def camera_aiding(ctx, height_map):
     from oins.render.prefetch import FramePrefetcher
     from oins.vision.frontend import FrontEndScorer, TruthCaster
 
+    from oins.vision.stage import feature_writer
+
     renderer = ctx.products["renderer"]
     tracker = vcfg.tracker()
     caster = TruthCaster(renderer, renderer.camera)
-    scorer = FrontEndScorer(renderer.camera, caster, vcfg.sigma_px)
+    # features.parquet is written frame by frame (the whole route's rows would be 0.6 GB held)
+    scorer = FrontEndScorer(renderer.camera, caster, vcfg.sigma_px, sink=feature_writer(ctx.out_dir / "features"))
     truth = ctx.truth
     depth = caster.source != "raycast"  # the scorer's truth needs the depth buffer only without the ray caster
 
@@ -449,11 +453,11 @@ def camera_aiding(ctx, height_map):
         scorer.add(fr, ft.ids, ft.uv, 1e3 * (time.perf_counter() - t0), n_obs=ft.n_obs)
         return ft.ids, ft.uv, ft.n_obs
 
-    from oins.scenarios.mapping import truth_from_features
-    from oins.vision.frontend import FEATURE_COLUMNS
+    from oins import io
+    from oins.scenarios.mapping import TRUTH_COLUMNS, truth_from_features
 
-    def landmark_truth(lmap):
-        return truth_from_features(lmap, scorer.rows, FEATURE_COLUMNS)
+    def landmark_truth(lmap):  # read back from features.parquet (closed by finish_camera first)
+        return truth_from_features(lmap, io.iter_table(scorer.sink.paths[0], TRUTH_COLUMNS))
 
     return (CameraAiding(times, nominal, height_map, cfg, observe, max_missed=vcfg.max_missed,
                          on_close=frames.close), scorer, landmark_truth)
@@ -503,8 +507,9 @@ def stage_navigation(ctx) -> None:
     nav0 = initial_state(sc, ctx.truth, ctx.rng)
     write_replay_record(ctx, nav0)
     try:
-        res, err, nz, stride = run_scenario_filter(sc, ctx.truth, ctx.products, ctx.rng, ctx.progress("filter"),
-                                                   aiding=aiding, nav0=nav0)
+        with streamed_features(scorer):
+            res, err, nz, stride = run_scenario_filter(sc, ctx.truth, ctx.products, ctx.rng, ctx.progress("filter"),
+                                                       aiding=aiding, nav0=nav0)
     finally:
         for a in aiding:
             getattr(a, "close", lambda: None)()
@@ -513,11 +518,33 @@ def stage_navigation(ctx) -> None:
     finish_camera(ctx, cam, scorer, landmark_truth)
 
 
+@contextlib.contextmanager
+def streamed_features(scorer):
+    """Around the flight: if it fails, the features log being streamed is dropped (nothing
+    half-written is left)."""
+    try:
+        yield
+    except BaseException:
+        if scorer is not None and scorer.sink is not None:
+            scorer.sink.abort()
+        raise
+
+
 def finish_camera(ctx, cam, scorer, landmark_truth) -> None:
     """After the filter: the landmarks (``landmarks.csv``/``.geojson``, ``metrics["mapping"]``),
     the camera's summary, and with a front end (``scorer``) ``features.parquet`` and
     ``metrics["vision"]``; the three are :func:`camera_aiding`'s (None without a camera)."""
     sc = ctx.scenario
+    vres = None
+    if scorer is not None:  # first: the landmarks' truth is read from the features log
+        from oins.vision.stage import write_features
+
+        vres = scorer.result(prediction="filter (closed loop)", frame_rate_hz=float(1.0 / np.median(np.diff(cam.times_s)))
+                             if len(cam.times_s) > 1 else 0.0)
+        if scorer.sink is not None:
+            scorer.sink.close()
+        else:
+            write_features(ctx.out_dir / "features", vres)
     if cam is not None:
         from oins.fusion.landmark_map import LandmarkMap
         from oins.scenarios.mapping import score_landmarks, write_landmarks
@@ -531,12 +558,7 @@ def finish_camera(ctx, cam, scorer, landmark_truth) -> None:
         ctx.metrics["filter"]["camera"] = cam.summary()
         ctx.metrics.setdefault("timing", {})["camera_rows_ms_per_frame"] = (
             float(np.mean(cam.ms_rows)) if cam.ms_rows else 0.0)
-    if scorer is not None:
-        from oins.vision.stage import write_features
-
-        vres = scorer.result(prediction="filter (closed loop)", frame_rate_hz=float(1.0 / np.median(np.diff(cam.times_s)))
-                             if len(cam.times_s) > 1 else 0.0)
-        write_features(ctx.out_dir / "features", vres)
+    if vres is not None:
         figures = dict(vres.metrics)
         ctx.metrics.setdefault("timing", {})["vision_ms_per_frame"] = figures.pop("ms_per_frame")
         ctx.metrics["vision"] = figures

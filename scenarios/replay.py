@@ -363,7 +363,7 @@ def replay(run_dir: str | Path, overrides: Sequence[str] = (), out_dir: str | Pa
     from oins.fusion.filter_stage import run_scenario_filter, write_outputs
     from oins.fusion.radalt_model import RadarAltimeterAiding
     from oins.scenarios.manifest import RunManifest, guarded_run, remove_previous_outputs
-    from oins.scenarios.navigation import camera_aiding, finish_camera
+    from oins.scenarios.navigation import camera_aiding, finish_camera, streamed_features
     from oins.scenarios.outputs import stage_outputs
     from oins.scenarios.runner import RunContext, _no_progress
 
@@ -409,8 +409,9 @@ def replay(run_dir: str | Path, overrides: Sequence[str] = (), out_dir: str | Pa
             with io.recording(manifest.add), threadpool_limits(limits=1, user_api="blas"):
                 manifest.write()
                 ts = time.perf_counter()
-                res, err, nz, stride = run_scenario_filter(sc, truth, products, ctx.rng, progress("filter"),
-                                                           aiding=aiding, nav0=nav0)
+                with streamed_features(scorer):
+                    res, err, nz, stride = run_scenario_filter(sc, truth, products, ctx.rng, progress("filter"),
+                                                               aiding=aiding, nav0=nav0)
                 t_filter = time.perf_counter() - ts
                 ctx.products["filter"] = res
                 write_outputs(ctx, res, err, nz, stride)

@@ -215,7 +215,7 @@ class TruthCaster:
 class FrontEndResult:
     """Measurements (rows of :data:`FEATURE_COLUMNS`) and scores of a front-end run."""
 
-    table: np.ndarray
+    table: np.ndarray | None  #: None when the rows went to a file as they came (FrontEndScorer's sink)
     metrics: dict[str, Any] = field(default_factory=dict)
 
     def column(self, name: str) -> np.ndarray:
@@ -235,9 +235,14 @@ class FrontEndScorer:
     ``add(frame, ids, uv, ms)`` after each frame (the rendered :class:`oins.render.renderer.Frame`
     with its TRUE pose, the front end's track ids (N,) and pixels (N, 2), its time in ms);
     ``result(**extra_metrics)`` at the end.
+
+    ``sink``: an :class:`oins.io.TableWriter` of :data:`FEATURE_COLUMNS` that takes each
+    frame's rows as they are scored (the whole seed route's rows are 0.6 GB as float64); the
+    result's ``table`` is then None and the rows are in the sink's file. Without one the rows
+    are kept for the result.
     """
 
-    def __init__(self, camera, truth_caster: TruthCaster, sigma_px: float = 0.3):
+    def __init__(self, camera, truth_caster: TruthCaster, sigma_px: float = 0.3, sink=None):
         self.camera = camera  # the TRUE camera (with its lens distortion): scoring is truth
         self.caster = truth_caster
         self.sigma_px = float(sigma_px)
@@ -245,6 +250,7 @@ class FrontEndScorer:
         self.last_pt: dict[int, np.ndarray] = {}  # track id -> ECEF point of its latest observation
         self.count: dict[int, int] = {}  # track id -> observations so far
         self.rows: list[np.ndarray] = []
+        self.sink = sink
         self.n_tracked: list[int] = []
         self.n_points: list[int] = []
         self.match_err: list[np.ndarray] = []
@@ -283,14 +289,20 @@ class FrontEndScorer:
         self.track_err.append(track_err[seen])
         if n_obs_in is not None:
             n_obs = np.asarray(n_obs_in, float).reshape(-1)
-        self.rows.append(np.column_stack([
+        rows = np.column_stack([
             np.full(len(ids), float(fr.t_s)), np.full(len(ids), k), ids, uv, np.full(len(ids), self.sigma_px), n_obs,
-            pts, hit.astype(float), match_err, track_err]))
+            pts, hit.astype(float), match_err, track_err])
+        if self.sink is not None:
+            self.sink.append(rows)
+        else:
+            self.rows.append(rows)
 
     def result(self, **extra) -> FrontEndResult:
         """The scores and the feature table; the per-frame rows are handed over to the table
-        (:attr:`rows` is emptied: on the whole seed route they are half a gigabyte)."""
-        table = np.concatenate(self.rows) if self.rows else np.zeros((0, len(FEATURE_COLUMNS)))
+        (:attr:`rows` is emptied: on the whole seed route they are half a gigabyte); with a
+        ``sink``, the table is None (the rows are in the sink, which the caller closes)."""
+        table = None if self.sink is not None else \
+            np.concatenate(self.rows) if self.rows else np.zeros((0, len(FEATURE_COLUMNS)))
         self.rows = []
         me = np.concatenate(self.match_err) if self.match_err else np.zeros(0)
         te = np.concatenate(self.track_err) if self.track_err else np.zeros(0)

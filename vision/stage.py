@@ -25,6 +25,18 @@ FEATURE_FORMATS = ("%.6f", "%d", "%d", "%.4f", "%.4f", "%.4g", "%d", "%.4f", "%.
 FEATURE_DECIMALS = {"match_err_px": 3, "track_err_px": 3, "true_x_e_m": 3, "true_y_e_m": 3, "true_z_e_m": 3}
 
 
+#: ``features`` columns stored as int64 in Parquet (frame, track id, observation count, ray-cast hit).
+FEATURE_INT_COLUMNS = tuple(c for c, f in zip(FEATURE_COLUMNS, FEATURE_FORMATS) if f == "%d")
+
+
+def feature_writer(path_stem, formats=None) -> io.TableWriter:
+    """A :class:`oins.io.TableWriter` of the ``features`` log that takes the front end's rows
+    frame by frame (:class:`oins.vision.frontend.FrontEndScorer`'s ``sink``): the same file as
+    :func:`write_features` of the whole table, without holding it."""
+    return io.TableWriter(path_stem, FEATURE_COLUMNS, formats=formats, fmt=FEATURE_FORMATS,
+                          decimals=FEATURE_DECIMALS, int_columns=FEATURE_INT_COLUMNS)
+
+
 def write_features(path, result, formats=None) -> None:
     """Write a front-end result's measurements (atomically) as the ``features`` log
     (:func:`oins.io.write_table`: ``path`` without suffix, ``.parquet`` by default; a

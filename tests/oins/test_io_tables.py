@@ -119,3 +119,59 @@ def test_parquet_is_written_a_row_group_at_a_time_with_exact_values(tmp_path, mo
     d[2400, 1] = 1.0
     io.write_table(tmp_path / "u", ["a", "b", "c"], d, formats=("parquet",), fmt=["%.17g", "%d", "%.4f"])
     assert str(pq.ParquetFile(tmp_path / "u.parquet").schema_arrow.types[1]) == "int64"
+
+
+@pytest.mark.parametrize("fmt_name", ["parquet", "csv"])
+def test_streamed_table_is_the_same_file_as_the_whole_one(tmp_path, monkeypatch, fmt_name):
+    """TableWriter fed in random blocks (some empty) writes the bytes write_table writes for the
+    whole table: row groups of exactly PARQUET_ROWS_PER_GROUP rows, the same CSV lines; nothing
+    is in place before close()."""
+    monkeypatch.setattr(io, "PARQUET_ROWS_PER_GROUP", 700)
+    rng = np.random.default_rng(5)
+    n = 2600
+    d = np.column_stack([_awkward(rng, n - 12)[:n], rng.integers(-9, 9, n), rng.standard_normal(n)])
+    fmt = ["%.17g", "%d", "%.6f"]
+    io.write_table(tmp_path / "whole", ["a", "b", "c"], d, formats=(fmt_name,), fmt=fmt, decimals={"c": 3})
+    suffix = "." + fmt_name
+    w = io.TableWriter(tmp_path / "streamed", ["a", "b", "c"], formats=(fmt_name,), fmt=fmt, decimals={"c": 3},
+                       int_columns=["b"])
+    i = 0
+    while i < n:
+        k = int(rng.integers(0, 400))
+        w.append(d[i:i + k])
+        i += k
+        assert not (tmp_path / ("streamed" + suffix)).exists()
+    assert w.close() == [tmp_path / ("streamed" + suffix)]
+    assert (tmp_path / ("whole" + suffix)).read_bytes() == (tmp_path / ("streamed" + suffix)).read_bytes()
+    if fmt_name == "parquet":
+        assert pq.ParquetFile(tmp_path / "streamed.parquet").metadata.num_row_groups == 4
+        blocks = list(io.iter_table(tmp_path / "streamed.parquet", ["c", "a"]))
+        assert [len(b) for _, b in blocks] == [700, 700, 700, 500] and blocks[0][0] == ["c", "a"]
+        back = np.concatenate([b for _, b in blocks])
+        assert _same_bits(back[:, 1], d[:, 0]) and np.array_equal(back[:, 0], np.round(d[:, 2], 3))
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary file left
+
+
+def test_streamed_table_refuses_a_non_integer_and_leaves_nothing_when_aborted(tmp_path):
+    w = io.TableWriter(tmp_path / "t", ["a", "b"], formats=("parquet", "csv"), int_columns=["b"])
+    w.append(np.array([[0.5, 1.0]]))
+    with pytest.raises(ValueError, match="column b is int64"):
+        w.append(np.array([[0.5, 1.5]]))
+    w.abort()
+    with pytest.raises(RuntimeError):
+        with io.TableWriter(tmp_path / "u", ["a"]) as u:
+            u.append(np.ones((3, 1)))
+            raise RuntimeError("the run failed")
+    assert list(tmp_path.iterdir()) == []
+    with io.TableWriter(tmp_path / "empty", ["a", "b"], int_columns=["b"]):
+        pass  # no rows: an empty table, as write_table of (0, 2) writes
+    io.write_table(tmp_path / "empty2", ["a", "b"], np.zeros((0, 2)), fmt=["%g", "%d"])
+    assert io.read_table(tmp_path / "empty.parquet")[1].shape == (0, 2)
+    with pytest.raises(io_errors().DataFormatError, match="missing columns"):
+        list(io.iter_table(tmp_path / "empty.parquet", ["a", "zz"]))
+
+
+def io_errors():
+    from oins import errors
+
+    return errors
