@@ -421,6 +421,25 @@ def read_table(path: str | os.PathLike) -> tuple[list[str], np.ndarray]:
     return cols, data
 
 
+def table_columns(path: str | os.PathLike) -> list[str]:
+    """The column names of a log table (its Parquet schema or CSV header), read without its rows."""
+    p = table_path(path)
+    if p is None:
+        raise FileNotFoundError(errno.ENOENT, "no such log table (.parquet or .csv)", str(path))
+    if p.suffix == ".csv":
+        with open(p, encoding="utf-8", errors="replace") as fh:
+            return fh.readline().strip().split(",")
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    try:
+        return list(pq.read_schema(p).names)
+    except (pa.ArrowInvalid, OSError) as exc:
+        from oins.errors import DataFormatError
+
+        raise DataFormatError(p, None, f"not a readable Parquet file: {exc}") from None
+
+
 def iter_table(path: str | os.PathLike, columns: Sequence[str] | None = None) -> Iterator[tuple[list[str], np.ndarray]]:
     """A log table in blocks: ``(column names, float64 array)`` per Parquet row group (so a
     big log is read in bounded memory), the whole table at once for CSV. ``columns`` picks

@@ -374,58 +374,122 @@ def _section_altimeters(run: RunFolder, page: Page, outages):
     page.plot(fig, "altimeter errors against the truth")
 
 
+#: Columns of ``features`` the report reads (a row group at a time: the whole seed route's
+#: table is 6 million rows).
+_VISION_COLUMNS = ("t_s", "frame", "track_id", "u_px", "v_px", "n_obs", "match_err_px")
+#: Match-error histogram bins, px (errors above the last edge are counted in the last bin).
+_MATCH_ERR_BINS_PX = np.linspace(0.0, 3.0, 61)
+
+
 def _section_vision(run: RunFolder, page: Page):
-    f = run.table("features")
-    if f is None or not f.has("t_s", "frame", "track_id", "u_px", "v_px") or not len(f):
+    blocks = run.blocks("features", _VISION_COLUMNS)
+    if blocks is None:
+        return
+    previews = _preview_times(run)
+    d = vision_digest(blocks, [(t, w) for _, _, t, w in previews])
+    if d is None:
         return
     page.h2("Camera tracks")
-    frame = f["frame"].astype(int)
-    frames, counts = np.unique(frame, return_counts=True)
-    t_frame = np.array([f["t_s"][np.argmax(frame == k)] for k in frames]) if len(frames) < 20000 else frames
     fig = new_figure(11, 2.8)
     ax = fig.subplots()
-    ax.plot(t_frame, counts, lw=1.0, label="tracked points")
-    if "n_obs" in f:
-        new = np.bincount(np.searchsorted(frames, frame[f["n_obs"] <= 1]), minlength=len(frames))
-        ax.plot(t_frame, new, lw=0.8, label="new this frame")
+    ax.plot(d["t_frame"], d["tracked"], lw=1.0, label="tracked points")
+    if d["new"] is not None:
+        ax.plot(d["t_frame"], d["new"], lw=0.8, label="new this frame")
     ax.set_xlabel("t, s")
     ax.set_ylabel("points per frame")
     ax.legend(fontsize=8)
     page.plot(fig, "tracks per frame")
-    if "match_err_px" in f:
-        e = f["match_err_px"]
-        e = e[np.isfinite(e)]
-        if len(e):
-            fig = new_figure(5.5, 2.8)
-            ax = fig.subplots()
-            ax.hist(np.clip(e, 0, 3.0), bins=60, color="C0")
-            ax.set_yscale("log")
-            ax.set_xlabel("match error, px (clipped at 3)")
-            ax.set_ylabel("matches")
-            page.plot(fig, "match error against the true correspondence (evaluation only)")
-    _frames_with_tracks(run, page, f, frame)
+    if d["match_err_hist"] is not None:
+        fig = new_figure(5.5, 2.8)
+        ax = fig.subplots()
+        ax.stairs(d["match_err_hist"], _MATCH_ERR_BINS_PX, fill=True, color="C0")
+        ax.set_yscale("log")
+        ax.set_xlabel("match error, px (clipped at 3)")
+        ax.set_ylabel("matches")
+        page.plot(fig, "match error against the true correspondence (evaluation only)")
+    if d["near"] is not None:
+        _frames_with_tracks(page, previews, d["near"])
 
 
-def _frames_with_tracks(run: RunFolder, page: Page, f, frame):
+def vision_digest(blocks, windows) -> dict | None:
+    """What the report draws of the ``features`` log, read a block at a time.
+
+    ``blocks``: :class:`~oins.scenarios.runfiles.Table` s of consecutive rows (a frame may be
+    split between two); ``windows``: ``(t_s, span_s)`` of the preview frames. Returns None
+    without rows (or without the needed columns), else ``t_frame`` (F,) s, ``tracked`` (F,)
+    points per frame, ``new`` (F,) first observations per frame (None without ``n_obs``),
+    ``match_err_hist`` (counts in :data:`_MATCH_ERR_BINS_PX`, None without errors) and ``near``:
+    the rows (t_s, frame, track_id, u_px, v_px) with ``t_s`` in ``[t - span, t]`` of a window.
+    """
+    near_cols = ("t_s", "frame", "track_id", "u_px", "v_px")
+    frames, first_t, counts, new, near = [], [], [], [], []
+    hist = np.zeros(len(_MATCH_ERR_BINS_PX) - 1, np.int64)
+    have_new = have_err = False
+    for f in blocks:
+        if not f.has(*near_cols):
+            return None
+        if not len(f):
+            continue
+        frame = f["frame"].astype(np.int64)
+        k, i0, c = np.unique(frame, return_index=True, return_counts=True)
+        frames.append(k)
+        first_t.append(f["t_s"][i0])
+        counts.append(c)
+        if "n_obs" in f:
+            have_new = True
+            new.append(np.bincount(np.searchsorted(k, frame[f["n_obs"] <= 1]), minlength=len(k)))
+        if "match_err_px" in f:
+            e = f["match_err_px"]
+            e = e[np.isfinite(e)]
+            have_err = have_err or bool(len(e))
+            hist += np.histogram(np.clip(e, 0.0, _MATCH_ERR_BINS_PX[-1]), _MATCH_ERR_BINS_PX)[0]
+        t = f["t_s"]
+        keep = np.zeros(len(f), bool)
+        for t_img, span_s in windows:
+            keep |= (t >= t_img - span_s) & (t <= t_img + 1e-6)
+        if keep.any():
+            near.append(f.data[keep][:, [f.columns.index(c) for c in near_cols]])
+    if not frames:
+        return None
+    from oins.scenarios.runfiles import Table
+
+    frames_u, inv = np.unique(np.concatenate(frames), return_inverse=True)  # a split frame: counts added
+    t_frame = np.full(len(frames_u), np.inf)
+    np.minimum.at(t_frame, inv, np.concatenate(first_t))
+    return {
+        "t_frame": t_frame,
+        "tracked": np.bincount(inv, weights=np.concatenate(counts)).astype(np.int64),
+        "new": np.bincount(inv, weights=np.concatenate(new)).astype(np.int64) if have_new else None,
+        "match_err_hist": hist if have_err else None,
+        "near": Table(near_cols, np.concatenate(near)) if near else None,
+    }
+
+
+def _preview_times(run: RunFolder) -> list[tuple[int, Path, float, float]]:
+    """The preview frames the report draws: ``(render index, png, t_s, window_s)``, ``window_s``
+    the span of their tracks' last :data:`TRACK_TAIL_FRAMES` frames."""
     previews = run.frames()
-    if not previews:
-        return
-    import cv2
-
     m_render = run.metrics.get("render") or {}
     rate = (run.metrics.get("vision") or {}).get("frame_rate_hz") or m_render.get("frame_rate_hz")
     cam_rate = m_render.get("frame_rate_hz") or rate
+    if not previews or not cam_rate or not rate:
+        return []
     picks = previews if len(previews) <= MAX_FRAMES else [previews[i] for i in
                                                          np.linspace(0, len(previews) - 1, MAX_FRAMES).round().astype(int)]
-    for idx, path in picks:
+    # the preview's time (render frame index at the camera's rate) -> the front end's frames
+    return [(idx, path, idx / cam_rate, (TRACK_TAIL_FRAMES + 1) / rate) for idx, path in picks]
+
+
+def _frames_with_tracks(page: Page, previews, f):
+    """The preview frames with the tracks drawn; ``f``: the features rows near their times."""
+    import cv2
+
+    frame = f["frame"].astype(int)
+    for idx, path, t_img, _ in previews:
         img = cv2.imread(str(path), cv2.IMREAD_COLOR)
         if img is None:
             continue
         img = img[:, :, ::-1]
-        # the preview's time (render frame index at the camera's rate) -> the front end's frame
-        t_img = idx / cam_rate if cam_rate else None
-        if t_img is None:
-            continue
         ts = f["t_s"]
         k = np.argmin(np.abs(ts - t_img))
         if abs(ts[k] - t_img) > 1e-6:

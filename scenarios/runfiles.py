@@ -12,7 +12,7 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any, Iterable, Iterator, Sequence
 
 import numpy as np
 
@@ -164,6 +164,16 @@ class RunFolder:
                 cols, data = io.read_table(p)
                 self._tables[stem] = Table(cols, data)
         return self._tables[stem]
+
+    def blocks(self, stem: str, columns: Sequence[str]) -> "Iterator[Table] | None":
+        """The log table ``stem`` a block at a time (a :class:`Table` per Parquet row group, so a
+        big log is read in bounded memory), with those of ``columns`` it has; None without it."""
+        p = io.table_path(self.path / stem)
+        if p is None:
+            return None
+        have = io.table_columns(p)
+        pick = [c for c in columns if c in have]
+        return (Table(cols, data) for cols, data in io.iter_table(p, pick))
 
     def scenario(self):
         """The run's scenario (``scenario.json``, written by the outputs stage), or None."""

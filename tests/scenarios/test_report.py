@@ -198,3 +198,32 @@ def test_metrics_are_read_in_the_present_and_the_planned_layout():
     assert {f.key: v for f, v in main_figures(new)}["filter_nees_mean"] == 9.2
     assert pick({"a": {"b": float("nan")}}, "a.b", "a.c") is None and pick({"a": True}, "a") is None
     assert summary_table({"duration_s": 1.0, "distance_m": 30.0}).count("\n") == 1
+
+
+def test_vision_figures_read_block_by_block_equal_the_whole_table():
+    """The report reads features a row group at a time (the whole seed route's table is 6
+    million rows): blocks that split frames give the per-frame counts, first observations,
+    match-error histogram and preview rows of the whole table."""
+    from oins.scenarios.report import _MATCH_ERR_BINS_PX, vision_digest
+    from oins.scenarios.runfiles import Table
+
+    rng = np.random.default_rng(0)
+    n_frames = 40
+    per = rng.integers(0, 30, n_frames)
+    frame = np.repeat(np.arange(n_frames), per)
+    n = len(frame)
+    cols = ("t_s", "frame", "track_id", "u_px", "v_px", "n_obs", "match_err_px")
+    d = np.column_stack([0.5 * frame, frame, rng.integers(0, 200, n), rng.uniform(0, 640, n), rng.uniform(0, 480, n),
+                         rng.integers(1, 4, n), np.where(rng.random(n) < 0.3, np.nan, rng.exponential(0.4, n))])
+    cuts = np.sort(rng.choice(np.arange(1, n), 7, replace=False))
+    blocks = [Table(cols, b) for b in np.split(d, cuts)]
+    got = vision_digest(iter(blocks), [(10.0, 4.5)])
+    seen = per > 0
+    assert np.array_equal(got["tracked"], per[seen])
+    assert np.array_equal(got["t_frame"], 0.5 * np.arange(n_frames)[seen])
+    assert np.array_equal(got["new"], np.bincount(frame[d[:, 5] <= 1], minlength=n_frames)[seen])
+    e = d[:, 6][np.isfinite(d[:, 6])]
+    assert np.array_equal(got["match_err_hist"], np.histogram(np.clip(e, 0, 3), _MATCH_ERR_BINS_PX)[0])
+    want = d[(d[:, 0] >= 5.5) & (d[:, 0] <= 10.0)][:, :5]
+    assert np.array_equal(got["near"].data, want)
+    assert vision_digest(iter([Table(cols[:3], d[:, :3])]), []) is None
