@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import queue
 import threading
+import time
 
 import numpy as np
 
@@ -27,10 +28,14 @@ class FramePrefetcher:
 
     ``get(t_s)`` returns the :class:`~oins.render.renderer.Frame` of ``t_s`` (frames of earlier
     times not asked for are skipped); ``close()`` stops the producer (always call it, e.g. in a
-    ``finally``). An exception in the producer is raised again by ``get``.
+    ``finally``). An exception in the producer is raised again by ``get``. :attr:`waited_s`:
+    the consumer's time spent waiting in ``get`` (the loop waits on the renderer when it is
+    large), :attr:`delivered` frames.
     """
 
     def __init__(self, renderer, truth, times_s, depth: bool = False, ahead: int = 3):
+        self.waited_s = 0.0
+        self.delivered = 0
         self._times = np.asarray(times_s, float)
         self._q: queue.Queue = queue.Queue(maxsize=max(1, int(ahead)))
         self._stop = threading.Event()
@@ -63,6 +68,14 @@ class FramePrefetcher:
 
     def get(self, t_s: float):
         """The frame of time ``t_s`` (s), one of ``times_s``."""
+        t0 = time.perf_counter()
+        try:
+            return self._get(t_s)
+        finally:
+            self.waited_s += time.perf_counter() - t0
+            self.delivered += 1
+
+    def _get(self, t_s: float):
         while True:
             if not self._thread.is_alive() and self._q.empty():
                 raise OinsError(f"frame renderer stopped before t = {t_s:.3f} s")

@@ -181,6 +181,7 @@ class CameraAiding:
                  on_close=None, steer: bool = True):
         self.times_s = np.asarray(times_s, float)
         self._on_close = on_close
+        self.frame_source = None  #: the FramePrefetcher of the frames, for the run's timing (or None)
         self.camera = camera
         self.map = height_map
         self.cfg = cfg
@@ -459,8 +460,9 @@ def camera_aiding(ctx, height_map):
     def landmark_truth(lmap):  # read back from features.parquet (closed by finish_camera first)
         return truth_from_features(lmap, io.iter_table(scorer.sink.paths[0], TRUTH_COLUMNS))
 
-    return (CameraAiding(times, nominal, height_map, cfg, observe, max_missed=vcfg.max_missed,
-                         on_close=frames.close), scorer, landmark_truth)
+    cam = CameraAiding(times, nominal, height_map, cfg, observe, max_missed=vcfg.max_missed, on_close=frames.close)
+    cam.frame_source = frames  # for the run's timing: how long the loop waited on the renderer
+    return cam, scorer, landmark_truth
 
 
 #: File of a run with what a replay needs besides the sensor logs (:mod:`oins.scenarios.replay`).
@@ -556,8 +558,11 @@ def finish_camera(ctx, cam, scorer, landmark_truth) -> None:
         ctx.metrics["mapping"] = mapping
         ctx.products["landmarks"] = lmap
         ctx.metrics["filter"]["camera"] = cam.summary()
-        ctx.metrics.setdefault("timing", {})["camera_rows_ms_per_frame"] = (
-            float(np.mean(cam.ms_rows)) if cam.ms_rows else 0.0)
+        timing = ctx.metrics.setdefault("timing", {})
+        timing["camera_rows_ms_per_frame"] = float(np.mean(cam.ms_rows)) if cam.ms_rows else 0.0
+        src = cam.frame_source
+        if src is not None and src.delivered:  # the loop's wait on the render thread
+            timing["render_wait_ms_per_frame"] = 1e3 * src.waited_s / src.delivered
     if vres is not None:
         figures = dict(vres.metrics)
         ctx.metrics.setdefault("timing", {})["vision_ms_per_frame"] = figures.pop("ms_per_frame")

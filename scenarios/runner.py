@@ -77,7 +77,8 @@ def stage_truth(ctx: RunContext) -> None:
     else:
         fine = generate(spec, duration_s=ctx.duration_s, progress=ctx.progress("trajectory"), oversample=m)
     ctx.products["truth_fine"] = fine
-    ctx.truth = fine if m == 1 else fine.slice(None, None, m)
+    # arrays of its own: the fine truth is released after the IMU is simulated (RELEASED_AFTER)
+    ctx.truth = fine if m == 1 else fine.slice(None, None, m, copy=True)
     every = output_stride(ctx.truth_rate_hz, spec.time_step_s, "--truth-rate")
     io.write_csv(ctx.out_dir / "truth.csv", TRUTH_COLUMNS, ctx.truth.table(every))
     ctx.metrics["duration_s"] = float(ctx.truth.t_s[-1])
@@ -175,6 +176,11 @@ def fly(
     return ctx.metrics
 
 
+#: Products no later stage of :func:`fly` reads, dropped after the stage named (the route's
+#: truth at the IMU's fine step: about 170 MB over the whole two-hour seed route).
+RELEASED_AFTER = {"inertial": ("truth_fine",)}
+
+
 def _run_stages(ctx: RunContext, manifest, report: bool = True) -> None:
     t0 = time.perf_counter()
     stage_s = {}
@@ -183,6 +189,8 @@ def _run_stages(ctx: RunContext, manifest, report: bool = True) -> None:
             ts = time.perf_counter()
             stage(ctx)
             stage_s[name] = time.perf_counter() - ts
+            for key in RELEASED_AFTER.get(name, ()):
+                ctx.products.pop(key, None)
     finally:
         # release the GL context now: left to the garbage collector, a finished run's context was
         # deleted at some allocation inside a later run's render call, leaving no context current

@@ -43,7 +43,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Callable
 
 import numpy as np
@@ -144,8 +144,12 @@ class Trajectory:
             ]
         )
 
-    def slice(self, start: int | None, stop: int | None, step: int | None = None) -> "Trajectory":
-        """Samples ``start:stop:step`` as a new trajectory."""
+    def slice(self, start: int | None, stop: int | None, step: int | None = None, copy: bool = False) -> "Trajectory":
+        """Samples ``start:stop:step`` as a new trajectory (views of these arrays, or with
+        ``copy`` arrays of its own, so that this one's memory can be freed)."""
+        if copy:
+            v = self.slice(start, stop, step)
+            return Trajectory(*(np.array(getattr(v, f.name)) for f in fields(v) if f.name != "ellipsoid"), v.ellipsoid)
         s = slice(start, stop, step)
         return Trajectory(
             self.t_s[s], self.lat_rad[s], self.lon_rad[s], self.h_m[s], self.v_n_mps[s], self.roll_rad[s],
