@@ -15,6 +15,7 @@ Example (all keys optional; the section's presence turns the ``filter`` stage on
     pixel_sigma_px = 0.5          # the front end's pixel noise, 1 sigma (its datasheet)
     map_sigma_m = 10.0            # onboard height map error, 1 sigma (its datasheet)
     camera_calibration = true     # focal length, principal point, boresight as states
+    refine_landmarks = true       # landmarks.csv smoothed with the final calibration (landmark_map.py)
     radar_altimeter = true        # radar altimeter rows against the onboard map (with [radar_altimeter])
     fade_min_tracks = 12          # fading vision: fewer tracks than this in a frame ...
     fade_frames = 4               # ... for 4 frames running raises vision_fade (as many above: vision_recovered)
@@ -104,6 +105,9 @@ class FilterConfig(Section):
     focal_sigma_px: float = Field(default=5.0, gt=0.0)  #: prior of the focal-length error
     principal_point_sigma_px: float = Field(default=5.0, gt=0.0)
     boresight_sigma_deg: float = Field(default=0.2, gt=0.0, le=30.0)
+    #: the map's landmarks smoothed with the final calibration estimate (oins.fusion.landmark_map);
+    #: false: each as the filter left it when it was dropped
+    refine_landmarks: bool = True
     #: fading vision (oins.fusion.vision_fade): faded below this many tracks in a frame ...
     fade_min_tracks: int = Field(default=12, ge=1, le=100000)
     #: ... for this many frames running (recovered after as many at or above it)

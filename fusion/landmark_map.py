@@ -8,6 +8,20 @@ still in use, :class:`LandmarkMap` records the filter's estimate and its 3 x 3 c
 and last time it was measured and how often. This module is estimator-side: it sees only
 the filter's state; the scoring against the truth is :func:`oins.scenarios.mapping.score_landmarks`.
 
+Refined with the final camera calibration (:meth:`LandmarkMap.refine_with_calibration`):
+the calibration errors (focal length, principal point, boresight) are random constants, and a
+landmark dropped at ``t0`` is measured no more, so the later data inform it only through
+them. With ``G = P_lc P_cc(t0)^-1`` kept at the drop, the calibration estimate at the end
+``c(T)`` (covariance ``P_cc(T)``) gives the smoothed landmark (Rauch-Tung-Striebel for a
+constant: Gaussian conditioning on the better calibration)::
+
+    X_s = X - G (c(t0) - c(T)),   P_s = P - G P_cc(t0) G^T + G P_cc(T) G^T
+
+(errors "estimated minus true"; the boresight difference is the rotation vector of
+``R(T)^T R(t0)``). What the later data say of the INS pose at ``t0`` (which the landmark
+shares) is not used: only the constant part is smoothed. Early landmarks gain most: on the
+seed route the calibration converges over tens of minutes.
+
 Conversions: geodetic position on the run's ellipsoid; covariance rotated into the local
 ENU axes at the landmark, ``P_enu = C_ne P_e C_en``; the 1-sigma horizontal ellipse from
 the eigen-decomposition of its EN block (semi-axes in m, orientation of the major axis as
@@ -53,6 +67,30 @@ class LandmarkRecord:
     end: int
     X_e_m: np.ndarray
     P_e_m2: np.ndarray
+    #: the landmark's link to the camera calibration when it was recorded (None without those states)
+    calib: "CalibrationLink | None" = None
+    #: the estimate and covariance as recorded, before :meth:`LandmarkMap.refine_with_calibration`
+    X_recorded_e_m: np.ndarray | None = None
+    P_recorded_e_m2: np.ndarray | None = None
+
+
+@dataclass
+class CalibrationLink:
+    """What a landmark record keeps of the calibration states at its drop: ``gain`` (3, 6)
+    ``P_lc P_cc^-1`` (ECEF m per calibration error: focal, principal point u, v px, boresight
+    rad), ``explained_m2`` (3, 3) ``gain P_cc gain^T``, and the estimates then: ``intr_px``
+    (3,) and the boresight correction ``R`` (3, 3)."""
+
+    gain: np.ndarray
+    explained_m2: np.ndarray
+    intr_px: np.ndarray
+    R: np.ndarray
+
+    @classmethod
+    def from_filter(cls, P_lc, P_cc, intr_px, R) -> "CalibrationLink":
+        """From the filter's cross-covariance (3, 6) and calibration covariance (6, 6)."""
+        gain = np.linalg.solve(np.asarray(P_cc, float), np.asarray(P_lc, float).T).T
+        return cls(gain, gain @ np.asarray(P_lc, float).T, np.array(intr_px, float), np.array(R, float))
 
 
 def horizontal_ellipse(P_en_m2) -> tuple[float, float, float]:
@@ -79,14 +117,46 @@ class LandmarkMap:
         self.final_P_e_m2 = np.zeros((0, 0))
 
     def add(self, track_id: int, slot: int, t_first_s: float, t_last_s: float, n_obs: int, end: int,
-            X_e_m, P_e_m2) -> LandmarkRecord:
+            X_e_m, P_e_m2, calib: CalibrationLink | None = None) -> LandmarkRecord:
         r = LandmarkRecord(len(self.records), int(track_id), int(slot), float(t_first_s), float(t_last_s), int(n_obs),
-                           int(end), np.array(X_e_m, float).reshape(3), np.array(P_e_m2, float).reshape(3, 3))
+                           int(end), np.array(X_e_m, float).reshape(3), np.array(P_e_m2, float).reshape(3, 3), calib)
         self.records.append(r)
         return r
 
     def __len__(self) -> int:
         return len(self.records)
+
+    def refine_with_calibration(self, intr_px, R, P_cc) -> int:
+        """Smooth the recorded landmarks with the final calibration estimate (``intr_px`` (3,),
+        boresight correction ``R`` (3, 3), covariance ``P_cc`` (6, 6); see the module's
+        docstring). Returns how many records changed; the recorded values stay in
+        ``X_recorded_e_m`` / ``P_recorded_e_m2``."""
+        from oins.rotations import rotvec_from_dcm
+
+        P_cc = np.asarray(P_cc, float)
+        n = 0
+        for r in self.records:
+            link = r.calib
+            if link is None or r.X_recorded_e_m is not None:
+                continue
+            dc = np.concatenate([link.intr_px - np.asarray(intr_px, float),
+                                 rotvec_from_dcm(np.asarray(R, float).T @ link.R)])
+            r.X_recorded_e_m, r.P_recorded_e_m2 = r.X_e_m, r.P_e_m2
+            r.X_e_m = r.X_e_m - link.gain @ dc
+            P = r.P_e_m2 - link.explained_m2 + link.gain @ P_cc @ link.gain.T
+            r.P_e_m2 = 0.5 * (P + P.T)
+            n += 1
+        return n
+
+    def as_recorded(self) -> "LandmarkMap":
+        """The same map with every landmark as recorded (before any refinement)."""
+        out = LandmarkMap(self.ellipsoid)
+        out.final_ids, out.final_P_e_m2 = self.final_ids, self.final_P_e_m2
+        for r in self.records:
+            X = r.X_e_m if r.X_recorded_e_m is None else r.X_recorded_e_m
+            P = r.P_e_m2 if r.P_recorded_e_m2 is None else r.P_recorded_e_m2
+            out.records.append(LandmarkRecord(r.id, r.track_id, r.slot, r.t_first_s, r.t_last_s, r.n_obs, r.end, X, P))
+        return out
 
     def positions_e_m(self) -> np.ndarray:
         """(N, 3) ECEF estimates, m."""

@@ -39,7 +39,7 @@ import numpy as np
 from oins import earth
 from oins.errors import InputError
 from oins.fusion.camera_model import CameraRows, NominalCamera, initialize_landmark, intersect_map
-from oins.fusion.landmark_map import END_ACTIVE, END_LOST, END_REJECTED, LandmarkMap
+from oins.fusion.landmark_map import END_ACTIVE, END_LOST, END_REJECTED, CalibrationLink, LandmarkMap
 from oins.fusion.vision_fade import VisionFadeDetector
 
 log = logging.getLogger(__name__)
@@ -268,12 +268,18 @@ class CameraAiding:
 
     def _record(self, filt, s: int, end: int) -> None:
         """Add landmark ``s`` to :attr:`landmarks` with the filter's estimate and covariance (ECEF)."""
+        link = None
         if self.cfg.camera_landmarks == "states":
-            cols = filt.nominal.landmark_cols([s])[0]
-            X, P = filt.nominal.landmark_e_m[s], filt.P[np.ix_(cols, cols)]
+            nom = filt.nominal
+            cols = nom.landmark_cols([s])[0]
+            X, P = nom.landmark_e_m[s], filt.P[np.ix_(cols, cols)]
+            cal = nom.block("calib")
+            if self.cfg.refine_landmarks and cal.stop > cal.start:
+                link = CalibrationLink.from_filter(filt.P[cols, cal], filt.P[cal, cal], nom.cam_intr_px, nom.cam_R)
         else:
             X, P = self.known[s], np.full((3, 3), np.nan)
-        self.landmarks.add(self.slot_track[s], s, self.slot_first[s], self.slot_tlast[s], self.slot_nobs[s], end, X, P)
+        self.landmarks.add(self.slot_track[s], s, self.slot_first[s], self.slot_tlast[s], self.slot_nobs[s], end, X, P,
+                           calib=link)
 
     def _drop(self, filt, s: int, end: int) -> None:
         self._record(filt, s, end)
@@ -295,6 +301,10 @@ class CameraAiding:
         if self.cfg.camera_landmarks == "states" and live.size:
             cols = self._filt.nominal.landmark_cols(live).reshape(-1)
             self.landmarks.final_P_e_m2 = self._filt.P[np.ix_(cols, cols)].copy()
+        nom = self._filt.nominal
+        cal = nom.block("calib")
+        if self.cfg.refine_landmarks and cal.stop > cal.start:
+            self.landmarks.refine_with_calibration(nom.cam_intr_px, nom.cam_R, self._filt.P[cal, cal])
         self._filt = None
 
     def _births(self, filt, ids, uv, n_obs, t_s: float) -> None:
@@ -553,7 +563,14 @@ def finish_camera(ctx, cam, scorer, landmark_truth) -> None:
 
         cam.finish()
         lmap = cam.landmarks if cam.landmarks is not None else LandmarkMap(ctx.truth.ellipsoid)
-        mapping, err_lm, nees_lm = score_landmarks(lmap, landmark_truth(lmap))
+        truth_lm = landmark_truth(lmap)
+        mapping, err_lm, nees_lm = score_landmarks(lmap, truth_lm)
+        refined = sum(r.X_recorded_e_m is not None for r in lmap.records)
+        mapping["refined_with_calibration"] = refined
+        if refined:  # the map as the filter left each landmark, for comparison
+            before, _, _ = score_landmarks(lmap.as_recorded(), truth_lm)
+            mapping["as_recorded"] = {k: before[k] for k in ("horizontal_error_95_m", "horizontal_error_median_m",
+                                                             "vertical_error_95_m", "nees") if k in before}
         write_landmarks(ctx.out_dir, lmap, err_lm, nees_lm, {"scenario": sc.name, "seed": ctx.seed})
         ctx.metrics["mapping"] = mapping
         ctx.products["landmarks"] = lmap

@@ -155,3 +155,37 @@ def test_fade_over_forced_water_is_reported_and_survived(tmp_path):
     assert np.sum(d["t_first_s"] > back.t_s) >= 4
     after = nav["t_s"] > back.t_s + 5.0
     assert np.all(nav["n_cam"][after] > 0)
+
+
+def test_refinement_with_the_final_calibration_is_the_joint_update():
+    """LandmarkMap.refine_with_calibration equals the Kalman update of the joint (landmark,
+    calibration) state by whatever the later data said of the calibration alone (Gaussian
+    conditioning on a constant), boresight as rotation matrices in the filter's convention
+    (C_bc_hat = C_bc_true Rot(dtheta), feedback R <- R Rot(-dtheta_hat))."""
+    from scipy.spatial.transform import Rotation
+
+    from oins.fusion.landmark_map import CalibrationLink, LandmarkMap
+
+    rng = np.random.default_rng(4)
+    A = np.diag([3.0, 3.0, 5.0, 2.0, 2.0, 2.0, 1e-3, 1e-3, 1e-3]) @ rng.standard_normal((9, 9))
+    P = A @ A.T + np.diag(np.r_[1.0, 1.0, 1.0, 0.1, 0.1, 0.1, 1e-7, 1e-7, 1e-7])  # (landmark, calibration) at the drop
+    X1, intr1 = np.array([3.2e6, 3.2e6, 4.5e6]), np.array([1.5, -2.0, 0.7])
+    R1 = Rotation.from_rotvec([1e-3, -2e-3, 5e-4]).as_matrix()
+    # later data: a direct measurement of the calibration errors (any linear Gaussian one would do)
+    Rm = np.diag(np.r_[0.5, 0.5, 0.5, 1e-8, 1e-8, 1e-8])
+    H = np.hstack([np.zeros((6, 3)), np.eye(6)])
+    z = rng.multivariate_normal(np.zeros(6), H @ P @ H.T + Rm)  # innovation: estimated minus measured errors
+    K = P @ H.T @ np.linalg.inv(H @ P @ H.T + Rm)
+    dx = K @ z  # the joint update's error estimate (estimated minus true)
+    P_post = P - K @ H @ P
+    X_joint = X1 - dx[:3]
+    intr2 = intr1 - dx[3:6]
+    R2 = R1 @ Rotation.from_rotvec(-dx[6:]).as_matrix()
+    lm = LandmarkMap(earth.WGS84)
+    lm.add(1, 0, 0.0, 1.0, 5, 0, X1, P[:3, :3], calib=CalibrationLink.from_filter(P[:3, 3:], P[3:, 3:], intr1, R1))
+    assert lm.refine_with_calibration(intr2, R2, P_post[3:, 3:]) == 1
+    r = lm.records[0]
+    np.testing.assert_allclose(r.X_e_m, X_joint, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(r.P_e_m2, P_post[:3, :3], rtol=1e-6, atol=1e-9)
+    np.testing.assert_array_equal(lm.as_recorded().records[0].X_e_m, X1)
+    assert lm.refine_with_calibration(intr2, R2, P_post[3:, 3:]) == 0  # once only
