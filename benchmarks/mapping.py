@@ -9,7 +9,11 @@ Usage::
 Prints, per seed, the landmarks scored, their horizontal and vertical error 95 % (m), the mean
 NEES over the landmarks at their drop (3 dof, with the chi-square 95 % bounds of a mean over
 that many independent landmarks: they are not independent, they share the INS error) and the
-joint NEES of the landmarks in use at the end (their joint covariance: a proper chi2(3 k)).
+joint NEES of the landmarks in use at the end (their joint covariance: a proper chi2(3 k)),
+and on the right the same figures for the landmarks as the filter recorded them, before
+their refinement with the final camera calibration (``[filter] refine_landmarks``; NaN when
+no landmark was refined: ``--exact`` turns the calibration states off unless
+``--set filter.camera_calibration=true``).
 ``--exact`` replaces rendering and tracking by exact projections of map points with 0.5 px of
 noise (``[filter] camera_measurements = "exact"``, map error 0, ``map_sigma_m`` 0.5).
 The issue's target (horizontal 95 % <= 5 m, NEES inside its bounds) is for nominal seed-male.
@@ -60,7 +64,8 @@ def main() -> None:
     sc = load_scenario(a.scenario, overrides=over)
     print(f"{a.scenario}, {a.duration:g} s, {'exact pixels' if a.exact else 'rendered frames, Harris tracks'}")
     print(f"{'seed':>4} {'landmarks':>9} {'h95 m':>7} {'v95 m':>7} {'h50 m':>7} {'NEES':>6} {'bounds 95 %':>13} "
-          f"{'joint end':>10} {'dof':>4} {'bounds 95 %':>13} {'filter h95 m':>12} {'wall s':>7}")
+          f"{'joint end':>10} {'dof':>4} {'bounds 95 %':>13} {'filter h95 m':>12} {'wall s':>7}  "
+          f"| as recorded: {'h95 m':>6} {'v95 m':>6} {'NEES':>5}")
     with tempfile.TemporaryDirectory() as tmp:
         for seed in _seeds(a.seeds):
             t0 = time.perf_counter()
@@ -72,11 +77,14 @@ def main() -> None:
             j = mp.get("nees_final_joint", {})
             b = n.get("bounds_95", [float("nan")] * 2)
             jb = j.get("bounds_95", [float("nan")] * 2)
+            r = mp.get("as_recorded", {})  # before the refinement with the final calibration (same when off)
             print(f"{seed:>4} {mp.get('scored', 0):>9} {mp.get('horizontal_error_95_m', float('nan')):>7.2f} "
                   f"{mp.get('vertical_error_95_m', float('nan')):>7.2f} {mp.get('horizontal_error_median_m', float('nan')):>7.2f} "
                   f"{n.get('mean', float('nan')):>6.2f} {b[0]:>6.2f}-{b[1]:<6.2f} {j.get('value', float('nan')):>10.1f} "
                   f"{j.get('dof', 0):>4} {jb[0]:>6.1f}-{jb[1]:<6.1f} {m['filter']['horizontal_error_m']['p95']:>12.2f} "
-                  f"{time.perf_counter() - t0:>7.0f}", flush=True)
+                  f"{time.perf_counter() - t0:>7.0f}  | {'':>12} {r.get('horizontal_error_95_m', float('nan')):>6.2f} "
+                  f"{r.get('vertical_error_95_m', float('nan')):>6.2f} {r.get('nees', {}).get('mean', float('nan')):>5.2f}",
+                  flush=True)
 
 
 if __name__ == "__main__":
