@@ -56,11 +56,12 @@ def main() -> None:
                 stage(ctx)
         return ctx.metrics
 
-    over = list(a.set) + ["camera.preview_frames=0"]
+    over = ["camera.preview_frames=0"]
     if a.exact:
         over += ['filter.camera_measurements="exact"', "filter.exact_pixel_noise_px=0.5", "filter.pixel_sigma_px=0.5",
                  "filter.map_sigma_m=0.5", "height_map.error_sigma_m=0.0", "filter.camera_calibration=false",
                  "filter.radar_altimeter=false"]
+    over += list(a.set)  # last: the user's --set wins over the mode's settings
     sc = load_scenario(a.scenario, overrides=over)
     print(f"{a.scenario}, {a.duration:g} s, {'exact pixels' if a.exact else 'rendered frames, Harris tracks'}")
     print(f"{'seed':>4} {'landmarks':>9} {'h95 m':>7} {'v95 m':>7} {'h50 m':>7} {'NEES':>6} {'bounds 95 %':>13} "
