@@ -140,7 +140,8 @@ class ErrorStateFilter:
         self.active[nominal.block("radalt")] = True
         #: random-walk PSD of the calibration states (6,), per second
         self.calib_psd = np.zeros(nominal.n_calib)
-        #: (sigma m, tau s) of the radar-altimeter range-error state
+        #: (sigma m, tau) of the radar-altimeter range-error state: tau in s, or a function of the
+        #: ground speed (m/s) giving it (a correlation length over the speed: radalt_model.py)
         self.radalt_gm = (10.0, 120.0)
         #: PSD of the white noise driving the wave-error accelerations, (m/s^2)^2 / s
         self.wave_accel_psd = 1e-10
@@ -172,6 +173,14 @@ class ErrorStateFilter:
         """Indices in use that evolve in time (core and satellites); calibration and landmarks are constants."""
         act = self._act()
         return act[act < self.nominal.block("radalt").stop]
+
+    def radalt_tau_s(self) -> float:
+        """The radar-altimeter error state's correlation time now, s (see :attr:`radalt_gm`)."""
+        tau = self.radalt_gm[1]
+        if callable(tau):
+            v = np.asarray(self.nominal.nav.v_n_mps, float)
+            return float(tau(math.hypot(v[0], v[1])))
+        return float(tau)
 
     def propagate(self, nav: NavState, f_ib_b_mps2, omega_ib_b_radps, T: float) -> None:
         """Propagate ``P`` over ``T`` with the model at ``nav`` (the step's start) and the step's mean rates.
@@ -209,7 +218,7 @@ class ErrorStateFilter:
             GQG[wv[kind == 2], wv[kind == 2]] = self.wave_accel_psd
         ra = np.flatnonzero(dyn == self.nominal.block("radalt").start) if self.nominal.n_radalt else []
         if len(ra):
-            sig, tau = self.radalt_gm
+            sig, tau = self.radalt_gm[0], self.radalt_tau_s()
             F[ra, ra] = -1.0 / tau
             GQG[ra, ra] = 2.0 * sig**2 / tau
         Phi, Qd = discretize(F, GQG, T, "series")
@@ -686,7 +695,7 @@ def _run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, 
                                        sat_bias_m=None if nm.sat_bias_m is None
                                        else nm.sat_bias_m * math.exp(-T / cfg.satellite_bias_tau_s),
                                        radalt_bias_m=None if nm.radalt_bias_m is None
-                                       else nm.radalt_bias_m * math.exp(-T / filt.radalt_gm[1]),
+                                       else nm.radalt_bias_m * math.exp(-T / filt.radalt_tau_s()),
                                        wave_m=None if nm.wave_m is None else _wave_step(nm.wave_m, T), _cache={})
             t_prev = t_ev
         group = sorted(events[us])

@@ -30,8 +30,12 @@ The map's height error is correlated over kilometres and the first return sees r
 between the map's nodes (it reads short over rough ground: about 10 m on the demo's
 600 m relief): as white noise that bias dragged the height 6 m off at 1 Hz (NEES 14
 instead of 8 without these rows, 120 s of the demo). It is a Gauss-Markov state
-(``radalt_bias_sigma_m``, ``radalt_bias_tau_s``: about the time to fly a map error's
-correlation length), the rows keep only the sensor's noise.
+(``radalt_bias_sigma_m``), the rows keep only the sensor's noise. The map error is a function
+of position, so the state is correlated over a distance flown, ``radalt_bias_correlation_m``
+(1 km): its time constant is that over the filter's ground speed (``radalt_bias_tau_s`` fixes
+a time instead). With the former fixed 120 s (3.7 km at the seed route's 30 m/s) one camera-off
+coast of seed-male-jammed (tactical, seed 1) ended the outage 12 km off at position NEES
+7000; correlated over 1 km it ends 97 m off.
 """
 
 from __future__ import annotations
@@ -159,7 +163,10 @@ class RadarAltimeterAiding:
 
     def blocks(self) -> dict:
         """One Gauss-Markov state for the slowly varying error of the map-predicted range."""
-        return {"radalt_bias_m": 0.0, "radalt_gm": (self.cfg.radalt_bias_sigma_m, self.cfg.radalt_bias_tau_s)}
+        cfg = self.cfg
+        tau = cfg.radalt_bias_tau_s
+        return {"radalt_bias_m": 0.0, "radalt_gm": (cfg.radalt_bias_sigma_m, tau if tau is not None else
+                                                    (lambda v_mps: cfg.radalt_bias_correlation_m / max(v_mps, 1.0)))}
 
     def update(self, t_s, filt, apply) -> None:
         rng = self._range.get(int(round(t_s * 1e6)))

@@ -225,3 +225,32 @@ def test_rendered_closed_loop_carries_the_navigation_through_an_outage(tmp_path)
     e = np.array([nav["err_e_m"][k], nav["err_n_m"][k]])
     assert e @ np.linalg.solve(P, e) < 13.8
     assert np.hypot(*e) < 0.3 * m["free_inertial"]["horizontal_error_final_m"]
+
+
+def test_radar_altimeter_error_is_correlated_over_a_distance_flown():
+    """The map-error state's correlation time is radalt_bias_correlation_m over the filter's
+    ground speed (a fixed radalt_bias_tau_s when set); propagated, its variance stays at
+    radalt_bias_sigma_m^2 whatever the speed (a stationary Gauss-Markov process)."""
+    from oins.fusion.filter import ErrorStateFilter
+    from oins.fusion.radalt_model import RadarAltimeterAiding
+
+    class _Data:
+        t_s, range_m, valid = np.arange(10.0), np.full(10, 4000.0), np.ones(10, bool)
+
+    cfg = FilterConfig()
+    gm = RadarAltimeterAiding(_Data(), None, cfg).blocks()["radalt_gm"]
+    assert gm[0] == cfg.radalt_bias_sigma_m and gm[1](30.0) == pytest.approx(cfg.radalt_bias_correlation_m / 30.0)
+    assert RadarAltimeterAiding(_Data(), None, FilterConfig(radalt_bias_tau_s=120.0)).blocks()["radalt_gm"][1] == 120.0
+    C = C_nb_from_euler(0.0, 0.0, 0.3)
+    for speed in (5.0, 30.0, 80.0):
+        nav = NavState(math.radians(45.0), math.radians(45.0), 4000.0, np.array([speed, 0.0, 0.0]), quat_from_dcm(C))
+        nom = Nominal(nav, earth.WGS84, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, radalt_bias_m=0.0)
+        P0 = np.eye(N_X + 1) * 1e-6
+        P0[N_X, N_X] = 0.0
+        f = ErrorStateFilter(nom, P0, np.eye(12) * 1e-12, (1e-2, 1e-4), 1e-6, 1e-2)
+        f.radalt_gm = gm
+        assert f.radalt_tau_s() == pytest.approx(cfg.radalt_bias_correlation_m / speed)
+        ra = N_X  # the radalt state follows the core states here (no satellites, no wave slots)
+        f.P[ra, ra] = 0.0
+        f.propagate(nav, np.array([0.0, 0.0, -9.8]), np.zeros(3), f.radalt_tau_s())  # one correlation time
+        assert f.P[ra, ra] == pytest.approx(cfg.radalt_bias_sigma_m**2 * (1 - math.exp(-2.0)), rel=1e-3)
