@@ -35,7 +35,7 @@ of position, so the state is correlated over a distance flown, ``radalt_bias_cor
 (1 km): its time constant is that over the filter's ground speed (``radalt_bias_tau_s`` fixes
 a time instead). With the former fixed 120 s (3.7 km at the seed route's 30 m/s) one camera-off
 coast of seed-male-jammed (tactical, seed 1) ended the outage 12 km off at position NEES
-7000; correlated over 1 km it ends 97 m off.
+7000; correlated over 1 km it ends 98 m off (NEES 2.3 over the outage; a replay of the run).
 """
 
 from __future__ import annotations
