@@ -376,7 +376,8 @@ def test_disk_full_mid_run_names_the_file_and_leaves_nothing(tmp_path):
     out = tmp_path / "new" / "run"
     r = subprocess.run([sys.executable, "-m", "oins.cli", "fly", str(sc), "--out", str(out), "--duration", "20"],
                        preexec_fn=limit, capture_output=True, text=True, env=dict(os.environ, PYOPENGL_PLATFORM="osmesa"))
-    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    # progress lines (a stage slower than 1 s on a loaded machine logs a few) are not the error
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip() and not ln.startswith("INFO oins.progress:")]
     assert r.returncode == 2 and len(lines) == 1, r.stderr
     assert re.search(rf"{re.escape(str(out))}/\w+\.\w+: File too large", lines[0]), lines[0]
     assert not (tmp_path / "new").exists()
