@@ -119,11 +119,10 @@ class FilterConfig(Section):
     radalt_sigma_fraction: float = Field(default=0.002, ge=0.0, le=1.0)
     radalt_beam_half_angle_deg: float = Field(default=20.0, gt=0.0, lt=80.0)
     radalt_bias_sigma_m: float = Field(default=15.0, gt=0.0)  #: map error + unmapped relief, 1 sigma
-    #: its correlation length along the track (the map error is a function of position, so the
-    #: Gauss-Markov time constant is this over the filter's ground speed) ...
-    radalt_bias_correlation_m: float = Field(default=1000.0, gt=0.0, le=1e6)
-    #: ... or, when set, a fixed correlation time, s (the model before: 120 s)
-    radalt_bias_tau_s: float | None = Field(default=None, gt=0.0)
+    radalt_bias_tau_s: float = Field(default=120.0, gt=0.0)  #: its correlation time, s ...
+    #: ... or, when set, its correlation length along the track, m (the map error is a function of
+    #: position: the Gauss-Markov time constant is then this over the filter's ground speed)
+    radalt_bias_correlation_m: float | None = Field(default=None, gt=0.0, le=1e6)
     #: no radar-altimeter row while 5.3 horizontal sigmas (the reach of its statistical
     #: linearization grid) exceed this: the map then says next to nothing, at K x 49 ranges a row
     radalt_max_reach_m: float = Field(default=3000.0, gt=0.0, le=1e5)

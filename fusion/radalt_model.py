@@ -30,12 +30,15 @@ The map's height error is correlated over kilometres and the first return sees r
 between the map's nodes (it reads short over rough ground: about 10 m on the demo's
 600 m relief): as white noise that bias dragged the height 6 m off at 1 Hz (NEES 14
 instead of 8 without these rows, 120 s of the demo). It is a Gauss-Markov state
-(``radalt_bias_sigma_m``), the rows keep only the sensor's noise. The map error is a function
-of position, so the state is correlated over a distance flown, ``radalt_bias_correlation_m``
-(1 km): its time constant is that over the filter's ground speed (``radalt_bias_tau_s`` fixes
-a time instead). With the former fixed 120 s (3.7 km at the seed route's 30 m/s) one camera-off
-coast of seed-male-jammed (tactical, seed 1) ended the outage 12 km off at position NEES
-7000; correlated over 1 km it ends 98 m off (NEES 2.3 over the outage; a replay of the run).
+(``radalt_bias_sigma_m``, ``radalt_bias_tau_s``: about the time to fly a map error's
+correlation length), the rows keep only the sensor's noise. As the map error is a function of
+position, ``radalt_bias_correlation_m`` makes the state correlated over a distance flown
+instead (its time constant is that over the filter's ground speed). Measured by replaying the
+camera-off runs of seed-male-jammed (the README): at 1 km the tactical coast that left its
+covariance with 120 s (seed 1: 12 km off at the outage's end, position NEES 7000) ends 98 m
+off (NEES 2.3) and all 5 tactical seeds stay consistent (median 98 m instead of 151 m), but
+MEMS coasts lose the terrain lock (seed 0: 65 km off, NEES 2e5); at 2 km tactical seed 1
+diverges again. No one length is right for every IMU here, so the default stays 120 s.
 """
 
 from __future__ import annotations
@@ -164,9 +167,9 @@ class RadarAltimeterAiding:
     def blocks(self) -> dict:
         """One Gauss-Markov state for the slowly varying error of the map-predicted range."""
         cfg = self.cfg
-        tau = cfg.radalt_bias_tau_s
-        return {"radalt_bias_m": 0.0, "radalt_gm": (cfg.radalt_bias_sigma_m, tau if tau is not None else
-                                                    (lambda v_mps: cfg.radalt_bias_correlation_m / max(v_mps, 1.0)))}
+        length = cfg.radalt_bias_correlation_m
+        return {"radalt_bias_m": 0.0, "radalt_gm": (cfg.radalt_bias_sigma_m, cfg.radalt_bias_tau_s if length is None
+                                                    else (lambda v_mps: length / max(v_mps, 1.0)))}
 
     def update(self, t_s, filt, apply) -> None:
         rng = self._range.get(int(round(t_s * 1e6)))

@@ -228,8 +228,8 @@ def test_rendered_closed_loop_carries_the_navigation_through_an_outage(tmp_path)
 
 
 def test_radar_altimeter_error_is_correlated_over_a_distance_flown():
-    """The map-error state's correlation time is radalt_bias_correlation_m over the filter's
-    ground speed (a fixed radalt_bias_tau_s when set); propagated, its variance stays at
+    """With radalt_bias_correlation_m the map-error state's correlation time is that over the
+    filter's ground speed (radalt_bias_tau_s by default); propagated, its variance tends to
     radalt_bias_sigma_m^2 whatever the speed (a stationary Gauss-Markov process)."""
     from oins.fusion.filter import ErrorStateFilter
     from oins.fusion.radalt_model import RadarAltimeterAiding
@@ -237,10 +237,10 @@ def test_radar_altimeter_error_is_correlated_over_a_distance_flown():
     class _Data:
         t_s, range_m, valid = np.arange(10.0), np.full(10, 4000.0), np.ones(10, bool)
 
-    cfg = FilterConfig()
+    cfg = FilterConfig(radalt_bias_correlation_m=1000.0)
     gm = RadarAltimeterAiding(_Data(), None, cfg).blocks()["radalt_gm"]
-    assert gm[0] == cfg.radalt_bias_sigma_m and gm[1](30.0) == pytest.approx(cfg.radalt_bias_correlation_m / 30.0)
-    assert RadarAltimeterAiding(_Data(), None, FilterConfig(radalt_bias_tau_s=120.0)).blocks()["radalt_gm"][1] == 120.0
+    assert gm[0] == cfg.radalt_bias_sigma_m and gm[1](30.0) == pytest.approx(1000.0 / 30.0)
+    assert RadarAltimeterAiding(_Data(), None, FilterConfig()).blocks()["radalt_gm"][1] == 120.0
     C = C_nb_from_euler(0.0, 0.0, 0.3)
     for speed in (5.0, 30.0, 80.0):
         nav = NavState(math.radians(45.0), math.radians(45.0), 4000.0, np.array([speed, 0.0, 0.0]), quat_from_dcm(C))
