@@ -150,13 +150,28 @@ def run_campaign(scenario, out_dir: str | Path, seeds: Sequence[int], executor: 
     return summary
 
 
+def die_with_parent(parent_pid: int, poll_s: float = 1.0) -> None:
+    """Process-pool initializer: a daemon thread that ends this worker (``os._exit``) as soon as
+    its parent is no longer ``parent_pid`` (the campaign was killed; its run folders resume)."""
+    import threading
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(poll_s)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="oins-parent-watch", daemon=True).start()
+
+
 def _run_local(args, workers, _scheduler):
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     n = workers or min(len(args), os.cpu_count() or 1)
-    # spawn: a fresh interpreter per worker (no forked OpenGL / thread state)
-    with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn")) as pool:
+    # spawn: a fresh interpreter per worker (no forked OpenGL / thread state); each worker ends
+    # itself when the campaign process is gone (killed with SIGKILL, its pool cannot stop them)
+    with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn"), initializer=die_with_parent,
+                             initargs=(os.getpid(),)) as pool:
         futures = [pool.submit(fly_one, *a) for a in args]
         for f in as_completed(futures):
             yield f.result()

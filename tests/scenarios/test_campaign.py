@@ -130,3 +130,58 @@ def test_kill_9_half_way_then_resume(tmp_path, local_campaign):
     assert summary["timing"]["runs_flown"] == 3 - len(done)
     assert f"({3 - len(done)} flown now)" in r.stdout and "filter horizontal error, RMS" in r.stdout
     assert _without_timing(summary) == json.loads(json.dumps(_without_timing(whole)))
+
+
+_ORPHAN = '''
+import multiprocessing as mp, os, sys, time
+from concurrent.futures import ProcessPoolExecutor
+from oins.scenarios.campaign import die_with_parent
+
+def task(path):
+    with open(path + ".tmp", "w") as fh:
+        fh.write(str(os.getpid()))
+    os.replace(path + ".tmp", path)
+    time.sleep(120)
+
+if __name__ == "__main__":
+    with ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"), initializer=die_with_parent,
+                             initargs=(os.getpid(),)) as pool:
+        pool.submit(task, sys.argv[1])
+        time.sleep(120)
+'''
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            return not any(line.startswith("State:") and "Z" in line.split()[1] for line in fh)
+    except FileNotFoundError:
+        return False
+
+
+def test_workers_end_when_the_campaign_is_killed(tmp_path):
+    """A campaign killed with SIGKILL cannot stop its pool: each worker watches its parent and
+    ends itself (a killed seed-male-wave campaign's worker went on flying for 17 minutes)."""
+    import signal
+    import subprocess
+    import sys
+
+    script = tmp_path / "orphan.py"
+    script.write_text(_ORPHAN)
+    pid_file = tmp_path / "worker.pid"
+    parent = subprocess.Popen([sys.executable, str(script), str(pid_file)])
+    try:
+        t0 = time.monotonic()
+        while not pid_file.exists() and time.monotonic() - t0 < 120:
+            time.sleep(0.2)
+        worker = int(pid_file.read_text())
+        assert _alive(worker)
+        parent.send_signal(signal.SIGKILL)
+        parent.wait()
+        t0 = time.monotonic()
+        while _alive(worker) and time.monotonic() - t0 < 30:
+            time.sleep(0.2)
+        assert not _alive(worker)
+    finally:
+        if parent.poll() is None:
+            parent.kill()
