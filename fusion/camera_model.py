@@ -125,10 +125,14 @@ class NominalCamera:
 
     # -- pose ---------------------------------------------------------------------------------
     def pose(self, nom: Nominal):
-        """Estimated camera pose: (centre (3,) ECEF m, C_ec (3, 3))."""
-        r_e, _, C_en = nom.ecef()
-        C_nb = nom.nav.C_nb
-        return r_e + C_en @ (C_nb @ self.lever_b_m), C_en @ C_nb @ self.C_bc_est(nom)
+        """Estimated camera pose: (centre (3,) ECEF m, C_ec (3, 3)), kept in ``nom``'s cache."""
+        cam, pose = nom._cache.get("camera_pose", (None, None))
+        if cam is not self:
+            r_e, _, C_en = nom.ecef()
+            C_nb = nom.nav.C_nb
+            pose = r_e + C_en @ (C_nb @ self.lever_b_m), C_en @ C_nb @ self.C_bc_est(nom)
+            nom._cache["camera_pose"] = (self, pose)
+        return pose
 
     def pixel_rays_e(self, nom: Nominal, uv) -> np.ndarray:
         """ECEF unit directions (N, 3) through pixels ``uv`` (N, 2) from the estimated pose."""

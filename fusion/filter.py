@@ -83,6 +83,11 @@ class UpdateInfo:
     dof: int = 0
 
 
+def _block_diag(blocks: list) -> np.ndarray:
+    """Block-diagonal matrix of square ``blocks`` (one block is returned as it is)."""
+    return np.asarray(blocks[0], float) if len(blocks) == 1 else linalg.block_diag(*blocks)
+
+
 def check_covariance(P, where: str = "") -> np.ndarray:
     """Symmetrize ``P`` and raise :class:`ValidationError` unless it is finite and positive semi-definite.
 
@@ -343,13 +348,13 @@ class ErrorStateFilter:
         act = self._act()
         y = np.concatenate([b[0] for b in blocks])
         H = np.vstack([b[1] for b in blocks])
-        if np.any(np.delete(H, act, axis=1)):
+        if np.any(H[:, ~self.active]):
             raise ValidationError("H", "zero on the states of satellites not in use", None, f"t = {self.t_s:.3f} s")
         H = H[:, act]
-        R = linalg.block_diag(*[b[2] for b in blocks])
+        R = _block_diag([b[2] for b in blocks])
         # the gate tests one epoch's innovation: the models' single-epoch covariance when they
         # de-weight their rows for time-correlated errors (R_gate), else R
-        R_gate = linalg.block_diag(*[getattr(m, "R_gate", b[2]) for m, b in zip(models, blocks)])
+        R_gate = _block_diag([getattr(m, "R_gate", b[2]) for m, b in zip(models, blocks)])
         labels = [(m.kind, i) for m in models for i in range(len(m.z))]
         keep = np.ones(len(y), bool)
         ix = np.ix_(act, act)

@@ -72,6 +72,7 @@ class MapPredictor:
 
         def predict(uv: np.ndarray, t_last: np.ndarray) -> np.ndarray:
             out = np.array(uv, float, copy=True)
+            X = np.full((len(out), 3), np.nan)  # the points on the ground, ECEF m
             for t in np.unique(t_last):
                 entry = self.frames.get(float(t))
                 if entry is None:
@@ -84,9 +85,10 @@ class MapPredictor:
                 up = earth.C_en(lat, lon)[:, 2]
                 cos_inc = -(d @ up)
                 s = np.where(cos_inc > 0.05, (h - h_ground) / np.maximum(cos_inc, 0.05), np.nan)
-                q, z = cam.project_points(nom_now, r_c + s[:, None] * d)
-                good = np.isfinite(q).all(axis=1) & (z > 0)
-                out[sel[good]] = q[good]
+                X[sel] = r_c + s[:, None] * d
+            q, z = cam.project_points(nom_now, X)
+            good = np.isfinite(q).all(axis=1) & (z > 0)
+            out[good] = q[good]
             return out
 
         return predict
@@ -204,7 +206,8 @@ class CameraAiding:
         self.stats = {"landmarks_started": 0, "landmarks_dropped_lost": 0, "landmarks_dropped_rejected": 0,
                       "frames_without_landmarks": 0}
         self.active_count: list[int] = []
-        self.ms_rows: list[float] = []
+        self.ms_rows: list[float] = []  # wall time of the camera rows per frame, ms
+        self.cpu_ms_rows: list[float] = []  # and this thread's CPU time (what a loaded machine does not inflate)
 
     def blocks(self) -> dict:
         cfg = self.cfg
@@ -231,7 +234,7 @@ class CameraAiding:
             self.landmarks = LandmarkMap(nom.ellipsoid)
         steer = self.predictor is not None and self.predictor.frames
         ids, uv, n_obs = self.observe(t_s, self.predictor.predictor(nom) if steer else None)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         states = self.cfg.camera_landmarks == "states"
         pos = {int(i): j for j, i in enumerate(ids.tolist())}
         used = [(s, pos[int(tr)]) for s, tr in enumerate(self.slot_track.tolist()) if tr >= 0 and int(tr) in pos]
@@ -265,6 +268,12 @@ class CameraAiding:
             self.predictor.add(float(t_s), filt.nominal)
         self.active_count.append(int(np.sum(self.slot_track >= 0)))
         self.ms_rows.append(1e3 * (time.perf_counter() - t0))
+        self.cpu_ms_rows.append(1e3 * (time.thread_time() - c0))
+
+    def timing(self) -> dict:
+        """Mean cost of the camera rows per frame (all but the front end's observation), wall and CPU, ms."""
+        mean = lambda v: float(np.mean(v)) if v else 0.0  # noqa: E731
+        return {"camera_rows_ms_per_frame": mean(self.ms_rows), "camera_rows_cpu_ms_per_frame": mean(self.cpu_ms_rows)}
 
     def _record(self, filt, s: int, end: int) -> None:
         """Add landmark ``s`` to :attr:`landmarks` with the filter's estimate and covariance (ECEF)."""
@@ -576,7 +585,7 @@ def finish_camera(ctx, cam, scorer, landmark_truth) -> None:
         ctx.products["landmarks"] = lmap
         ctx.metrics["filter"]["camera"] = cam.summary()
         timing = ctx.metrics.setdefault("timing", {})
-        timing["camera_rows_ms_per_frame"] = float(np.mean(cam.ms_rows)) if cam.ms_rows else 0.0
+        timing.update(cam.timing())
         src = cam.frame_source
         if src is not None and src.delivered:  # the loop's wait on the render thread
             timing["render_wait_ms_per_frame"] = 1e3 * src.waited_s / src.delivered

@@ -431,10 +431,10 @@ def replay(run_dir: str | Path, overrides: Sequence[str] = (), out_dir: str | Pa
                                      "realtime_factor": rr.duration_s / wall if wall > 0 else float("inf"),
                                      "original_wall_s": pick_wall(rr.metrics)}
                 metrics["timing"].update({k: v for k, v in ctx.metrics.get("timing", {}).items()
-                                          if k in ("camera_rows_ms_per_frame", "vision_ms_per_frame")})
+                                          if k in ("camera_rows_ms_per_frame", "camera_rows_cpu_ms_per_frame",
+                                                   "vision_ms_per_frame")})
                 if cam is not None and "camera_rows_ms_per_frame" not in metrics["timing"]:
-                    metrics["timing"]["camera_rows_ms_per_frame"] = (float(np.mean(cam.ms_rows)) if cam.ms_rows
-                                                                     else 0.0)
+                    metrics["timing"].update(cam.timing())
                 metrics["replay"] = {"run": str(rr.path), "overrides": rr.overrides,
                                      "frontend": "rerun" if rerun else "recorded"}
                 metrics["files"] = sorted(set(manifest.names()) | {"metrics.json", "manifest.json"})

@@ -11,9 +11,11 @@ fundamental matrix) by RANSAC (OpenCV, which is deterministic).
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import cv2
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -128,11 +130,11 @@ def match(d1: np.ndarray, d2: np.ndarray, ratio: float = 0.8, mutual: bool = Tru
             raise ValidationError("window_px", "pred_uv1 and uv2 given with it", None)
         tree = cKDTree(np.asarray(uv2, float))
         lists = tree.query_ball_point(np.asarray(pred_uv1, float), r=float(window_px))
-        lens = np.fromiter((len(x) for x in lists), dtype=np.int64, count=len(lists))
+        lens = np.fromiter(map(len, lists), dtype=np.int64, count=len(lists))
         if lens.sum() == 0:
             return _empty()
         ii = np.repeat(np.arange(len(d1)), lens)
-        jj = np.fromiter((j for x in lists for j in x), dtype=np.int64, count=int(lens.sum()))
+        jj = np.fromiter(itertools.chain.from_iterable(lists), dtype=np.int64, count=int(lens.sum()))
     else:
         return _match_dense(d1, d2, ratio, mutual, max_distance)
     dist = pair_distances(d1, d2, ii, jj)
