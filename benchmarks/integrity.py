@@ -99,6 +99,12 @@ def figures_from(metrics: dict, t, h, nav=None) -> dict:
     starts = [d["start_s"] for d in m["detections"]]
     after = t >= min(starts) if starts else np.zeros(len(t), bool)
     waves = [w["rate_error_sigmas"] for w in m.get("wave_estimates", [])]
+    nominal = {}
+    if nav is not None:  # the epochs before the first injected fault: a nominal flight
+        pre = ~after if starts else np.ones(len(t), bool)
+        v = np.abs(nav["err_u_m"][pre])
+        nominal = {"epochs": int(pre.sum()), "hpl_exceeded": int(np.sum(h[pre] > nav["hpl_m"][pre])),
+                   "vpl_exceeded": int(np.sum(v > nav["vpl_m"][pre]))}
     fades = metrics.get("filter", {}).get("camera", {}).get("fades", {})
     fade_rows = []
     for iv in fades.get("intervals", []):
@@ -115,7 +121,7 @@ def figures_from(metrics: dict, t, h, nav=None) -> dict:
             "wave_sigmas": waves, "removed": [w["states_removed_s"] for w in m.get("wave_estimates", [])],
             "hpl_exc": m["protection"]["hpl_exceeded_share"], "vpl_exc": m["protection"]["vpl_exceeded_share"],
             "hpl_med": m["protection"]["hpl_median_m"], "events": m["events"],
-            "fa_events": m["false_alarm_events"], "fades": fade_rows}
+            "fa_events": m["false_alarm_events"], "fades": fade_rows, "nominal": nominal}
 
 
 def from_campaigns(folders: list[str]) -> list[tuple[int, dict]]:
@@ -186,6 +192,11 @@ def main() -> None:
         print(f"  wave rate estimate minus truth: {np.round(ws, 2).tolist()} sigma; |.| <= 3 in {int(np.sum(np.abs(ws) <= 3))} of {len(ws)}")
     print(f"  HPL exceeded: mean {100 * he.mean():.3f} %, max {100 * he.max():.3f} %; VPL exceeded: mean {100 * ve.mean():.3f} %, "
           f"max {100 * ve.max():.3f} %")
+    nom = [r["nominal"] for r in rows if r["nominal"]]
+    if nom:
+        ne = sum(x["epochs"] for x in nom)
+        print(f"  nominal epochs (before the first fault, {len(nom)} runs): {ne}; outside the HPL "
+              f"{sum(x['hpl_exceeded'] for x in nom)}, outside the VPL {sum(x['vpl_exceeded'] for x in nom)}")
     fades = [fd for r in rows for fd in r["fades"]]
     if fades or a.from_campaigns:
         resumed = sum(fd["t_end_s"] is not None for fd in fades)
