@@ -451,7 +451,9 @@ def camera_aiding(ctx, height_map):
     tracker = vcfg.tracker()
     caster = TruthCaster(renderer, renderer.camera)
     # features.parquet is written frame by frame (the whole route's rows would be 0.6 GB held)
-    scorer = FrontEndScorer(renderer.camera, caster, vcfg.sigma_px, sink=feature_writer(ctx.out_dir / "features"))
+    # and the scorer forgets the dead tracks (the tracker's die after max_missed frames unseen)
+    scorer = FrontEndScorer(renderer.camera, caster, vcfg.sigma_px, sink=feature_writer(ctx.out_dir / "features"),
+                            forget_after_frames=vcfg.max_missed + 2)
     truth = ctx.truth
     depth = caster.source != "raycast"  # the scorer's truth needs the depth buffer only without the ray caster
 

@@ -240,15 +240,25 @@ class FrontEndScorer:
     frame's rows as they are scored (the whole seed route's rows are 0.6 GB as float64); the
     result's ``table`` is then None and the rows are in the sink's file. Without one the rows
     are kept for the result.
+
+    ``forget_after_frames``: a track unseen for more than this many frames is forgotten (its
+    points and count; the totals keep it), for a front end whose tracks die after that many
+    missed frames and whose track ids are never reused (the tracker: ``max_missed + 1``); the
+    whole seed route has 400,000 tracks. None keeps every track.
     """
 
-    def __init__(self, camera, truth_caster: TruthCaster, sigma_px: float = 0.3, sink=None):
+    def __init__(self, camera, truth_caster: TruthCaster, sigma_px: float = 0.3, sink=None,
+                 forget_after_frames: int | None = None):
         self.camera = camera  # the TRUE camera (with its lens distortion): scoring is truth
         self.caster = truth_caster
         self.sigma_px = float(sigma_px)
         self.births: dict[int, np.ndarray] = {}  # track id -> ECEF point at birth
         self.last_pt: dict[int, np.ndarray] = {}  # track id -> ECEF point of its latest observation
         self.count: dict[int, int] = {}  # track id -> observations so far
+        self.last_frame: dict[int, int] = {}  # track id -> frame of its latest observation
+        self.forget_after = None if forget_after_frames is None else int(forget_after_frames)
+        self.forgotten = 0  # tracks forgotten so far
+        self.forgotten_obs = 0  # and their observations
         self.rows: list[np.ndarray] = []
         self.sink = sink
         self.n_tracked: list[int] = []
@@ -283,10 +293,14 @@ class FrontEndScorer:
             if i not in self.births:
                 self.births[i] = p if h else np.full(3, np.nan)
             self.last_pt[i] = p if h else np.full(3, np.nan)
+            self.last_frame[i] = k
         self.n_tracked.append(int(seen.sum()))
         self.n_points.append(len(ids))
-        self.match_err.append(match_err[seen])
-        self.track_err.append(track_err[seen])
+        # float32: the whole seed route has 5.6 million matches (medians and shares need no more)
+        self.match_err.append(match_err[seen].astype(np.float32))
+        self.track_err.append(track_err[seen].astype(np.float32))
+        if self.forget_after is not None:
+            self._forget(k - self.forget_after)
         if n_obs_in is not None:
             n_obs = np.asarray(n_obs_in, float).reshape(-1)
         rows = np.column_stack([
@@ -296,6 +310,14 @@ class FrontEndScorer:
             self.sink.append(rows)
         else:
             self.rows.append(rows)
+
+    def _forget(self, before_frame: int) -> None:
+        """Forget the tracks last seen before ``before_frame`` (they are dead)."""
+        dead = [i for i, f in self.last_frame.items() if f < before_frame]
+        for i in dead:
+            self.forgotten_obs += self.count.pop(i)
+            del self.births[i], self.last_pt[i], self.last_frame[i]
+        self.forgotten += len(dead)
 
     def result(self, **extra) -> FrontEndResult:
         """The scores and the feature table; the per-frame rows are handed over to the table
@@ -320,8 +342,9 @@ class FrontEndScorer:
             "median_match_err_px": float(np.median(me_f)) if len(me_f) else float("nan"),
             "median_track_err_px": float(np.median(te_f)) if len(te_f) else float("nan"),
             "p95_track_err_px": float(np.percentile(te_f, 95)) if len(te_f) else float("nan"),
-            "tracks": int(len(self.births)),
-            "mean_track_length": float(np.mean(list(self.count.values()))) if self.count else 0.0,
+            "tracks": int(len(self.births) + self.forgotten),
+            "mean_track_length": (float((sum(self.count.values()) + self.forgotten_obs) / (len(self.count) + self.forgotten))
+                                  if self.count or self.forgotten else 0.0),
             "ms_per_frame": float(np.mean(self.ms)) if self.ms else 0.0,
             "truth": self.caster.source,
         }

@@ -93,3 +93,45 @@ def test_depth_truth_caster_without_a_camera_uses_the_frame_distortion():
     pts, hit = TruthCaster(None, None).cast(fr, uv)
     assert hit.all()
     np.testing.assert_allclose(pts, X, atol=1e-3)
+
+
+def test_scorer_forgets_dead_tracks_with_the_same_scores():
+    """A scorer that forgets tracks unseen for more than 3 frames scores every frame as one that
+    keeps them all (same rows, same metrics: track count and mean length included) for a front
+    end whose tracks die after 2 missed frames, and holds only the live tracks."""
+    cam = _camera()
+    rng = np.random.default_rng(8)
+    n_frames, n_pts = 40, 400
+    poses = [np.array([15.0 * k, 6.0 * k, 1000.0]) for k in range(n_frames)]
+    X = _ground_points(rng, n_pts, poses[n_frames // 2], cam)
+    # each point is seen by a sequence of tracks: a track lives 1-8 frames with gaps of at most
+    # 2 frames, then the point gets a new (never reused) id after a gap of 3 or more
+    ids = np.full((n_frames, n_pts), -1)
+    next_id = 0
+    for j in range(n_pts):
+        k = int(rng.integers(0, 5))
+        while k < n_frames:
+            life = int(rng.integers(1, 9))
+            for _ in range(life):
+                if k >= n_frames:
+                    break
+                ids[k, j] = next_id
+                k += 1 + int(rng.integers(0, 3)) * (rng.random() < 0.2)
+            next_id += 1
+            k += 3 + int(rng.integers(0, 3))
+    rows = {True: [], False: []}
+    scorers = {}
+    for forget in (True, False):
+        sink = SimpleNamespace(append=rows[forget].append)
+        sc = FrontEndScorer(cam, TruthCaster(None, cam), sink=sink, forget_after_frames=3 if forget else None)
+        for k, p in enumerate(poses):
+            uv = _cv_project(X, p, C_NADIR, cam)
+            keep = cam.in_image(uv, margin_px=2.0) & (ids[k] >= 0)
+            fr = SimpleNamespace(rgb=None, depth_m=_plane_depth(1000.0), cam_pos_e_m=p, C_ec=C_NADIR, K=cam.K,
+                                 dist_coeffs=cam.dist_coeffs, t_s=float(k))
+            sc.add(fr, ids[k][keep], uv[keep])
+        scorers[forget] = sc
+    np.testing.assert_array_equal(np.concatenate(rows[True]), np.concatenate(rows[False]))
+    m_f, m_k = scorers[True].result().metrics, scorers[False].result().metrics
+    assert m_f == m_k and m_f["tracks"] > 1000 and m_f["matches"] > 1000
+    assert scorers[True].forgotten > 0.8 * m_f["tracks"] and len(scorers[True].births) < 0.2 * m_f["tracks"]
