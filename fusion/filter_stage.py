@@ -20,13 +20,12 @@ import math
 import numpy as np
 
 from oins import io
-from scipy import stats
 
 from oins.errors import ScenarioError
 from oins.fusion import error_model as em
 from oins.fusion.filter import common_model_sigmas, run_filter
 from oins.fusion.measurements import ICB, ICD, IBARO, IIONO, IISB, ITROPO, N_X
-from oins.fusion.scoring import errors_against_truth, nees
+from oins.fusion.scoring import errors_against_truth, mean_chi2_bounds, nees
 from oins.fusion.strapdown import state_from_truth
 from oins.sensors import imu as imu_model
 
@@ -150,12 +149,13 @@ def block_nees(err, P_nees) -> dict:
 
 def nees_blocks(err, P_nees) -> dict:
     """Mean NEES of position, velocity, attitude (3 dof each) with the two-sided 95 % chi-square
-    bounds of a mean over N independent epochs (``chi2(3N) / N``; successive epochs are
-    correlated, so the bounds are tighter than the estimator's true spread)."""
+    bounds of a mean over N independent epochs (``bounds_95``: ``chi2(3N) / N``) and over the
+    effective number of independent epochs of the correlated sequence (``effective_samples``,
+    ``bounds_95_effective``, :func:`oins.fusion.scoring.mean_chi2_bounds`): successive epochs
+    are correlated (for tens of minutes with GNSS's slow errors), so one run's ``bounds_95``
+    are far tighter than the spread of its mean."""
     per_epoch = block_nees(err, P_nees)
-    n = len(err["east_m"])
-    lo, hi = (float(v) / n for v in stats.chi2.ppf([0.025, 0.975], 3 * n))
-    return {name: {"mean": float(np.mean(v)), "dof": 3, "bounds_95": [lo, hi]} for name, v in per_epoch.items()}
+    return {name: {"mean": float(np.mean(v)), "dof": 3, **mean_chi2_bounds(v, 3)} for name, v in per_epoch.items()}
 
 
 def outage_segments(res, err, distance_m, min_epochs: int = 2) -> list[dict]:
@@ -199,14 +199,13 @@ def summarize(res, err, nz, distance_m=None) -> dict:
         rejected[r.kind] += 1
     used = res.n_used.sum(axis=0)
     n = len(err["horizontal_m"])
-    lo, hi = (float(v) / n for v in stats.chi2.ppf([0.025, 0.975], 9 * n))
     out = {
         "epochs": int(n),
         "horizontal_error_m": _stats(err["horizontal_m"]),
         "vertical_error_m": _stats(err["up_m"]),
         "velocity_error_mps": _stats(np.linalg.norm(err["v_n_mps"], axis=1)),
         "attitude_error_deg": _stats(att),
-        "nees": {**nees_blocks(err, res.P_nees), "all": {"mean": float(np.mean(nz)), "dof": 9, "bounds_95": [lo, hi]}},
+        "nees": {**nees_blocks(err, res.P_nees), "all": {"mean": float(np.mean(nz)), "dof": 9, **mean_chi2_bounds(nz, 9)}},
         "rows": {k: {"used": int(used[i]), "rejected": rejected[k]} for i, k in enumerate(ROW_KINDS)},
     }
     if distance_m is not None:

@@ -57,4 +57,46 @@ def nees(err_pos_enu_m, err_v_mps, err_att_rad, P_nees) -> np.ndarray:
     return np.array([float(x @ np.linalg.solve(P, x)) for x, P in zip(e, P_nees)])
 
 
-__all__ = ["enu_errors", "errors_against_truth", "nees"]
+
+
+def integrated_autocorr_time(x, c: float = 5.0) -> float:
+    """Integrated autocorrelation time of the sequence ``x`` (N,), in samples (>= 1):
+    ``tau = 1 + 2 sum_{t=1..M} rho(t)``, summed up to the first window ``M >= c tau`` (Sokal's
+    automatic windowing), ``rho`` from the FFT. A sequence of N samples holds about N / tau
+    independent ones. White noise: 1; an AR(1) of coefficient phi: (1 + phi) / (1 - phi).
+    """
+    x = np.asarray(x, float)
+    x = x[np.isfinite(x)]
+    n = len(x)
+    if n < 4 or not np.ptp(x) > 0:
+        return 1.0
+    y = x - x.mean()
+    f = np.fft.rfft(y, 2 * n)
+    acf = np.fft.irfft(f * np.conj(f))[:n]
+    rho = acf / acf[0]
+    taus = 2.0 * np.cumsum(rho) - 1.0  # tau estimated with the window M = index
+    m = np.arange(n)
+    ok = m >= c * taus
+    M = int(np.argmax(ok)) if ok.any() else n - 1
+    return float(max(taus[M], 1.0))
+
+
+def mean_chi2_bounds(values, dof: int) -> dict:
+    """Two-sided 95 % bounds of the mean of a sequence of chi-square(``dof``) statistics (NEES per
+    epoch or per landmark), for N independent samples and for the effective number N / tau of
+    a correlated sequence (:func:`integrated_autocorr_time` of the sequence itself):
+    ``bounds_95``, ``effective_samples``, ``bounds_95_effective``."""
+    from scipy import stats
+
+    v = np.asarray(values, float)
+    v = v[np.isfinite(v)]
+    n = len(v)
+    if n == 0:
+        return {}
+    n_eff = max(n / integrated_autocorr_time(v), 1.0)
+    lo, hi = (float(b) / n for b in stats.chi2.ppf([0.025, 0.975], dof * n))
+    lo_e, hi_e = (float(b) / n_eff for b in stats.chi2.ppf([0.025, 0.975], dof * n_eff))
+    return {"bounds_95": [lo, hi], "effective_samples": float(n_eff), "bounds_95_effective": [lo_e, hi_e]}
+
+
+__all__ = ["enu_errors", "errors_against_truth", "nees", "integrated_autocorr_time", "mean_chi2_bounds"]

@@ -14,7 +14,9 @@ only, nothing is fed back):
   ``vertical_error_95_m``, ``horizontal_error_median_m``, ``nees`` (``mean``, ``dof`` 3,
   ``bounds_95``: the two-sided chi-square 95 % interval of a mean over the scored
   landmarks, ``chi2(3 N) / N``; landmarks seen from the same INS pose share its error, so
-  the spread of the mean is wider than these bounds say), ``ends`` (lost / rejected /
+  the spread of the mean is wider than these bounds say: ``effective_samples`` and
+  ``bounds_95_effective`` count the landmarks as ``N / tau``, ``tau`` the integrated
+  autocorrelation time of their NEES in the order recorded), ``ends`` (lost / rejected /
   active at end), ``mean_observations``, and ``nees_final_joint``: the NEES of the
   landmarks still in use at the end, stacked, with their joint covariance (cross-covariances
   included: a proper chi-square(3 k) statistic of one run), ``value``, ``dof``, ``bounds_95``.
@@ -30,6 +32,7 @@ from scipy import stats
 from oins import io
 from oins.exchange import Track, wgs84_lon_lat_h, write_geojson
 from oins.fusion.landmark_map import END_NAMES, LANDMARK_COLUMNS, LANDMARK_FORMATS, LandmarkMap
+from oins.fusion.scoring import mean_chi2_bounds
 
 
 #: The ``features`` columns the landmarks' truth is read from.
@@ -96,8 +99,9 @@ def score_landmarks(lmap: LandmarkMap, truth_e_m) -> tuple[dict, np.ndarray, np.
         out["nees_final_joint"] = {"value": q, "dof": dof, "bounds_95": bounds}
     k = int(np.sum(np.isfinite(nz)))
     if k:
-        lo, hi = (float(b) / k for b in stats.chi2.ppf([0.025, 0.975], 3 * k))
-        out["nees"] = {"mean": float(np.mean(nz[np.isfinite(nz)])), "dof": 3, "landmarks": k, "bounds_95": [lo, hi]}
+        # landmarks mapped at the same time share the pose's error: their sequence (in the order
+        # they were recorded) is correlated, hence the effective bounds too
+        out["nees"] = {"mean": float(np.mean(nz[np.isfinite(nz)])), "dof": 3, "landmarks": k, **mean_chi2_bounds(nz, 3)}
     return out, err, nz
 
 
