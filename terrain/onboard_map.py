@@ -127,20 +127,9 @@ class OnboardHeightMap:
         gx, gy = np.asarray(x_m, float) / s, np.asarray(y_m, float) / s
         i0, j0 = np.floor(gx).astype(np.int64), np.floor(gy).astype(np.int64)
         a, b = gx - i0, gy - j0
-        # the four nodes of a cell lie in the block of its lower corner (blocks overlap by one node)
-        bi, bj = np.floor_divide(i0, BLOCK), np.floor_divide(j0, BLOCK)
-        li, lj = i0 - bi * BLOCK, j0 - bj * BLOCK
-        out = np.empty(np.shape(gx))
-        if out.size == 1:
-            groups = [((int(bi.flat[0]), int(bj.flat[0])), np.ones(out.shape, bool))]
-        else:
-            groups = [(key, (bi == key[0]) & (bj == key[1])) for key in set(zip(bi.ravel().tolist(), bj.ravel().tolist()))]
-        for key, sel in groups:
-            blk = self._block(*key)
-            i, j, u, v = li[sel], lj[sel], a[sel], b[sel]
-            out[sel] = ((1 - u) * (1 - v) * blk[i, j] + u * (1 - v) * blk[i + 1, j]
-                        + (1 - u) * v * blk[i, j + 1] + u * v * blk[i + 1, j + 1])
-        return out
+        h = self.node_heights
+        return ((1 - a) * (1 - b) * h(i0, j0) + a * (1 - b) * h(i0 + 1, j0)
+                + (1 - a) * b * h(i0, j0 + 1) + a * b * h(i0 + 1, j0 + 1))
 
     def height_m(self, lat_rad, lon_rad) -> np.ndarray:
         """Map height (m above the ellipsoid) at geodetic points (arrays, rad)."""
