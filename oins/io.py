@@ -269,7 +269,9 @@ class TableWriter:
         stem = Path(path_stem)
         self.paths = [stem.with_name(stem.name + _SUFFIX[f]) for f in self.formats]
         self._stack = contextlib.ExitStack()
-        self._pending: list[np.ndarray] = []  # Parquet rows not yet in a row group
+        # Parquet rows not yet in a row group, column by column (each column contiguous: pyarrow
+        # takes it without a copy), grown up to one row group
+        self._buf = np.zeros((len(self.columns), 0))
         self._n_pending = 0
         self._parquet = None  # (pyarrow.parquet.ParquetWriter) opened with the first row group
         self._parquet_tmp = None
@@ -305,23 +307,30 @@ class TableWriter:
         if self._csv is not None and len(rows):
             np.savetxt(self._csv, rows, delimiter=",", fmt=self.fmt)
         if self._parquet_tmp is not None:
-            self._pending.append(rows)
-            self._n_pending += len(rows)
-            while self._n_pending >= PARQUET_ROWS_PER_GROUP:
-                self._write_group(PARQUET_ROWS_PER_GROUP)
+            i = 0
+            while i < len(rows):
+                k = self._n_pending
+                m = min(len(rows) - i, PARQUET_ROWS_PER_GROUP - k)
+                if k + m > self._buf.shape[1]:  # grow (doubling) up to one row group
+                    cap = min(max(2 * self._buf.shape[1], k + m, 4096), PARQUET_ROWS_PER_GROUP)
+                    buf = np.empty((len(self.columns), cap))
+                    buf[:, :k] = self._buf[:, :k]
+                    self._buf = buf
+                self._buf[:, k:k + m] = rows[i:i + m].T
+                self._n_pending += m
+                i += m
+                if self._n_pending == PARQUET_ROWS_PER_GROUP:
+                    self._write_group()
 
-    def _write_group(self, n: int) -> None:
+    def _write_group(self) -> None:
+        """Write the pending rows as one row group."""
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        block = (np.concatenate(self._pending) if len(self._pending) > 1 else self._pending[0] if self._pending
-                 else np.zeros((0, len(self.columns))))
-        group, rest = block[:n], block[n:]
-        self._pending = [rest] if len(rest) else []
-        self._n_pending = len(rest)
+        n = self._n_pending
         arrays = []
         for j, name in enumerate(self.columns):
-            col = group[:, j]
+            col = self._buf[j, :n]
             arrays.append(pa.array(col.astype(np.int64) if name in self.int_columns
                                    else np.round(col, self.decimals[name]) if name in self.decimals else col))
         table = pa.Table.from_arrays(arrays, names=self.columns)
@@ -332,6 +341,8 @@ class TableWriter:
                                              use_byte_stream_split=floats or False, use_dictionary=False,
                                              write_statistics=False)
         self._parquet.write_table(table, row_group_size=PARQUET_ROWS_PER_GROUP)
+        del table, arrays  # they may share the buffer's memory, which the next rows overwrite
+        self._n_pending = 0
 
     def close(self) -> list[Path]:
         """Write what is left and put the files in place; returns their paths."""
@@ -341,7 +352,7 @@ class TableWriter:
             if not self._opened:
                 self._open()
             if self._parquet_tmp is not None and (self._n_pending or self._parquet is None):
-                self._write_group(self._n_pending)
+                self._write_group()
             if self._parquet is not None:
                 self._parquet.close()
             if self._csv is not None:
