@@ -21,7 +21,10 @@ Design points:
   figures, bit for bit); with a changed ``[filter]`` setting the tracks are still those that
   the ORIGINAL filter steered (a different filter would have steered the windows a little
   differently, and may have got other matches). The front end's own figures
-  (``metrics["vision"]``, ``metrics["mapping"]``) are carried over unchanged.
+  (``metrics["vision"]``) are carried over unchanged; the landmarks are the replayed
+  filter's: ``landmarks.csv`` / ``.geojson`` and ``metrics["mapping"]`` are the replay's,
+  scored against the truth columns of the run's ``features`` log (carried over when the log
+  has none).
 - **Or the front end rerun on the run's frames** (``frontend="rerun"``, ``oins replay
   --frontend rerun``): the camera's frames are read from the frame cache the run filled
   (``--frame-cache``, else the folder the run recorded in ``metrics.timing.frame_cache.dir``,
@@ -354,15 +357,16 @@ def replay(run_dir: str | Path, overrides: Sequence[str] = (), out_dir: str | Pa
     ``overrides``: ``filter.KEY=VALUE`` texts (and ``vision.KEY=VALUE`` with ``frontend="rerun"``);
     ``out_dir``: default ``RUN_DIR/replay``; ``frontend``: ``"recorded"`` (the run's tracks) or
     ``"rerun"`` (the front end again on the frames of ``frame_cache``, module docstring). The
-    returned metrics are the run's, with ``filter``, ``outputs`` and ``timing`` (and with the
-    front end rerun ``vision`` and ``mapping``) replaced by the replay's and ``replay`` added
-    (``run``, ``overrides``, ``frontend``).
+    returned metrics are the run's, with ``filter``, ``outputs``, ``timing`` and ``mapping``
+    (and with the front end rerun ``vision``) replaced by the replay's (no ``mapping`` when the
+    replay has no camera rows) and ``replay`` added (``run``, ``overrides``, ``frontend``).
     """
     from threadpoolctl import threadpool_limits
 
     from oins.fusion.filter_stage import run_scenario_filter, write_outputs
     from oins.fusion.radalt_model import RadarAltimeterAiding
     from oins.scenarios.manifest import RunManifest, guarded_run, remove_previous_outputs
+    from oins.scenarios.mapping import TRUTH_COLUMNS, truth_from_features
     from oins.scenarios.navigation import camera_aiding, finish_camera, streamed_features
     from oins.scenarios.outputs import stage_outputs
     from oins.scenarios.runner import RunContext, _no_progress
@@ -395,6 +399,11 @@ def replay(run_dir: str | Path, overrides: Sequence[str] = (), out_dir: str | Pa
         cam, scorer, landmark_truth = camera_aiding(ctx, hm)
     else:
         cam = _camera_aiding(sc, truth, hm, rr.tables["features"]) if want_cam else None
+        feats = rr.tables.get("features")
+        if cam is not None and feats is not None and set(TRUTH_COLUMNS) <= set(feats[0]):
+            # the replayed filter's landmarks, scored against the truth columns the run logged
+            def landmark_truth(lmap):
+                return truth_from_features(lmap, [feats])
     if cam is not None:
         aiding.append(cam)
     if want_radalt:
@@ -415,15 +424,17 @@ def replay(run_dir: str | Path, overrides: Sequence[str] = (), out_dir: str | Pa
                 t_filter = time.perf_counter() - ts
                 ctx.products["filter"] = res
                 write_outputs(ctx, res, err, nz, stride)
-                if rerun:
+                if rerun or landmark_truth is not None:
                     finish_camera(ctx, cam, scorer, landmark_truth)
                 elif cam is not None:
                     ctx.metrics["filter"]["camera"] = cam.summary()
                 stage_outputs(ctx)
                 metrics = copy.deepcopy(rr.metrics)
-                for key in ("filter", "outputs") + (("vision", "mapping") if rerun else ()):
+                for key in ("filter", "outputs", "mapping") + (("vision",) if rerun else ()):
                     if key in ctx.metrics:
                         metrics[key] = ctx.metrics[key]
+                if cam is None:  # no camera rows in the replay: no landmarks of its own
+                    metrics.pop("mapping", None)
                 if rr.overrides:
                     metrics["overrides"] = list(rr.metrics.get("overrides", [])) + rr.overrides
                 wall = time.perf_counter() - t0

@@ -38,6 +38,9 @@ def test_unchanged_replay_reproduces_the_run_exactly(recorded, tmp_path):
     # the estimate itself, not only its figures
     assert (tmp_path / "rep" / "nav.csv").read_bytes() == (run / "nav.csv").read_bytes()
     assert (tmp_path / "rep" / "estimate.tum").read_bytes() == (run / "estimate.tum").read_bytes()
+    # the replayed filter's landmarks, rescored against the run's logged truth: the same map
+    assert r["mapping"] == m["mapping"] and m["mapping"]["count"] > 0
+    assert (tmp_path / "rep" / "landmarks.csv").read_bytes() == (run / "landmarks.csv").read_bytes()
     assert (run / "metrics.json").read_bytes() == before  # the run's own files are left alone
     assert r["replay"] == {"run": str(run), "overrides": [], "frontend": "recorded"}
 
@@ -57,8 +60,12 @@ def test_replay_with_another_filter_setting_changes_the_figures(recorded, tmp_pa
     assert r["vision"] == m["vision"]  # the recorded tracks: the front end's figures are carried over
     if setting == "filter.camera=false":
         assert "camera" not in r["filter"] and r["filter"]["rows"]["cam"]["used"] == 0
+        assert "mapping" not in r and not (out / "landmarks.csv").exists()  # no landmarks of its own
     else:
         assert r["filter"]["rows"]["cam"]["used"] > 0
+        # the landmarks are the replayed filter's (another pixel sigma: other estimates)
+        assert r["mapping"]["count"] > 0 and r["mapping"] != m["mapping"]
+        assert (out / "landmarks.csv").read_bytes() != (run / "landmarks.csv").read_bytes()
     # the printed table: old, new and their difference
     line = next(s for s in text.splitlines() if "horizontal error, RMS" in s)
     assert f"{new['filter_horizontal_rms_m'] - old['filter_horizontal_rms_m']:+.4g}" in line
