@@ -128,10 +128,13 @@ def from_campaigns(folders: list[str]) -> list[tuple[int, dict]]:
     """(seed, figures) of every finished run of ``oins campaign`` folders (``runs/seed_NNNN``)."""
     import json
 
+    from oins import io
+
     out = []
     for folder in folders:
         for mfile in sorted(Path(folder).glob("runs/seed_*/metrics.json")):
-            nav = np.genfromtxt(mfile.parent / "nav.csv", delimiter=",", names=True)
+            cols, data = io.read_table(mfile.parent / "nav")
+            nav = {c: data[:, j] for j, c in enumerate(cols)}
             h = np.hypot(nav["err_e_m"], nav["err_n_m"])
             out.append((int(mfile.parent.name.split("_")[1]),
                         figures_from(json.loads(mfile.read_text()), nav["t_s"], h, nav)))
