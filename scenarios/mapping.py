@@ -4,11 +4,15 @@ The filter's landmarks (:class:`oins.fusion.landmark_map.LandmarkMap`, estimator
 written as a table and as RFC 7946 points, and scored against the truth here (evaluation
 only, nothing is fed back):
 
-- the truth of a landmark is the terrain point its track saw when the filter started it:
-  the pixel of the track in that frame ray cast from the TRUE camera pose into the
-  rendering mesh (the ``true_x/y/z_e_m`` of ``features.parquet``, by
-  :class:`oins.vision.frontend.FrontEndScorer`), or, in the exact test mode, the map node
-  the pixel is the exact projection of;
+- the truth of a landmark is the terrain point its track followed while the filter used it:
+  the mean, over the track's frames from the landmark's first to its last observation, of
+  its pixel ray cast from the TRUE camera pose into the rendering mesh (the
+  ``true_x/y/z_e_m`` of ``features.parquet``, by :class:`oins.vision.frontend.FrontEndScorer`),
+  or, in the exact test mode, the map node the pixel is the exact projection of. One frame's
+  hit carries that frame's detection noise (0.2 px, about 1 m at 4000 m, on the seed route:
+  the hits of a track scatter by 1.0 m rms, median over tracks), which the filter's
+  landmark, fitted to all of them, has not; the score against the first frame's hit alone
+  (the definition before 2026-12-21) is kept as ``birth_frame_truth``;
 - per landmark: the error (ENU at the landmark, m) and its NEES ``e^T P^-1 e`` (3 dof);
 - ``metrics.json`` ``mapping``: ``count``, ``scored`` (with a truth), ``horizontal_error_95_m``,
   ``vertical_error_95_m``, ``horizontal_error_median_m``, ``nees`` (``mean``, ``dof`` 3,
@@ -39,29 +43,50 @@ from oins.fusion.scoring import mean_chi2_bounds
 TRUTH_COLUMNS = ("t_s", "track_id", "true_hit", "true_x_e_m", "true_y_e_m", "true_z_e_m")
 
 
-def truth_from_features(lmap: LandmarkMap, chunks) -> np.ndarray:
-    """(N, 3) ECEF truth of each landmark from the front end's feature rows.
+def truth_from_features(lmap: LandmarkMap, chunks) -> tuple[np.ndarray, np.ndarray]:
+    """ECEF truth (N, 3) of each landmark from the front end's feature rows: ``(track_mean,
+    birth_frame)``, the mean of its track's ray-cast hits over the frames from the
+    landmark's ``t_first_s`` to its ``t_last_s`` (both included), and the hit in the frame of
+    ``t_first_s`` alone.
 
     ``chunks``: an iterable of ``(columns, rows)`` tables of ``features`` rows in any
     blocks (one per frame, or the row groups of ``features.parquet``: :func:`oins.io.iter_table`),
-    with at least :data:`TRUTH_COLUMNS`. NaN where the track has no ray-cast hit in the frame
-    where the landmark started.
+    with at least :data:`TRUTH_COLUMNS`. NaN where the track has no ray-cast hit in the
+    window (resp. in the first frame). A track may carry several landmarks (one dropped, a
+    later one started on it): each gets its own window.
     """
-    want: dict[tuple[int, int], list[int]] = {}
-    for k, r in enumerate(lmap.records):
-        want.setdefault((int(round(r.t_first_s * 1e6)), int(r.track_id)), []).append(k)
-    times = np.array(sorted({t for t, _ in want}), np.int64)
-    out = np.full((len(lmap), 3), np.nan)
+    n = len(lmap)
+    tid = np.array([int(r.track_id) for r in lmap.records], np.int64)
+    t0 = np.array([int(round(r.t_first_s * 1e6)) for r in lmap.records], np.int64)
+    t1 = np.array([int(round(r.t_last_s * 1e6)) for r in lmap.records], np.int64)
+    order = np.argsort(tid, kind="stable")
+    tid_s = tid[order]
+    mult = int(np.max(np.unique(tid_s, return_counts=True)[1])) if n else 0
+    sums = np.zeros((n, 3))
+    hits = np.zeros(n, np.int64)
+    birth = np.full((n, 3), np.nan)
     for columns, f in chunks:
-        if not len(f) or not len(times):
+        if not len(f) or not n:
             continue
-        c = {n: i for i, n in enumerate(columns)}
+        c = {name: i for i, name in enumerate(columns)}
+        f = f[f[:, c["true_hit"]] > 0]
         t_us = np.rint(f[:, c["t_s"]] * 1e6).astype(np.int64)
-        for j in np.flatnonzero(np.isin(t_us, times)):
-            ks = want.pop((int(t_us[j]), int(f[j, c["track_id"]])), None)
-            if ks is not None and f[j, c["true_hit"]] > 0:
-                out[ks] = f[j, [c["true_x_e_m"], c["true_y_e_m"], c["true_z_e_m"]]]
-    return out
+        row_tid = f[:, c["track_id"]].astype(np.int64)
+        xyz = f[:, [c["true_x_e_m"], c["true_y_e_m"], c["true_z_e_m"]]]
+        first = np.searchsorted(tid_s, row_tid)
+        for p in range(mult):  # the p-th landmark of each row's track
+            j = first + p
+            inside = j < n
+            j = np.where(inside, j, 0)
+            k = order[j]
+            inside &= (tid_s[j] == row_tid) & (t_us >= t0[k]) & (t_us <= t1[k])
+            np.add.at(sums, k[inside], xyz[inside])
+            np.add.at(hits, k[inside], 1)
+            at_birth = inside & (t_us == t0[k])
+            birth[k[at_birth]] = xyz[at_birth]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = np.where(hits[:, None] > 0, sums / np.maximum(hits, 1)[:, None], np.nan)
+    return mean, birth
 
 
 def score_landmarks(lmap: LandmarkMap, truth_e_m) -> tuple[dict, np.ndarray, np.ndarray]:

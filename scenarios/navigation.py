@@ -420,7 +420,8 @@ def _truth_pose(truth):
 
 def camera_aiding(ctx, height_map):
     """The :class:`CameraAiding` of the run, the front end's scorer and the landmarks' truth
-    (``LandmarkMap -> (N, 3)`` ECEF, evaluation only); (None, None, None) without a camera."""
+    (``LandmarkMap -> (truth (N, 3), birth-frame truth (N, 3) or None)`` ECEF, evaluation only:
+    :func:`oins.scenarios.mapping.truth_from_features`); (None, None, None) without a camera."""
     from oins.render.camera import PinholeCamera
     from oins.vision.config import VisionConfig
 
@@ -441,7 +442,7 @@ def camera_aiding(ctx, height_map):
         efe = ExactFrontEnd(_truth_pose(ctx.truth), true_cam, height_map, noise_px=sc.filter.exact_pixel_noise_px,
                             rng=ctx.rng("camera.exact"))
         return (CameraAiding(times, nominal, height_map, cfg, lambda t, predict: efe.observe(t)), None,
-                lambda lmap: efe.points_e_m([r.track_id for r in lmap.records], ctx.truth.ellipsoid))
+                lambda lmap: (efe.points_e_m([r.track_id for r in lmap.records], ctx.truth.ellipsoid), None))
     from oins.render.prefetch import FramePrefetcher
     from oins.vision.frontend import FrontEndScorer, TruthCaster
 
@@ -574,14 +575,17 @@ def finish_camera(ctx, cam, scorer, landmark_truth) -> None:
 
         cam.finish()
         lmap = cam.landmarks if cam.landmarks is not None else LandmarkMap(ctx.truth.ellipsoid)
-        truth_lm = landmark_truth(lmap)
+        truth_lm, birth_lm = landmark_truth(lmap)
         mapping, err_lm, nees_lm = score_landmarks(lmap, truth_lm)
+        keys = ("horizontal_error_95_m", "horizontal_error_median_m", "vertical_error_95_m", "nees")
+        if birth_lm is not None:  # against one frame's hit, the truth's noise included (for comparison)
+            born, _, _ = score_landmarks(lmap, birth_lm)
+            mapping["birth_frame_truth"] = {k: born[k] for k in keys if k in born}
         refined = sum(r.X_recorded_e_m is not None for r in lmap.records)
         mapping["refined_with_calibration"] = refined
         if refined:  # the map as the filter left each landmark, for comparison
             before, _, _ = score_landmarks(lmap.as_recorded(), truth_lm)
-            mapping["as_recorded"] = {k: before[k] for k in ("horizontal_error_95_m", "horizontal_error_median_m",
-                                                             "vertical_error_95_m", "nees") if k in before}
+            mapping["as_recorded"] = {k: before[k] for k in keys if k in before}
         write_landmarks(ctx.out_dir, lmap, err_lm, nees_lm, {"scenario": sc.name, "seed": ctx.seed})
         ctx.metrics["mapping"] = mapping
         ctx.products["landmarks"] = lmap

@@ -189,3 +189,43 @@ def test_refinement_with_the_final_calibration_is_the_joint_update():
     np.testing.assert_allclose(r.P_e_m2, P_post[:3, :3], rtol=1e-6, atol=1e-9)
     np.testing.assert_array_equal(lm.as_recorded().records[0].X_e_m, X1)
     assert lm.refine_with_calibration(intr2, R2, P_post[3:, 3:]) == 0  # once only
+
+
+def test_truth_of_a_landmark_is_the_mean_hit_over_its_window_in_any_chunking():
+    """truth_from_features: the mean of the track's hits from t_first_s to t_last_s (no-hit rows
+    and rows outside the window ignored, two landmarks on one track each their own window), the
+    same however the rows are cut into blocks; the birth-frame truth is the first frame's hit."""
+    from oins.fusion.landmark_map import LandmarkMap
+    from oins.scenarios.mapping import TRUTH_COLUMNS, truth_from_features
+
+    rng = np.random.default_rng(3)
+    lmap = LandmarkMap(earth.WGS84)
+    X, P = np.zeros(3), np.eye(3)
+    # track 5: two landmarks (1.0-2.0 s, then 3.0-3.5 s); track 9: one (0.5-2.5 s); track 11: never hit
+    for tid, a, b in [(5, 1.0, 2.0), (9, 0.5, 2.5), (5, 3.0, 3.5), (11, 0.5, 1.0), (42, 1.0, 1.5)]:
+        lmap.add(tid, 0, a, b, 3, 0, X, P)
+    rows = []
+    for t in np.arange(0.0, 4.01, 0.5):
+        for tid in (5, 9, 11, 13):
+            hit = 0.0 if tid == 11 or (tid == 9 and t == 1.5) else 1.0
+            rows.append([t, tid, hit, *(rng.normal(size=3) * 10 + 1e6)])
+    f = np.array(rows)
+    names = TRUTH_COLUMNS
+
+    def expect(tid, a, b):
+        w = (f[:, 1] == tid) & (f[:, 0] >= a) & (f[:, 0] <= b) & (f[:, 2] > 0)
+        return f[w, 3:].mean(axis=0), f[w & (f[:, 0] == a), 3:]
+
+    mean, birth = truth_from_features(lmap, [(names, f)])
+    for k, (tid, a, b) in enumerate([(5, 1.0, 2.0), (9, 0.5, 2.5), (5, 3.0, 3.5)]):
+        m, b0 = expect(tid, a, b)
+        np.testing.assert_allclose(mean[k], m, rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(birth[k], b0[0])
+    assert np.isnan(mean[3:]).all() and np.isnan(birth[3:]).all()  # no hits / no rows
+    cols = [names.index(c) for c in reversed(names)]  # another column order, rows in blocks of 5, shuffled
+    g = f[rng.permutation(len(f))][:, cols]
+    blocks = [(tuple(reversed(names)), g[i:i + 5]) for i in range(0, len(g), 5)]
+    mean2, birth2 = truth_from_features(lmap, blocks)
+    np.testing.assert_allclose(mean2, mean, rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(np.isnan(birth2), np.isnan(birth))
+    np.testing.assert_array_equal(birth2[:3], birth[:3])
