@@ -279,14 +279,42 @@ def intersect_map(camera: NominalCamera, nom: Nominal, uv, height_map, iteration
     return P, done & np.isfinite(s) & (s > 0)
 
 
+def map_linearization_var_m2(height_m, X_e_m, slope, P_enu_h_m2, ellipsoid) -> float:
+    """Mean square (m^2) of the map's departure from its tangent plane at ``X_e_m`` (3,) ECEF
+    over the landmark's horizontal uncertainty ``P_enu_h_m2`` (2, 2) (E, N).
+
+    ``height_m(lat_rad (K,), lon_rad (K,)) -> (K,)`` is the onboard map, ``slope`` its
+    (dh/dE, dh/dN) at the point. The unscented transform of the departure ``d`` (2 dimensions,
+    kappa = 1): the map at +-sqrt(3) sigma along the two principal axes of ``P_enu_h_m2``,
+    ``E[d^2] = sum(d_k^2) / 6``; exact for a quadratic surface (``k x^2 / 2``:
+    ``3 k^2 s^4 / 4``) and for a kink through the point (slope change ``D``: ``D^2 s^2 / 2``).
+    Zero on a plane; on steep, broken relief the plane a landmark is started on can be metres
+    off the ground it actually lies on (a kink of the map a few metres away).
+    """
+    w, V = np.linalg.eigh(0.5 * (P_enu_h_m2 + P_enu_h_m2.T))
+    axes = V * np.sqrt(3.0 * np.maximum(w, 0.0))
+    offsets = np.concatenate([axes, -axes], axis=1).T  # (4, 2) E, N m
+    lat, lon, h = earth.ecef_to_geodetic(*X_e_m, ellipsoid)
+    m_m, n_m = earth.radii_of_curvature(lat, ellipsoid)
+    lat_k = lat + offsets[:, 1] / (m_m + h)
+    lon_k = lon + offsets[:, 0] / ((n_m + h) * math.cos(lat))
+    h_k = np.asarray(height_m(np.append(lat_k, lat), np.append(lon_k, lon)), float)
+    dev = h_k[:4] - h_k[4] - offsets @ np.asarray(slope, float)
+    return float(np.sum(dev**2)) / 6.0
+
+
 def initialize_landmark(P_full: np.ndarray, nom: Nominal, camera: NominalCamera, slot: int, uv, act: np.ndarray,
-                        map_slope, sigma_px: float, sigma_h_m: float) -> np.ndarray:
+                        map_slope, sigma_px: float, sigma_h_m: float, map_height_m=None) -> np.ndarray:
     """Covariance of a new landmark in ``slot`` (its position already in ``nom.landmark_e_m``),
     written into ``P_full`` in place over the active indices ``act`` (which must include the slot).
 
     The landmark lies on the ray of pixel ``uv`` (2,) and on the map surface of local slope
     ``map_slope`` = (dh/dE, dh/dN): ``M dL = [-H_x dx + e_px; e_h]`` with ``M = [H_L; c^T]``,
-    ``c = C_ne^T [-s_E, -s_N, 1]``, so ``G_x = -M^-1 [H_x; 0]``.
+    ``c = C_ne^T [-s_E, -s_N, 1]``, so ``G_x = -M^-1 [H_x; 0]``. With ``map_height_m`` (the
+    onboard map's ``height_m``) the height error ``e_h`` also holds the map's departure from
+    that plane over the landmark's horizontal uncertainty (:func:`map_linearization_var_m2`,
+    from a first pass with ``sigma_h_m`` alone): the tangent plane is the map only near the
+    point, and the truth lies metres away when the pose is metres off.
     """
     rows = CameraRows(camera, [slot], np.reshape(uv, (1, 2)), sigma_px)
     _, H, _ = rows(nom)
@@ -302,7 +330,14 @@ def initialize_landmark(P_full: np.ndarray, nom: Nominal, camera: NominalCamera,
     G_x = -Minv[:, :2] @ H_x[:, others]  # (3, n_others)
     P_oo = P_full[np.ix_(others, others)]
     P_Lx = G_x @ P_oo
-    P_LL = G_x @ P_oo @ G_x.T + Minv @ np.diag([sigma_px**2, sigma_px**2, sigma_h_m**2]) @ Minv.T
+    P_pose = G_x @ P_oo @ G_x.T
+    var_h = sigma_h_m**2
+    P_LL = P_pose + Minv @ np.diag([sigma_px**2, sigma_px**2, var_h]) @ Minv.T
+    if map_height_m is not None:
+        C = earth.C_en(lat, lon)
+        var_h += map_linearization_var_m2(map_height_m, nom.landmark_e_m[slot], map_slope,
+                                          (C.T @ P_LL @ C)[:2, :2], nom.ellipsoid)
+        P_LL = P_pose + Minv @ np.diag([sigma_px**2, sigma_px**2, var_h]) @ Minv.T
     P_full[cols, :] = 0.0
     P_full[:, cols] = 0.0
     P_full[np.ix_(cols, others)] = P_Lx
@@ -311,4 +346,4 @@ def initialize_landmark(P_full: np.ndarray, nom: Nominal, camera: NominalCamera,
     return P_full
 
 
-__all__ = ["NominalCamera", "CameraRows", "intersect_map", "initialize_landmark"]
+__all__ = ["NominalCamera", "CameraRows", "intersect_map", "initialize_landmark", "map_linearization_var_m2"]

@@ -9,7 +9,7 @@ only, nothing is fed back):
   its pixel ray cast from the TRUE camera pose into the rendering mesh (the
   ``true_x/y/z_e_m`` of ``features.parquet``, by :class:`oins.vision.frontend.FrontEndScorer`),
   or, in the exact test mode, the map node the pixel is the exact projection of. One frame's
-  hit carries that frame's detection noise (0.2 px, about 1 m at 4000 m, on the seed route:
+  hit carries that frame's detection noise (0.15 px, about 1 m from 3.5 km, on the seed route:
   the hits of a track scatter by 1.0 m rms, median over tracks), which the filter's
   landmark, fitted to all of them, has not; the score against the first frame's hit alone
   (the definition before 2026-12-21) is kept as ``birth_frame_truth``;

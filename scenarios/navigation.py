@@ -369,7 +369,7 @@ class CameraAiding:
             slope = (float(sE[q]), float(sN[q]))
             if cfg.camera_landmarks == "states":
                 filt.start_landmark(s, X[q], lambda P, n, act, s=s, u=uv[j], sl=slope: initialize_landmark(
-                    P, n, cam, s, u, act, sl, cfg.pixel_sigma_px, cfg.map_sigma_m))
+                    P, n, cam, s, u, act, sl, cfg.pixel_sigma_px, cfg.map_sigma_m, map_height_m=self.map.height_m))
             else:
                 self.known[s] = X[q]
             self.slot_track[s] = int(ids[j])

@@ -26,7 +26,9 @@ LAKE = "{kind='water', lat_min_deg=44.991, lat_max_deg=45.051, lon_min_deg=44.98
 
 def _exact(overrides=(), noise_px=0.5, **filter_keys):
     sc = load_scenario("demo", list(overrides))
-    keys = dict(camera_measurements="exact", exact_pixel_noise_px=noise_px, pixel_sigma_px=0.5, map_sigma_m=0.5,
+    # the exact front end's points are nodes of the onboard map: the map's only error is its
+    # departure from the tangent plane a landmark starts on, which the start models; 1 cm stands for 0
+    keys = dict(camera_measurements="exact", exact_pixel_noise_px=noise_px, pixel_sigma_px=0.5, map_sigma_m=0.01,
                 radar_altimeter=False, camera_calibration=False)
     keys.update(filter_keys)
     return sc.model_copy(update={"filter": FilterConfig(**keys), "height_map": HeightMapConfig(error_sigma_m=0.0),
@@ -67,7 +69,7 @@ def test_landmarks_files_agree_with_the_filter(tmp_path):
     np.testing.assert_allclose(h, d["h_m"], atol=1e-3)
     P = lm.covariances_enu_m2()
     np.testing.assert_allclose(d["cov_uu_m2"], P[:, 2, 2], rtol=1e-5)
-    np.testing.assert_allclose(d["sigma_up_m"], np.sqrt(P[:, 2, 2]), rtol=1e-3)
+    np.testing.assert_allclose(d["sigma_up_m"], np.sqrt(P[:, 2, 2]), rtol=1e-3, atol=5e-5)  # written to 0.1 mm
     for k in range(len(d)):
         a, b, az = horizontal_ellipse(P[k, :2, :2])
         np.testing.assert_allclose([d["sigma_major_m"][k], d["sigma_minor_m"][k]], [a, b], atol=1e-4)
@@ -94,12 +96,14 @@ def test_landmarks_files_agree_with_the_filter(tmp_path):
     assert m["scored"] == m["count"] and m["horizontal_error_95_m"] < 15.0 and m["vertical_error_95_m"] < 10.0
 
 
-@pytest.mark.xfail(strict=True, reason="the filter's landmarks turn overconfident as they are updated (EKF-SLAM "
-                   "linearization?): benchmarks/mapping.py --exact, seeds 0-4, 150 s: joint NEES 180, 98, 99, 94, 83 "
-                   "for chi2(72) (95 %: 50-97), 195 with an ideal IMU and no GNSS); strict, so that this test says when a consistent update lands")
 def test_landmarks_in_use_at_the_end_are_consistent_over_seeds(tmp_path):
     """Joint NEES of the landmarks in use at the end (their joint covariance, cross terms included),
-    summed over 3 seeds, inside its chi-square 0.05-99.95 % bounds."""
+    summed over 3 seeds, inside its chi-square 0.05-99.95 % bounds.
+
+    It failed (sum 486 for chi2(216)) until the landmark's start counted the map's departure
+    from its tangent plane (``map_linearization_var_m2``): on the demo's steep relief a start
+    could be 3 m off its plane with 0.3 m of sigma across it, and no later pixel corrects that
+    (10 seeds, 90 s, each chi2(72): 56-76 since, sum 654 for 720)."""
     total, dof = 0.0, 0
     for seed in range(3):
         ctx = _run(_exact(), tmp_path / str(seed), 90.0, seed=seed)
@@ -229,3 +233,30 @@ def test_truth_of_a_landmark_is_the_mean_hit_over_its_window_in_any_chunking():
     np.testing.assert_allclose(mean2, mean, rtol=0, atol=1e-6)
     np.testing.assert_array_equal(np.isnan(birth2), np.isnan(birth))
     np.testing.assert_array_equal(birth2[:3], birth[:3])
+
+
+def test_map_linearization_term_is_the_unscented_second_moment_of_the_departure():
+    """map_linearization_var_m2 on surfaces with known answers: a plane 0, a quadratic
+    ``k x^2 / 2`` along E ``3 k^2 s^4 / 4`` (the Gaussian fourth moment), a kink through the
+    point ``D^2 s^2 / 2``; a rotated covariance sees the curvature along its major axis only."""
+    from oins.fusion.camera_model import map_linearization_var_m2
+
+    ell = earth.WGS84
+    lat0, lon0 = math.radians(45.0), math.radians(45.0)
+    m_m, n_m = earth.radii_of_curvature(lat0, ell)
+    X = np.array(earth.geodetic_to_ecef(lat0, lon0, 0.0, ell), float).reshape(3)
+
+    def local(lat, lon):  # E, N of the point, m (the map's surface at h = 0)
+        return (np.asarray(lon) - lon0) * n_m * math.cos(lat0), (np.asarray(lat) - lat0) * m_m
+
+    s, k, D = 4.0, 0.02, 0.3
+    P = np.diag([s**2, 1.0])
+    plane = lambda lat, lon: 0.3 * local(lat, lon)[0] - 0.7 * local(lat, lon)[1] + 100.0  # noqa: E731
+    assert map_linearization_var_m2(plane, X, (0.3, -0.7), P, ell) == pytest.approx(0.0, abs=1e-10)
+    quad = lambda lat, lon: 0.5 * k * local(lat, lon)[0] ** 2 + 0.1 * local(lat, lon)[0]  # noqa: E731
+    assert map_linearization_var_m2(quad, X, (0.1, 0.0), P, ell) == pytest.approx(0.75 * k**2 * s**4, rel=1e-4)
+    kink = lambda lat, lon: D * np.maximum(local(lat, lon)[0], 0.0)  # noqa: E731
+    assert map_linearization_var_m2(kink, X, (0.0, 0.0), P, ell) == pytest.approx(0.5 * D**2 * s**2, rel=1e-4)
+    # the same quadratic seen by a covariance whose major axis points north: only its 1 m along E
+    assert map_linearization_var_m2(quad, X, (0.1, 0.0), np.diag([1.0, s**2]), ell) == pytest.approx(
+        0.75 * k**2, rel=1e-4)
