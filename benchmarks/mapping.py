@@ -21,7 +21,8 @@ turns the calibration states off unless ``--set filter.camera_calibration=true``
 e.g. the whole seed route flown once and replayed with other filter settings
 (``oins replay RUN --set filter.pixel_sigma_px=0.7``).
 ``--exact`` replaces rendering and tracking by exact projections of map points with 0.5 px of
-noise (``[filter] camera_measurements = "exact"``, map error 0, ``map_sigma_m`` 0.01: the points
+noise (``[filter] camera_measurements = "exact"``, map error 0, ``map_sigma_m`` 0.01 and no map-error
+state (``map_bias_sigma_m`` 0): the points
 are the map's nodes, the landmark's start models the map's departure from its tangent plane).
 The issue's target (horizontal 95 % <= 5 m, NEES inside its bounds) is for nominal seed-male.
 """
@@ -70,7 +71,7 @@ def main() -> None:
     over = ["camera.preview_frames=0"]
     if a.exact:
         over += ['filter.camera_measurements="exact"', "filter.exact_pixel_noise_px=0.5", "filter.pixel_sigma_px=0.5",
-                 "filter.map_sigma_m=0.01", "height_map.error_sigma_m=0.0", "filter.camera_calibration=false",
+                 "filter.map_sigma_m=0.01", "filter.map_bias_sigma_m=0.0", "height_map.error_sigma_m=0.0", "filter.camera_calibration=false",
                  "filter.radar_altimeter=false"]
     over += list(a.set)  # last: the user's --set wins over the mode's settings
     sc = load_scenario(a.scenario, overrides=over)

@@ -40,6 +40,11 @@ slice, :meth:`Nominal.block`):
     (``Nominal.radalt_bias_m`` not None) 1 state: the slowly varying error of the radar
     altimeter's map-predicted range (map height error along the track, terrain roughness
     between map nodes that the first return sees and the map does not), m; Gauss-Markov.
+``map``
+    (``Nominal.map_bias_m`` not None) 1 state: the onboard height map's error (map minus
+    truth, m) common to the landmarks started near each other (kilometre-long waves of an
+    SRTM-like map); Gauss-Markov over the distance flown. A landmark starts on the map
+    corrected by it (:func:`oins.fusion.camera_model.initialize_landmark`).
 ``calib``
     (``Nominal.cam_intr_px`` not None) 6 camera calibration errors: focal length,
     principal point u, v (estimated minus true, px), then the boresight error (rad):
@@ -93,6 +98,7 @@ class Nominal:
         correction (camera axes, right of the nominal ``C_bc``)
     landmark_e_m : (L, 3) ECEF positions of the landmark slots (unused slots hold anything), or None
     radalt_bias_m : estimated map-predicted-minus-measured radar-altimeter range error, m, or None
+    map_bias_m : estimated common height error of the onboard map (map minus truth), m, or None
     wave_m : (W, 3) estimated wave-error states (m, m/s, m/s^2) of the wave slots, or None;
     wave_sat : (W,) int satellite column of each slot, -1 where free
     """
@@ -110,6 +116,7 @@ class Nominal:
     cam_R: np.ndarray | None = None
     landmark_e_m: np.ndarray | None = None
     radalt_bias_m: float | None = None
+    map_bias_m: float | None = None
     wave_m: np.ndarray | None = None
     wave_sat: np.ndarray | None = None
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
@@ -125,6 +132,10 @@ class Nominal:
     @property
     def n_radalt(self) -> int:
         return 0 if self.radalt_bias_m is None else 1
+
+    @property
+    def n_map(self) -> int:
+        return 0 if self.map_bias_m is None else 1
 
     @property
     def n_wave(self) -> int:
@@ -152,15 +163,17 @@ class Nominal:
         return 0 if self.landmark_e_m is None else len(self.landmark_e_m)
 
     def block(self, name: str) -> slice:
-        """Slice of the error state owned by block ``name``: "core", "sat", "wave", "radalt", "calib"
-        or "landmark" (in this order; the first four evolve in time, the last two are constants)."""
+        """Slice of the error state owned by block ``name``: "core", "sat", "wave", "radalt", "map",
+        "calib" or "landmark" (in this order; the first five evolve in time, the last two are constants)."""
         i_sat = N_X
         i_wave = i_sat + self.n_sat
         i_ra = i_wave + 3 * self.n_wave
-        i_cal = i_ra + self.n_radalt
+        i_map = i_ra + self.n_radalt
+        i_cal = i_map + self.n_map
         i_lm = i_cal + self.n_calib
-        return {"core": slice(0, N_X), "sat": slice(i_sat, i_wave), "wave": slice(i_wave, i_ra), "radalt": slice(i_ra, i_cal),
-                "calib": slice(i_cal, i_lm), "landmark": slice(i_lm, i_lm + 3 * self.n_landmarks)}[name]
+        return {"core": slice(0, N_X), "sat": slice(i_sat, i_wave), "wave": slice(i_wave, i_ra), "radalt": slice(i_ra, i_map),
+                "map": slice(i_map, i_cal), "calib": slice(i_cal, i_lm),
+                "landmark": slice(i_lm, i_lm + 3 * self.n_landmarks)}[name]
 
     def landmark_cols(self, slots) -> np.ndarray:
         """(len(slots), 3) state indices of landmark slots ``slots``."""
@@ -170,8 +183,8 @@ class Nominal:
     @property
     def n_states(self) -> int:
         """Length of the error state: N_X plus the optional blocks (satellites, wave slots, radar
-        altimeter, calibration, landmarks)."""
-        return N_X + self.n_sat + 3 * self.n_wave + self.n_radalt + self.n_calib + 3 * self.n_landmarks
+        altimeter, map, calibration, landmarks)."""
+        return N_X + self.n_sat + 3 * self.n_wave + self.n_radalt + self.n_map + self.n_calib + 3 * self.n_landmarks
 
     def ecef(self):
         """(position (3,) m, velocity (3,) m/s, C_en (3, 3)) in ECEF of the ellipsoid's datum."""
@@ -218,6 +231,7 @@ def apply_error(nom: Nominal, dx) -> Nominal:
                    landmark_e_m=None if nom.landmark_e_m is None else nom.landmark_e_m + lm.reshape(-1, 3),
                    radalt_bias_m=None if nom.radalt_bias_m is None else nom.radalt_bias_m + float(
                        dx[nom.block("radalt")][0]),
+                   map_bias_m=None if nom.map_bias_m is None else nom.map_bias_m + float(dx[nom.block("map")][0]),
                    wave_m=None if nom.wave_m is None else nom.wave_m + dx[nom.block("wave")].reshape(-1, 3), _cache={})
 
 

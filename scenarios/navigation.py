@@ -38,7 +38,7 @@ import numpy as np
 
 from oins import earth
 from oins.errors import InputError
-from oins.fusion.camera_model import CameraRows, NominalCamera, initialize_landmark, intersect_map
+from oins.fusion.camera_model import CameraRows, CorrectedMap, NominalCamera, initialize_landmark, intersect_map
 from oins.fusion.landmark_map import END_ACTIVE, END_LOST, END_REJECTED, CalibrationLink, LandmarkMap
 from oins.fusion.vision_fade import VisionFadeDetector
 
@@ -212,6 +212,9 @@ class CameraAiding:
     def blocks(self) -> dict:
         cfg = self.cfg
         out = {"landmark_e_m": np.zeros((cfg.max_landmarks, 3))} if cfg.camera_landmarks == "states" else {}
+        if out and cfg.map_bias_sigma_m > 0.0:  # the map's common error, over the distance flown
+            length = cfg.map_bias_correlation_m
+            out.update(map_bias_m=0.0, map_gm=(cfg.map_bias_sigma_m, lambda v_mps: length / max(v_mps, 1.0)))
         if cfg.camera_calibration:
             b = math.radians(cfg.boresight_sigma_deg)
             out.update(cam_intr_px=np.zeros(3), cam_R=np.eye(3),
@@ -356,7 +359,8 @@ class CameraAiding:
         if not picks:
             return
         nom = filt.nominal
-        X, ok = intersect_map(cam, nom, uv[picks], self.map, tol_m=1e-4)
+        ground = self.map if nom.map_bias_m is None else CorrectedMap(self.map, nom.map_bias_m)
+        X, ok = intersect_map(cam, nom, uv[picks], ground, tol_m=1e-4)
         lat, lon, _ = earth.ecef_to_geodetic(X[:, 0], X[:, 1], X[:, 2], nom.ellipsoid)
         sE, sN = self.map.slope(np.atleast_1d(lat), np.atleast_1d(lon))
         births = 0

@@ -11,7 +11,7 @@ import pytest
 
 from oins import earth
 from oins.fusion import error_model as em
-from oins.fusion.camera_model import CameraRows, NominalCamera, initialize_landmark, intersect_map
+from oins.fusion.camera_model import CameraRows, CorrectedMap, NominalCamera, initialize_landmark, intersect_map
 from oins.fusion.measurements import N_X, Nominal, apply_error, numerical_jacobian
 from oins.fusion.strapdown import NavState
 from oins.rotations import C_BC_NADIR, C_nb_from_euler, quat_from_dcm
@@ -38,10 +38,10 @@ class FlatMap:
         return self.h0 + self.sE * E + self.sN * N
 
 
-def _nominal(n_landmarks=5, calib=True, seed=3):
+def _nominal(n_landmarks=5, calib=True, seed=3, map_bias=False):
     C = C_nb_from_euler(0.1, 0.05, 0.7)
     nav = NavState(math.radians(45.2), math.radians(45.3), 4000.0, np.array([20.0, 25.0, 3.0]), quat_from_dcm(C))
-    nom = Nominal(nav, earth.WGS84, sat_bias_m=np.zeros(4),
+    nom = Nominal(nav, earth.WGS84, sat_bias_m=np.zeros(4), map_bias_m=0.0 if map_bias else None,
                   cam_intr_px=np.array([1.5, -2.0, 0.7]) if calib else None,
                   cam_R=Rotation.from_rotvec([1e-3, -2e-3, 5e-4]).as_matrix() if calib else None,
                   landmark_e_m=np.zeros((n_landmarks, 3)))
@@ -80,14 +80,20 @@ def test_intersection_lands_on_ray_and_map():
     np.testing.assert_allclose(h, terrain.height_m(lat, lon), atol=0.06)
 
 
-def test_landmark_initialization_covariance_matches_monte_carlo():
+@pytest.mark.parametrize("map_bias", [False, True])
+def test_landmark_initialization_covariance_matches_monte_carlo(map_bias):
     """The init covariance (G_x P G_x^T + pixel + map terms) equals the scatter of landmarks
-    initialized from sampled nav errors, pixel noise and map errors (flat sloped map)."""
-    nom, cam, uv, terrain = _nominal(n_landmarks=1, calib=False)
+    initialized from sampled nav errors, pixel noise and map errors (flat sloped map); with a
+    map-error state, its error shifts the corrected map the landmark is started on, and the
+    cross-covariance to it comes out of the same scatter."""
+    nom, cam, uv, terrain = _nominal(n_landmarks=1, calib=False, map_bias=map_bias)
     n = nom.n_states
+    k = N_X + 4 + int(map_bias)  # core, 4 satellites, the map state
     sig = np.zeros(n)
     sig[[em.IE, em.IN, em.IH]] = [5.0, 8.0, 3.0]
     sig[em.IPHI] = [2e-4, 3e-4, 1e-3]
+    if map_bias:
+        sig[nom.block("map")] = 6.0
     P = np.diag(sig**2)
     P[em.IE, em.IPHI.start + 1] = P[em.IPHI.start + 1, em.IE] = 0.5 * 5.0 * 3e-4
     act = np.arange(n)
@@ -98,23 +104,26 @@ def test_landmark_initialization_covariance_matches_monte_carlo():
     P0 = P.copy()
     P0[cols, :] = 0.0
     P0[:, cols] = 0.0
-    Lc = np.linalg.cholesky(P0[np.ix_(act[:N_X + 4], act[:N_X + 4])] + 1e-30 * np.eye(N_X + 4))
+    Lc = np.linalg.cholesky(P0[np.ix_(act[:k], act[:k])] + 1e-30 * np.eye(k))
     samples, xs = [], []
     true = nom  # the nominal plays the truth; the "computed" states are perturbed
     X_true = true.landmark_e_m[0].copy()
     for _ in range(2000):
         dx = np.zeros(n)
-        dx[:N_X + 4] = Lc @ rng.standard_normal(N_X + 4)
+        dx[:k] = Lc @ rng.standard_normal(k)
         comp = apply_error(true, dx)
-        # the measured pixel of the true point, with noise; the map with an error
+        # the measured pixel of the true point, with noise; the map with an error of its own,
+        # then corrected by the computed common error (the true one is 0: the map less it is the truth)
         uv_true, _ = cam.project_points(true, X_true[None])
         uv_m = uv_true[0] + sigma_px * rng.standard_normal(2)
         err_h = sigma_h * rng.standard_normal()
         mp = FlatMap(terrain.lat0, terrain.lon0, terrain.h0 + err_h, terrain.sE, terrain.sN)
+        if map_bias:
+            mp = CorrectedMap(mp, comp.map_bias_m)
         X, ok = intersect_map(cam, comp, uv_m[None], mp)
         assert ok.all()
         samples.append(X[0] - X_true)
-        xs.append(dx[:N_X + 4])
+        xs.append(dx[:k])
     e = np.array(samples)
     C_mc = np.cov(e.T)
     C_pred = P[np.ix_(cols, cols)]
@@ -122,9 +131,11 @@ def test_landmark_initialization_covariance_matches_monte_carlo():
     tol = 5 * np.sqrt((np.outer(np.diag(C_pred), np.diag(C_pred)) + C_pred**2) / len(e))
     assert np.all(np.abs(C_mc - C_pred) < tol), (C_mc, C_pred)
     cross_mc = (e - e.mean(0)).T @ (np.array(xs) - np.array(xs).mean(0)) / (len(e) - 1)
-    cross_pred = P[np.ix_(cols, act[:N_X + 4])]
-    tol_x = 5 * np.sqrt(np.outer(np.diag(C_pred), np.diag(P0)[:N_X + 4]) / len(e)) + 1e-9
+    cross_pred = P[np.ix_(cols, act[:k])]
+    tol_x = 5 * np.sqrt(np.outer(np.diag(C_pred), np.diag(P0)[:k]) / len(e)) + 1e-9
     assert np.all(np.abs(cross_mc - cross_pred) < tol_x)
+    if map_bias:  # the common error moves the start: a cross-covariance of metres squared
+        assert np.abs(cross_pred[:, -1]).max() > 10.0
 
 
 def test_map_intersection_converges_in_few_lookups(demo_scenario):

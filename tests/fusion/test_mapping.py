@@ -29,6 +29,7 @@ def _exact(overrides=(), noise_px=0.5, **filter_keys):
     # the exact front end's points are nodes of the onboard map: the map's only error is its
     # departure from the tangent plane a landmark starts on, which the start models; 1 cm stands for 0
     keys = dict(camera_measurements="exact", exact_pixel_noise_px=noise_px, pixel_sigma_px=0.5, map_sigma_m=0.01,
+                map_bias_sigma_m=0.0,
                 radar_altimeter=False, camera_calibration=False)
     keys.update(filter_keys)
     return sc.model_copy(update={"filter": FilterConfig(**keys), "height_map": HeightMapConfig(error_sigma_m=0.0),
