@@ -13,8 +13,8 @@ Example (all keys optional; the section's presence turns the ``filter`` stage on
     camera_measurements = "tracker"  # "tracker" (rendered frames, Harris front end) | "exact" (test mode)
     max_landmarks = 24            # active reference points (3 states each)
     pixel_sigma_px = 0.5          # the front end's pixel noise, 1 sigma (its datasheet)
-    map_sigma_m = 5.0             # onboard height map error at a point, independent of the others, 1 sigma
-    map_bias_sigma_m = 10.0       # ... and its part common over map_bias_correlation_m (a state), 1 sigma
+    map_sigma_m = 10.0            # onboard height map error at a landmark, 1 sigma (its datasheet)
+    map_bias_sigma_m = 0.0        # > 0: the map error's part common over map_bias_correlation_m, a state (off)
     map_bias_correlation_m = 2000.0
     camera_calibration = true     # focal length, principal point, boresight as states
     refine_landmarks = true       # landmarks.csv smoothed with the final calibration (landmark_map.py)
@@ -102,16 +102,17 @@ class FilterConfig(Section):
     landmark_births_per_frame: int = Field(default=4, ge=1, le=200)
     landmark_margin_px: float = Field(default=24.0, ge=0.0)  #: new landmarks this far inside the image
     pixel_sigma_px: float = Field(default=0.5, gt=0.0, le=50.0)
-    #: the onboard map's height error at a landmark's start: the part independent from point to
-    #: point (grid interpolation, relief between the nodes), 1 sigma, m ...
-    map_sigma_m: float = Field(default=5.0, gt=0.0)
-    #: ... and the part common to the landmarks started within ``map_bias_correlation_m`` of each
-    #: other (an SRTM-like map errs in kilometre-long waves): a Gauss-Markov state over the distance
-    #: flown, shared by the landmarks' starts (scenarios/navigation.py). Counted as independent from
-    #: point to point, the 45 landmarks started per 2 km of the seed route averaged it down: with the
-    #: camera the position NEES was 4.5 (3.3 without). 0: no such state (all of the error in
-    #: ``map_sigma_m``)
-    map_bias_sigma_m: float = Field(default=10.0, ge=0.0)
+    #: the onboard map's height error at a landmark's start, 1 sigma, m: independent from point to
+    #: point, or, with ``map_bias_sigma_m``, the point's own part (grid interpolation, relief between nodes)
+    map_sigma_m: float = Field(default=10.0, gt=0.0)
+    #: > 0: the part of the map's error common to the landmarks started within
+    #: ``map_bias_correlation_m`` of each other (an SRTM-like map errs in kilometre-long waves), a
+    #: Gauss-Markov state over the distance flown shared by the landmarks' starts
+    #: (scenarios/navigation.py). Off by default: on the whole seed route it cured the position
+    #: overconfidence the independent ties cause (NEES 4.49 -> 3.33, seed 1), on the demo it made
+    #: the landmarks overconfident (NEES 2.87 -> 5.10): one state for a map-wide field carries
+    #: what one side of the swath says to the other (README, Mapping)
+    map_bias_sigma_m: float = Field(default=0.0, ge=0.0)
     map_bias_correlation_m: float = Field(default=2000.0, gt=0.0, le=1e6)
     camera_calibration: bool = True
     focal_sigma_px: float = Field(default=5.0, gt=0.0)  #: prior of the focal-length error
