@@ -401,17 +401,24 @@ def table_path(path_stem: str | os.PathLike) -> Path | None:
     return None
 
 
-def read_table(path: str | os.PathLike) -> tuple[list[str], np.ndarray]:
+def read_table(path: str | os.PathLike, columns=None) -> tuple[list[str], np.ndarray]:
     """Read a log table: (column names, float64 array (rows, cols)).
 
     ``path`` is a ``.parquet`` or ``.csv`` file, or a stem (``run/imu``) resolved by
     :func:`table_path`. Integer columns come back as floats (exact below 2**53).
+    ``columns``: read only these (those of them the table has, in the table's order; from
+    Parquet only they are read, which is what keeps the whole seed route's 5.6 M feature rows
+    affordable).
     """
     p = table_path(path)
     if p is None:
         raise FileNotFoundError(errno.ENOENT, "no such log table (.parquet or .csv)", str(path))
     if p.suffix == ".csv":
-        return read_csv(p)
+        cols, data = read_csv(p)
+        if columns is None:
+            return cols, data
+        keep = [j for j, c in enumerate(cols) if c in set(columns)]
+        return [cols[j] for j in keep], data[:, keep]
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -419,7 +426,8 @@ def read_table(path: str | os.PathLike) -> tuple[list[str], np.ndarray]:
         # ParquetFile.read, not pq.read_table: the latter goes through pyarrow.dataset, which
         # imports pandas (4 s on the shared machine, for a 1 MB log read in 20 ms)
         with pq.ParquetFile(p) as pf:
-            table = pf.read()
+            names = pf.schema_arrow.names
+            table = pf.read(columns=None if columns is None else [c for c in names if c in set(columns)])
     except (pa.ArrowInvalid, OSError) as exc:
         from oins.errors import DataFormatError
 
@@ -427,8 +435,10 @@ def read_table(path: str | os.PathLike) -> tuple[list[str], np.ndarray]:
     cols = list(table.column_names)
     if not cols:
         return cols, np.zeros((0, 0))
-    data = np.column_stack([np.asarray(table.column(c).to_numpy(), dtype=float) for c in cols]) if table.num_rows \
-        else np.zeros((0, len(cols)))
+    # column by column into one array (no list of whole-column copies beside it)
+    data = np.empty((table.num_rows, len(cols)))
+    for j, c in enumerate(cols):
+        data[:, j] = table.column(c).to_numpy()
     return cols, data
 
 

@@ -151,11 +151,14 @@ def _check_overrides(overrides: Sequence[str], frontend: str = "recorded") -> No
                                 f"is not one")
 
 
-def _log(run: Path, stem: str, required: tuple[str, ...], allow_empty: bool = False):
+def _log(run: Path, stem: str, required: tuple[str, ...], allow_empty: bool = False,
+         extra: tuple[str, ...] | None = None):
+    """``(path, columns, data)`` of log ``stem``: the ``required`` columns and those of ``extra``
+    the log has (``extra=None``: every column)."""
     p = io.table_path(run / stem)
     if p is None:
         raise InputError(f"{run / (stem + '.parquet')}: missing (the replay needs the run's {stem} log)")
-    cols, data = io.read_table(p)
+    cols, data = io.read_table(p, columns=None if extra is None else tuple(required) + tuple(extra))
     absent = [c for c in required if c not in cols]
     if absent:
         raise DataFormatError(p, None, f"missing columns {absent}")
@@ -238,8 +241,11 @@ def open_run(run_dir: str | Path, overrides: Sequence[str] = (), frontend: str =
         _covers(p, float(d[-1, 0]), D, 1.0 / sc.radar_altimeter.rate_hz)
         tables["radalt"] = (c, d)
     if sc.camera is not None and sc.filter.camera:
+        from oins.scenarios.mapping import TRUTH_COLUMNS
+
+        # the front end's outputs and the landmarks' truth: not the whole log (5.6 M rows on the seed route)
         p, c, d = _log(run, "features", ("t_s", "frame", "track_id", "u_px", "v_px", "n_obs"),
-                       allow_empty=True)
+                       allow_empty=True, extra=TRUTH_COLUMNS)
         frames = (metrics.get("vision") or {}).get("frames")
         if isinstance(frames, int) and len(d) and int(np.max(d[:, c.index("frame")])) >= frames:
             raise DataFormatError(p, None, f"frame {int(np.max(d[:, c.index('frame')]))} beyond the run's "

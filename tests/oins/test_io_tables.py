@@ -175,3 +175,17 @@ def io_errors():
     from oins import errors
 
     return errors
+
+
+def test_read_table_reads_only_the_columns_asked_for(tmp_path):
+    """``columns=``: the named columns the table has, in the table's order, the same values as a
+    whole read, from Parquet and from CSV alike."""
+    rng = np.random.default_rng(13)
+    data = np.column_stack([_awkward(rng), rng.integers(0, 40, 2012).astype(float), rng.uniform(0, 640, 2012)])
+    io.write_table(tmp_path / "t", ["a", "prn", "u_px"], data, fmt=["%.4f", "%d", "%.4f"])
+    io.export_csv(tmp_path / "t.parquet", tmp_path / "t.csv")
+    for path in (tmp_path / "t.parquet", tmp_path / "t.csv"):
+        cols, whole = io.read_table(path)
+        sub_cols, sub = io.read_table(path, columns=("u_px", "a", "not_there"))
+        assert sub_cols == ["a", "u_px"]
+        assert _same_bits(np.nan_to_num(sub, nan=-1.0), np.nan_to_num(whole[:, [0, 2]], nan=-1.0))
