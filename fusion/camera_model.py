@@ -281,7 +281,7 @@ def intersect_map(camera: NominalCamera, nom: Nominal, uv, height_map, iteration
 
 class CorrectedMap:
     """The onboard map ``height_map`` less the filter's estimate of its common error ``bias_m``
-    (map minus truth, m): ``height_m(lat_rad, lon_rad)``, ``slope`` unchanged."""
+    (the map's height above the ground, m): ``height_m(lat_rad, lon_rad)``, ``slope`` unchanged."""
 
     def __init__(self, height_map, bias_m: float):
         self.map, self.bias_m = height_map, float(bias_m)
@@ -325,13 +325,13 @@ def initialize_landmark(P_full: np.ndarray, nom: Nominal, camera: NominalCamera,
     The landmark lies on the ray of pixel ``uv`` (2,) and on the map surface of local slope
     ``map_slope`` = (dh/dE, dh/dN): ``M dL = [-H_x dx + e_px; e_h]`` with ``M = [H_L; c^T]``,
     ``c = C_ne^T [-s_E, -s_N, 1]``, so ``G_x = -M^-1 [H_x; 0]``. With a map-error state
-    (``nom.map_bias_m``, map minus truth, the landmark's position on the map corrected by it:
+    (``nom.map_bias_m``, the map's height above the ground, the landmark's position on the map corrected by it:
     :class:`CorrectedMap`) the height row is ``-d_b + e_h``: ``G`` on that state is
     ``-M^-1[:, 2]``, and ``e_h`` keeps only the point's own map error. With ``map_height_m`` (the
     onboard map's ``height_m``) the height error ``e_h`` also holds the map's departure from
     that plane over the landmark's horizontal uncertainty (:func:`map_linearization_var_m2`,
     from a first pass with ``sigma_h_m`` alone): the tangent plane is the map only near the
-    point, and the truth lies metres away when the pose is metres off.
+    point, and the point seen lies metres away when the pose is metres off.
     """
     rows = CameraRows(camera, [slot], np.reshape(uv, (1, 2)), sigma_px)
     _, H, _ = rows(nom)

@@ -41,10 +41,10 @@ slice, :meth:`Nominal.block`):
     altimeter's map-predicted range (map height error along the track, terrain roughness
     between map nodes that the first return sees and the map does not), m; Gauss-Markov.
 ``map``
-    (``Nominal.map_bias_m`` not None) 1 state: the onboard height map's error (map minus
-    truth, m) common to the landmarks started near each other (kilometre-long waves of an
-    SRTM-like map); Gauss-Markov over the distance flown. A landmark starts on the map
-    corrected by it (:func:`oins.fusion.camera_model.initialize_landmark`).
+    (``Nominal.map_bias_m`` not None) 1 state: the onboard height map's error (the map's
+    height above the ground it maps, m) common to the landmarks started near each other
+    (kilometre-long waves of an SRTM-like map); Gauss-Markov over the distance flown. A
+    landmark starts on the map corrected by it (:func:`oins.fusion.camera_model.initialize_landmark`).
 ``calib``
     (``Nominal.cam_intr_px`` not None) 6 camera calibration errors: focal length,
     principal point u, v (estimated minus true, px), then the boresight error (rad):
@@ -98,7 +98,7 @@ class Nominal:
         correction (camera axes, right of the nominal ``C_bc``)
     landmark_e_m : (L, 3) ECEF positions of the landmark slots (unused slots hold anything), or None
     radalt_bias_m : estimated map-predicted-minus-measured radar-altimeter range error, m, or None
-    map_bias_m : estimated common height error of the onboard map (map minus truth), m, or None
+    map_bias_m : estimated common height error of the onboard map (its height above the ground), m, or None
     wave_m : (W, 3) estimated wave-error states (m, m/s, m/s^2) of the wave slots, or None;
     wave_sat : (W,) int satellite column of each slot, -1 where free
     """

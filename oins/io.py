@@ -413,11 +413,12 @@ def read_table(path: str | os.PathLike, columns=None) -> tuple[list[str], np.nda
     p = table_path(path)
     if p is None:
         raise FileNotFoundError(errno.ENOENT, "no such log table (.parquet or .csv)", str(path))
+    wanted = None if columns is None else set(columns)
     if p.suffix == ".csv":
         cols, data = read_csv(p)
-        if columns is None:
+        if wanted is None:
             return cols, data
-        keep = [j for j, c in enumerate(cols) if c in set(columns)]
+        keep = [j for j, c in enumerate(cols) if c in wanted]
         return [cols[j] for j in keep], data[:, keep]
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -427,7 +428,7 @@ def read_table(path: str | os.PathLike, columns=None) -> tuple[list[str], np.nda
         # imports pandas (4 s on the shared machine, for a 1 MB log read in 20 ms)
         with pq.ParquetFile(p) as pf:
             names = pf.schema_arrow.names
-            table = pf.read(columns=None if columns is None else [c for c in names if c in set(columns)])
+            table = pf.read(columns=None if wanted is None else [c for c in names if c in wanted])
     except (pa.ArrowInvalid, OSError) as exc:
         from oins.errors import DataFormatError
 

@@ -84,8 +84,7 @@ def truth_from_features(lmap: LandmarkMap, chunks) -> tuple[np.ndarray, np.ndarr
             np.add.at(hits, k[inside], 1)
             at_birth = inside & (t_us == t0[k])
             birth[k[at_birth]] = xyz[at_birth]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mean = np.where(hits[:, None] > 0, sums / np.maximum(hits, 1)[:, None], np.nan)
+    mean = np.where(hits[:, None] > 0, sums / np.maximum(hits, 1)[:, None], np.nan)
     return mean, birth
 
 
