@@ -279,20 +279,6 @@ def intersect_map(camera: NominalCamera, nom: Nominal, uv, height_map, iteration
     return P, done & np.isfinite(s) & (s > 0)
 
 
-class CorrectedMap:
-    """The onboard map ``height_map`` less the filter's estimate of its common error ``bias_m``
-    (the map's height above the ground, m): ``height_m(lat_rad, lon_rad)``, ``slope`` unchanged."""
-
-    def __init__(self, height_map, bias_m: float):
-        self.map, self.bias_m = height_map, float(bias_m)
-
-    def height_m(self, lat_rad, lon_rad):
-        return self.map.height_m(lat_rad, lon_rad) - self.bias_m
-
-    def slope(self, lat_rad, lon_rad):
-        return self.map.slope(lat_rad, lon_rad)
-
-
 def map_linearization_var_m2(height_m, X_e_m, slope, P_enu_h_m2, ellipsoid) -> float:
     """Mean square (m^2) of the map's departure from its tangent plane at ``X_e_m`` (3,) ECEF
     over the landmark's horizontal uncertainty ``P_enu_h_m2`` (2, 2) (E, N).
@@ -318,16 +304,17 @@ def map_linearization_var_m2(height_m, X_e_m, slope, P_enu_h_m2, ellipsoid) -> f
 
 
 def initialize_landmark(P_full: np.ndarray, nom: Nominal, camera: NominalCamera, slot: int, uv, act: np.ndarray,
-                        map_slope, sigma_px: float, sigma_h_m: float, map_height_m=None) -> np.ndarray:
+                        map_slope, sigma_px: float, sigma_h_m: float, map_height_m=None, map_terms=None) -> np.ndarray:
     """Covariance of a new landmark in ``slot`` (its position already in ``nom.landmark_e_m``),
     written into ``P_full`` in place over the active indices ``act`` (which must include the slot).
 
     The landmark lies on the ray of pixel ``uv`` (2,) and on the map surface of local slope
     ``map_slope`` = (dh/dE, dh/dN): ``M dL = [-H_x dx + e_px; e_h]`` with ``M = [H_L; c^T]``,
-    ``c = C_ne^T [-s_E, -s_N, 1]``, so ``G_x = -M^-1 [H_x; 0]``. With a map-error state
-    (``nom.map_bias_m``, the map's height above the ground, the landmark's position on the map corrected by it:
-    :class:`CorrectedMap`) the height row is ``-d_b + e_h``: ``G`` on that state is
-    ``-M^-1[:, 2]``, and ``e_h`` keeps only the point's own map error. With ``map_height_m`` (the
+    ``c = C_ne^T [-s_E, -s_N, 1]``, so ``G_x = -M^-1 [H_x; 0]``. With the map-error field's
+    nodes (``map_terms`` = (state columns (4,), weights (4,)) of the point's cell, the landmark's
+    position on the map corrected by the field: :class:`oins.fusion.map_field.CorrectedMap`) the
+    height row is ``-sum w_k d_k + e_h``: ``G`` on node ``k`` is ``-w_k M^-1[:, 2]``, and ``e_h``
+    keeps only the point's own map error. With ``map_height_m`` (the
     onboard map's ``height_m``) the height error ``e_h`` also holds the map's departure from
     that plane over the landmark's horizontal uncertainty (:func:`map_linearization_var_m2`,
     from a first pass with ``sigma_h_m`` alone): the tangent plane is the map only near the
@@ -345,8 +332,9 @@ def initialize_landmark(P_full: np.ndarray, nom: Nominal, camera: NominalCamera,
     Minv = np.linalg.inv(M)
     others = act[~np.isin(act, cols)]
     G_x = -Minv[:, :2] @ H_x[:, others]  # (3, n_others)
-    if nom.n_map:  # the map's common error: the landmark sits on the map minus it
-        G_x[:, others == nom.block("map").start] -= Minv[:, 2:3]
+    if map_terms is not None:  # the map's error field: the landmark sits on the map minus it
+        for col, w in zip(*map_terms):
+            G_x[:, others == int(col)] -= float(w) * Minv[:, 2:3]
     P_oo = P_full[np.ix_(others, others)]
     P_Lx = G_x @ P_oo
     P_pose = G_x @ P_oo @ G_x.T
@@ -365,5 +353,5 @@ def initialize_landmark(P_full: np.ndarray, nom: Nominal, camera: NominalCamera,
     return P_full
 
 
-__all__ = ["NominalCamera", "CameraRows", "CorrectedMap", "intersect_map", "initialize_landmark",
+__all__ = ["NominalCamera", "CameraRows", "intersect_map", "initialize_landmark",
            "map_linearization_var_m2"]

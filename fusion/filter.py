@@ -143,14 +143,11 @@ class ErrorStateFilter:
         self.active[:N_X] = True
         self.active[nominal.block("calib")] = True
         self.active[nominal.block("radalt")] = True
-        self.active[nominal.block("map")] = True
         #: random-walk PSD of the calibration states (6,), per second
         self.calib_psd = np.zeros(nominal.n_calib)
         #: (sigma m, tau) of the radar-altimeter range-error state: tau in s, or a function of the
         #: ground speed (m/s) giving it (a correlation length over the speed: radalt_model.py)
         self.radalt_gm = (10.0, 120.0)
-        #: (sigma m, tau) of the map's common height-error state, as :attr:`radalt_gm`
-        self.map_gm = (10.0, 120.0)
         #: PSD of the white noise driving the wave-error accelerations, (m/s^2)^2 / s
         self.wave_accel_psd = 1e-10
         self.Q = np.asarray(imu_psd, float)
@@ -178,10 +175,10 @@ class ErrorStateFilter:
         return np.flatnonzero(self.active)
 
     def _dynamic(self) -> np.ndarray:
-        """Indices in use that evolve in time (core, satellites, wave, radar altimeter, map);
+        """Indices in use that evolve in time (core, satellites, wave, radar altimeter); map nodes,
         calibration and landmarks are constants."""
         act = self._act()
-        return act[act < self.nominal.block("map").stop]
+        return act[act < self.nominal.block("map").start]
 
     def _tau_s(self, tau) -> float:
         if callable(tau):
@@ -192,10 +189,6 @@ class ErrorStateFilter:
     def radalt_tau_s(self) -> float:
         """The radar-altimeter error state's correlation time now, s (see :attr:`radalt_gm`)."""
         return self._tau_s(self.radalt_gm[1])
-
-    def map_tau_s(self) -> float:
-        """The map error state's correlation time now, s (see :attr:`map_gm`)."""
-        return self._tau_s(self.map_gm[1])
 
     def propagate(self, nav: NavState, f_ib_b_mps2, omega_ib_b_radps, T: float) -> None:
         """Propagate ``P`` over ``T`` with the model at ``nav`` (the step's start) and the step's mean rates.
@@ -231,13 +224,11 @@ class ErrorStateFilter:
             kind = (dyn[wv] - wb.start) % 3
             F[wv[kind < 2], wv[kind < 2] + 1] = 1.0
             GQG[wv[kind == 2], wv[kind == 2]] = self.wave_accel_psd
-        for name, n_block, sig, tau_s in (("radalt", self.nominal.n_radalt, self.radalt_gm[0], self.radalt_tau_s),
-                                          ("map", self.nominal.n_map, self.map_gm[0], self.map_tau_s)):
-            i = np.flatnonzero(dyn == self.nominal.block(name).start) if n_block else []
-            if len(i):
-                tau = tau_s()
-                F[i, i] = -1.0 / tau
-                GQG[i, i] = 2.0 * sig**2 / tau
+        i = np.flatnonzero(dyn == self.nominal.block("radalt").start) if self.nominal.n_radalt else []
+        if len(i):
+            tau = self.radalt_tau_s()
+            F[i, i] = -1.0 / tau
+            GQG[i, i] = 2.0 * self.radalt_gm[0] ** 2 / tau
         Phi, Qd = discretize(F, GQG, T, "series")
         act = self._act()
         static = act[~np.isin(act, dyn)]
@@ -340,6 +331,33 @@ class ErrorStateFilter:
         init(self.P, self.nominal, self._act())
         ix = np.ix_(self._act(), self._act())
         self.P[ix] = check_covariance(self.P[ix], f"landmark start at t = {self.t_s:.3f} s")
+
+    # -- map-error nodes (oins.fusion.map_field) -----------------------------------------
+    def free_map_slots(self) -> np.ndarray:
+        """Map-node slots not in use."""
+        return np.flatnonzero(~self.active[self.nominal.block("map")])
+
+    def start_map_node(self, slot: int, ij, sigma_m: float) -> None:
+        """Start map-node ``slot`` at lattice index ``ij`` (2,): zero estimate, prior ``sigma_m``,
+        independent of every other state."""
+        i = self.nominal.block("map").start + int(slot)
+        self.nominal.map_node[slot] = np.asarray(ij, np.int64)
+        self.nominal.map_bias_m[slot] = 0.0
+        self.nominal._cache.clear()
+        self.P[i, :] = 0.0
+        self.P[:, i] = 0.0
+        self.P[i, i] = float(sigma_m) ** 2
+        self.active[i] = True
+
+    def drop_map_node(self, slot: int) -> None:
+        """Marginalize map-node ``slot`` out."""
+        from oins.fusion.map_field import FREE
+
+        i = self.nominal.block("map").start + int(slot)
+        self.P[i, :] = 0.0
+        self.P[:, i] = 0.0
+        self.active[i] = False
+        self.nominal.map_node[slot] = FREE
 
     def drop_landmark(self, slot: int) -> None:
         """Marginalize landmark ``slot`` out (its rows and columns of P are removed from use)."""
@@ -555,7 +573,7 @@ def _run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, 
     aiding : sources of other rows (camera, radar altimeter), each with ``times_s`` (its
         update instants, on IMU interval edges), optionally ``blocks()`` (extra state blocks:
         a dict of :class:`Nominal` fields plus ``"P_calib"`` (6, 6), ``"calib_psd"`` (6,),
-        ``"radalt_gm"`` and ``"map_gm"`` ((sigma m, tau s or a function of the ground speed))),
+        ``"radalt_gm"`` ((sigma m, tau s or a function of the ground speed))),
         and ``update(t_s, filt, apply)``, which builds its models from ``filt.nominal`` and
         calls ``apply(models, ids)`` (gate, Joseph update, feedback; ``ids`` per model map its
         rows to what they measure, for the rejection log) and may start or drop landmarks.
@@ -581,14 +599,13 @@ def _run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, 
     P_cal = blocks.pop("P_calib", None)
     calib_psd = blocks.pop("calib_psd", None)
     radalt_gm = blocks.pop("radalt_gm", None)
-    map_gm = blocks.pop("map_gm", None)
     n_wave = int(cfg.max_wave_satellites) if cfg.integrity else 0
     if n_wave:
         blocks.update(wave_m=np.zeros((n_wave, 3)), wave_sat=np.full(n_wave, -1))
     nom0 = Nominal(nav0, ellipsoid, sat_bias_m=np.zeros(S) if sat_states else None, **blocks)
     P0 = linalg.block_diag(np.asarray(P0, float), np.zeros((S, S)), np.zeros((3 * n_wave, 3 * n_wave)),
                            np.eye(nom0.n_radalt) * (radalt_gm[0] ** 2 if nom0.n_radalt else 0.0),
-                           np.eye(nom0.n_map) * (map_gm[0] ** 2 if nom0.n_map else 0.0),
+                           np.zeros((nom0.n_map, nom0.n_map)),
                            np.asarray(P_cal, float) if nom0.n_calib else np.zeros((0, 0)),
                            np.zeros((3 * nom0.n_landmarks, 3 * nom0.n_landmarks)))
     filt = ErrorStateFilter(nom0, P0, imu_psd, clock_psd,
@@ -599,8 +616,6 @@ def _run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, 
         filt.calib_psd = np.asarray(calib_psd, float)
     if radalt_gm is not None:
         filt.radalt_gm = tuple(radalt_gm)
-    if map_gm is not None:
-        filt.map_gm = tuple(map_gm)
     filt.wave_accel_psd = cfg.wave_accel_psd_m2ps5
     ilog = IntegrityLog()
     monitor = None
@@ -718,8 +733,6 @@ def _run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, 
                                        else nm.sat_bias_m * math.exp(-T / cfg.satellite_bias_tau_s),
                                        radalt_bias_m=None if nm.radalt_bias_m is None
                                        else nm.radalt_bias_m * math.exp(-T / filt.radalt_tau_s()),
-                                       map_bias_m=None if nm.map_bias_m is None
-                                       else nm.map_bias_m * math.exp(-T / filt.map_tau_s()),
                                        wave_m=None if nm.wave_m is None else _wave_step(nm.wave_m, T), _cache={})
             t_prev = t_ev
         group = sorted(events[us])

@@ -14,8 +14,9 @@ Example (all keys optional; the section's presence turns the ``filter`` stage on
     max_landmarks = 24            # active reference points (3 states each)
     pixel_sigma_px = 0.5          # the front end's pixel noise, 1 sigma (its datasheet)
     map_sigma_m = 10.0            # onboard height map error at a landmark, 1 sigma (its datasheet)
-    map_bias_sigma_m = 0.0        # > 0: the map error's part common over map_bias_correlation_m, a state (off)
-    map_bias_correlation_m = 2000.0
+    map_bias_sigma_m = 0.0        # > 0: the map error's part correlated over map_bias_correlation_m, a field of states (off)
+    map_bias_correlation_m = 2000.0  # its lattice spacing (the map's correlation length)
+    map_field_nodes = 25          # node slots of that field (a camera footprint spans up to 5 x 5)
     camera_calibration = true     # focal length, principal point, boresight as states
     refine_landmarks = true       # landmarks.csv smoothed with the final calibration (landmark_map.py)
     radar_altimeter = true        # radar altimeter rows against the onboard map (with [radar_altimeter])
@@ -105,15 +106,13 @@ class FilterConfig(Section):
     #: the onboard map's height error at a landmark's start, 1 sigma, m: independent from point to
     #: point, or, with ``map_bias_sigma_m``, the point's own part (grid interpolation, relief between nodes)
     map_sigma_m: float = Field(default=10.0, gt=0.0)
-    #: > 0: the part of the map's error common to the landmarks started within
-    #: ``map_bias_correlation_m`` of each other (an SRTM-like map errs in kilometre-long waves), a
-    #: Gauss-Markov state over the distance flown shared by the landmarks' starts
-    #: (scenarios/navigation.py). Off by default: on the whole seed route it cured the position
-    #: overconfidence the independent ties cause (NEES 4.49 -> 3.33, seed 1), on the demo it made
-    #: the landmarks overconfident (NEES 2.87 -> 5.10): one state for a map-wide field carries
-    #: what one side of the swath says to the other (README, Mapping)
+    #: > 0: the part of the map's error correlated over ``map_bias_correlation_m`` (an SRTM-like map
+    #: errs in kilometre-long waves), 1 sigma, m: a field of node states on a lattice of that
+    #: spacing, bilinear between nodes (:mod:`oins.fusion.map_field`), shared by the landmarks
+    #: started in a cell; ``map_field_nodes`` slots, the farthest node given up when full
     map_bias_sigma_m: float = Field(default=0.0, ge=0.0)
     map_bias_correlation_m: float = Field(default=2000.0, gt=0.0, le=1e6)
+    map_field_nodes: int = Field(default=25, ge=4, le=400)
     camera_calibration: bool = True
     focal_sigma_px: float = Field(default=5.0, gt=0.0)  #: prior of the focal-length error
     principal_point_sigma_px: float = Field(default=5.0, gt=0.0)

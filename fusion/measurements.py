@@ -41,10 +41,11 @@ slice, :meth:`Nominal.block`):
     altimeter's map-predicted range (map height error along the track, terrain roughness
     between map nodes that the first return sees and the map does not), m; Gauss-Markov.
 ``map``
-    (``Nominal.map_bias_m`` not None) 1 state: the onboard height map's error (the map's
-    height above the ground it maps, m) common to the landmarks started near each other
-    (kilometre-long waves of an SRTM-like map); Gauss-Markov over the distance flown. A
-    landmark starts on the map corrected by it (:func:`oins.fusion.camera_model.initialize_landmark`).
+    (``Nominal.map_bias_m`` not None) one state per map-node slot: the onboard height map's
+    error (the map's height above the ground it maps, m) at a node of a lattice, the field
+    between nodes bilinear (:mod:`oins.fusion.map_field`); constants, started and dropped with
+    the landmarks that need them. A landmark starts on the map corrected by the field
+    (:func:`oins.fusion.camera_model.initialize_landmark`).
 ``calib``
     (``Nominal.cam_intr_px`` not None) 6 camera calibration errors: focal length,
     principal point u, v (estimated minus true, px), then the boresight error (rad):
@@ -98,7 +99,9 @@ class Nominal:
         correction (camera axes, right of the nominal ``C_bc``)
     landmark_e_m : (L, 3) ECEF positions of the landmark slots (unused slots hold anything), or None
     radalt_bias_m : estimated map-predicted-minus-measured radar-altimeter range error, m, or None
-    map_bias_m : estimated common height error of the onboard map (its height above the ground), m, or None
+    map_bias_m : (K,) estimated height errors of the onboard map at its error field's nodes (the
+        map's height above the ground, m), or None; map_node : (K, 2) int lattice index of each
+        node slot (:data:`oins.fusion.map_field.FREE` where unused)
     wave_m : (W, 3) estimated wave-error states (m, m/s, m/s^2) of the wave slots, or None;
     wave_sat : (W,) int satellite column of each slot, -1 where free
     """
@@ -116,7 +119,8 @@ class Nominal:
     cam_R: np.ndarray | None = None
     landmark_e_m: np.ndarray | None = None
     radalt_bias_m: float | None = None
-    map_bias_m: float | None = None
+    map_bias_m: np.ndarray | None = None
+    map_node: np.ndarray | None = None
     wave_m: np.ndarray | None = None
     wave_sat: np.ndarray | None = None
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
@@ -135,7 +139,8 @@ class Nominal:
 
     @property
     def n_map(self) -> int:
-        return 0 if self.map_bias_m is None else 1
+        """Map-node slots (used or not)."""
+        return 0 if self.map_bias_m is None else len(self.map_bias_m)
 
     @property
     def n_wave(self) -> int:
@@ -164,7 +169,7 @@ class Nominal:
 
     def block(self, name: str) -> slice:
         """Slice of the error state owned by block ``name``: "core", "sat", "wave", "radalt", "map",
-        "calib" or "landmark" (in this order; the first five evolve in time, the last two are constants)."""
+        "calib" or "landmark" (in this order; the first four evolve in time, the last three are constants)."""
         i_sat = N_X
         i_wave = i_sat + self.n_sat
         i_ra = i_wave + 3 * self.n_wave
@@ -231,7 +236,7 @@ def apply_error(nom: Nominal, dx) -> Nominal:
                    landmark_e_m=None if nom.landmark_e_m is None else nom.landmark_e_m + lm.reshape(-1, 3),
                    radalt_bias_m=None if nom.radalt_bias_m is None else nom.radalt_bias_m + float(
                        dx[nom.block("radalt")][0]),
-                   map_bias_m=None if nom.map_bias_m is None else nom.map_bias_m + float(dx[nom.block("map")][0]),
+                   map_bias_m=None if nom.map_bias_m is None else nom.map_bias_m + dx[nom.block("map")],
                    wave_m=None if nom.wave_m is None else nom.wave_m + dx[nom.block("wave")].reshape(-1, 3), _cache={})
 
 

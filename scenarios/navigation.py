@@ -38,7 +38,8 @@ import numpy as np
 
 from oins import earth
 from oins.errors import InputError
-from oins.fusion.camera_model import CameraRows, CorrectedMap, NominalCamera, initialize_landmark, intersect_map
+from oins.fusion.camera_model import CameraRows, NominalCamera, initialize_landmark, intersect_map
+from oins.fusion.map_field import FREE, CorrectedMap, MapErrorGrid, ensure_nodes
 from oins.fusion.landmark_map import END_ACTIVE, END_LOST, END_REJECTED, CalibrationLink, LandmarkMap
 from oins.fusion.vision_fade import VisionFadeDetector
 
@@ -199,6 +200,7 @@ class CameraAiding:
         self.slot_nobs = np.zeros(L, np.int64)  # frames whose rows for it were used
         self.known: dict[int, np.ndarray] = {}  # "known points" baseline: slot -> point
         self.landmarks: LandmarkMap | None = None
+        self.map_grid: MapErrorGrid | None = None  #: the map-error field's lattice (when it is on)
         self.fade = VisionFadeDetector(cfg.fade_min_tracks, cfg.fade_frames)
         self.integrity = self.fade.integrity
         self._filt = None
@@ -212,9 +214,8 @@ class CameraAiding:
     def blocks(self) -> dict:
         cfg = self.cfg
         out = {"landmark_e_m": np.zeros((cfg.max_landmarks, 3))} if cfg.camera_landmarks == "states" else {}
-        if out and cfg.map_bias_sigma_m > 0.0:  # the map's common error, over the distance flown
-            length = cfg.map_bias_correlation_m
-            out.update(map_bias_m=0.0, map_gm=(cfg.map_bias_sigma_m, lambda v_mps: length / max(v_mps, 1.0)))
+        if out and cfg.map_bias_sigma_m > 0.0:  # the map's error field: node slots (oins.fusion.map_field)
+            out.update(map_bias_m=np.zeros(cfg.map_field_nodes), map_node=np.full((cfg.map_field_nodes, 2), FREE))
         if cfg.camera_calibration:
             b = math.radians(cfg.boresight_sigma_deg)
             out.update(cam_intr_px=np.zeros(3), cam_R=np.eye(3),
@@ -359,7 +360,9 @@ class CameraAiding:
         if not picks:
             return
         nom = filt.nominal
-        ground = self.map if nom.map_bias_m is None else CorrectedMap(self.map, nom.map_bias_m)
+        if nom.n_map and self.map_grid is None:  # the field's lattice, anchored at the first start
+            self.map_grid = MapErrorGrid(nom.nav.lat_rad, nom.nav.lon_rad, cfg.map_bias_correlation_m, nom.ellipsoid)
+        ground = self.map if not nom.n_map else CorrectedMap(self.map, nom, self.map_grid)
         X, ok = intersect_map(cam, nom, uv[picks], ground, tol_m=1e-4)
         lat, lon, _ = earth.ecef_to_geodetic(X[:, 0], X[:, 1], X[:, 2], nom.ellipsoid)
         sE, sN = self.map.slope(np.atleast_1d(lat), np.atleast_1d(lon))
@@ -372,8 +375,14 @@ class CameraAiding:
             s = int(free[births])
             slope = (float(sE[q]), float(sN[q]))
             if cfg.camera_landmarks == "states":
-                filt.start_landmark(s, X[q], lambda P, n, act, s=s, u=uv[j], sl=slope: initialize_landmark(
-                    P, n, cam, s, u, act, sl, cfg.pixel_sigma_px, cfg.map_sigma_m, map_height_m=self.map.height_m))
+                terms = None
+                if nom.n_map:  # the cell's nodes become states (value 0 where new: X is unchanged)
+                    ij, w = self.map_grid.corners(np.atleast_1d(lat)[q], np.atleast_1d(lon)[q])
+                    node = ensure_nodes(filt, self.map_grid, ij[0], cfg.map_bias_sigma_m)
+                    terms = (filt.nominal.block("map").start + node, w[0])
+                filt.start_landmark(s, X[q], lambda P, n, act, s=s, u=uv[j], sl=slope, mt=terms: initialize_landmark(
+                    P, n, cam, s, u, act, sl, cfg.pixel_sigma_px, cfg.map_sigma_m, map_height_m=self.map.height_m,
+                    map_terms=mt))
             else:
                 self.known[s] = X[q]
             self.slot_track[s] = int(ids[j])

@@ -11,7 +11,8 @@ import pytest
 
 from oins import earth
 from oins.fusion import error_model as em
-from oins.fusion.camera_model import CameraRows, CorrectedMap, NominalCamera, initialize_landmark, intersect_map
+from oins.fusion.camera_model import CameraRows, NominalCamera, initialize_landmark, intersect_map
+from oins.fusion.map_field import CorrectedMap, MapErrorGrid
 from oins.fusion.measurements import N_X, Nominal, apply_error, numerical_jacobian
 from oins.fusion.strapdown import NavState
 from oins.rotations import C_BC_NADIR, C_nb_from_euler, quat_from_dcm
@@ -39,9 +40,11 @@ class FlatMap:
 
 
 def _nominal(n_landmarks=5, calib=True, seed=3, map_bias=False):
+    """A nominal with landmarks on a flat sloped map (and, with ``map_bias``, the 4 map-error
+    nodes of the first landmark's cell on a 2-km lattice anchored 700 m west, 300 m south)."""
     C = C_nb_from_euler(0.1, 0.05, 0.7)
     nav = NavState(math.radians(45.2), math.radians(45.3), 4000.0, np.array([20.0, 25.0, 3.0]), quat_from_dcm(C))
-    nom = Nominal(nav, earth.WGS84, sat_bias_m=np.zeros(4), map_bias_m=0.0 if map_bias else None,
+    nom = Nominal(nav, earth.WGS84, sat_bias_m=np.zeros(4), map_bias_m=np.zeros(4) if map_bias else None,
                   cam_intr_px=np.array([1.5, -2.0, 0.7]) if calib else None,
                   cam_R=Rotation.from_rotvec([1e-3, -2e-3, 5e-4]).as_matrix() if calib else None,
                   landmark_e_m=np.zeros((n_landmarks, 3)))
@@ -52,6 +55,14 @@ def _nominal(n_landmarks=5, calib=True, seed=3, map_bias=False):
     X, ok = intersect_map(cam, nom, uv, terrain)
     assert ok.all()
     nom.landmark_e_m[:] = X
+    if map_bias:
+        m_m, n_m = earth.radii_of_curvature(nav.lat_rad, earth.WGS84)
+        grid = MapErrorGrid(nav.lat_rad - 300.0 / m_m, nav.lon_rad - 700.0 / (n_m * math.cos(nav.lat_rad)), 2000.0,
+                            earth.WGS84)
+        lat, lon, _ = earth.ecef_to_geodetic(*X[0], earth.WGS84)
+        ij, w = grid.corners(lat, lon)
+        nom.map_node = ij[0].copy()
+        nom.grid, nom.weights = grid, w[0]  # test-only attributes
     return nom, cam, uv, terrain
 
 
@@ -88,17 +99,20 @@ def test_landmark_initialization_covariance_matches_monte_carlo(map_bias):
     cross-covariance to it comes out of the same scatter."""
     nom, cam, uv, terrain = _nominal(n_landmarks=1, calib=False, map_bias=map_bias)
     n = nom.n_states
-    k = N_X + 4 + int(map_bias)  # core, 4 satellites, the map state
+    k = N_X + 4 + 4 * int(map_bias)  # core, 4 satellites, the 4 map nodes
     sig = np.zeros(n)
     sig[[em.IE, em.IN, em.IH]] = [5.0, 8.0, 3.0]
     sig[em.IPHI] = [2e-4, 3e-4, 1e-3]
     if map_bias:
         sig[nom.block("map")] = 6.0
+        weights = nom.weights
+        assert np.all(weights > 0.1), weights  # the point lies well inside its cell: every node counts
     P = np.diag(sig**2)
     P[em.IE, em.IPHI.start + 1] = P[em.IPHI.start + 1, em.IE] = 0.5 * 5.0 * 3e-4
     act = np.arange(n)
     sigma_px, sigma_h = 0.5, 4.0
-    initialize_landmark(P, nom, cam, 0, uv[0], act, (terrain.sE, terrain.sN), sigma_px, sigma_h)
+    terms = (np.arange(nom.n_states)[nom.block("map")], nom.weights) if map_bias else None
+    initialize_landmark(P, nom, cam, 0, uv[0], act, (terrain.sE, terrain.sN), sigma_px, sigma_h, map_terms=terms)
     cols = nom.landmark_cols([0])[0]
     rng = np.random.default_rng(11)
     P0 = P.copy()
@@ -119,7 +133,7 @@ def test_landmark_initialization_covariance_matches_monte_carlo(map_bias):
         err_h = sigma_h * rng.standard_normal()
         mp = FlatMap(terrain.lat0, terrain.lon0, terrain.h0 + err_h, terrain.sE, terrain.sN)
         if map_bias:
-            mp = CorrectedMap(mp, comp.map_bias_m)
+            mp = CorrectedMap(mp, comp, nom.grid)
         X, ok = intersect_map(cam, comp, uv_m[None], mp)
         assert ok.all()
         samples.append(X[0] - X_true)
@@ -135,7 +149,7 @@ def test_landmark_initialization_covariance_matches_monte_carlo(map_bias):
     tol_x = 5 * np.sqrt(np.outer(np.diag(C_pred), np.diag(P0)[:k]) / len(e)) + 1e-9
     assert np.all(np.abs(cross_mc - cross_pred) < tol_x)
     if map_bias:  # the common error moves the start: a cross-covariance of metres squared
-        assert np.abs(cross_pred[:, -1]).max() > 10.0
+        assert np.abs(cross_pred[:, -4:]).max() > 5.0
 
 
 def test_map_intersection_converges_in_few_lookups(demo_scenario):
