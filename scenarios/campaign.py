@@ -168,10 +168,13 @@ def _run_local(args, workers, _scheduler):
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     n = workers or min(len(args), os.cpu_count() or 1)
-    # spawn: a fresh interpreter per worker (no forked OpenGL / thread state); each worker ends
-    # itself when the campaign process is gone (killed with SIGKILL, its pool cannot stop them)
+    # spawn: a fresh interpreter per worker (no forked OpenGL / thread state), and one per run
+    # (max_tasks_per_child): a run's peak memory is its own, not raised by the runs flown before it
+    # in the same process (the whole seed-male: 1.40 GB flown first, 2.20 GB flown second; the
+    # runs' timing.process_runs); each worker ends itself when the campaign process is gone
+    # (killed with SIGKILL, its pool cannot stop them)
     with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn"), initializer=die_with_parent,
-                             initargs=(os.getpid(),)) as pool:
+                             initargs=(os.getpid(),), max_tasks_per_child=1) as pool:
         futures = [pool.submit(fly_one, *a) for a in args]
         for f in as_completed(futures):
             yield f.result()

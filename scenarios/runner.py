@@ -101,6 +101,15 @@ STAGES: list[tuple[str, Callable[[RunContext], None]]] = [
 ]
 
 
+_RUNS_IN_PROCESS = [0]
+
+
+def _count_run() -> int:
+    """Runs this process has flown, this one included (``timing.process_runs``)."""
+    _RUNS_IN_PROCESS[0] += 1
+    return _RUNS_IN_PROCESS[0]
+
+
 def fly(
     scenario: Scenario,
     out_dir: str | Path,
@@ -204,8 +213,10 @@ def _run_stages(ctx: RunContext, manifest, report: bool = True) -> None:
         "wall_s": wall,
         "realtime_factor": ctx.metrics.get("duration_s", 0.0) / wall if wall > 0 else float("inf"),
         "stages_s": stage_s,
-        # the process's peak resident memory so far (in a campaign worker: over the runs it flew)
+        # the process's peak resident memory so far: over the process_runs runs it flew (a
+        # campaign's local workers fly one run each, a dask worker several)
         "peak_memory_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "process_runs": _count_run(),
     })
     ctx.metrics["files"] = sorted(set(manifest.names()) | {"metrics.json", "manifest.json"}
                                   | ({"report.html"} if report else set()))

@@ -47,6 +47,13 @@ def test_local_and_dask_give_the_same_figures(tmp_path, tiny_scenario, local_cam
         assert _metrics(run_dir(local, s)) == _metrics(run_dir(tmp_path / "dask", s))
 
 
+def test_local_workers_fly_one_run_each(local_campaign):
+    """3 runs on 2 local workers: each in a process of its own (its peak memory is its own)."""
+    local, _ = local_campaign
+    runs = [json.loads((run_dir(local, s) / "metrics.json").read_text()) for s in range(3)]
+    assert [m["timing"]["process_runs"] for m in runs] == [1, 1, 1]
+
+
 def test_aggregates_are_the_runs_figures(local_campaign):
     local, a = local_campaign
     runs = [_metrics(run_dir(local, s)) for s in range(3)]
