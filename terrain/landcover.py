@@ -141,6 +141,25 @@ def parcels(x, y, seed: int, x_min: float, y_min: float, x_max: float, y_max: fl
     return sid.ravel()[best], border, best, sx.ravel(), sy.ravel()
 
 
+def scattered_trees(x, y, seed: int, cell_m: float, probability: float, texel_m: float) -> np.ndarray:
+    """Share (0..1) of each texel covered by single trees: at most one per ``cell_m`` cell (present
+    with ``probability``), its crown 5..10 m across at a hashed place inside the cell (the crown
+    never leaves it), drawn by its area's share of the texel around its centre.
+
+    ``x, y``: plane coordinates of the texel centres, m (arrays). Returns float64 of their shape."""
+    ix = np.floor(x / cell_m).astype(np.int64)
+    iy = np.floor(y / cell_m).astype(np.int64)
+    h = noise.hash_cells(ix, iy, seed)
+    u = lambda shift: ((h >> np.uint64(shift)) & np.uint64(1023)).astype(np.float64) / 1023.0  # noqa: E731
+    r = 2.5 + 2.5 * u(30)
+    margin = 5.0 / cell_m
+    cx = (ix + margin + (1.0 - 2.0 * margin) * u(10)) * cell_m
+    cy = (iy + margin + (1.0 - 2.0 * margin) * u(20)) * cell_m
+    d = np.hypot(x - cx, y - cy)
+    share = np.clip(0.5 + (np.maximum(r, 0.5 * texel_m) - d) / texel_m, 0.0, 1.0)
+    return np.where(u(0) < probability, share * np.minimum(1.0, math.pi * r * r / (texel_m * texel_m)), 0.0)
+
+
 def houses(x, y, seed: int, theta=None):
     """Houses and streets inside villages (evaluate only on village texels).
 

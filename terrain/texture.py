@@ -1,15 +1,17 @@
 """Texture of a terrain tile: land-cover colours, detail at every scale, optional baked hill-shade.
 
 Detail at every scale: a sum of hashed-lattice noise octaves (:func:`oins.terrain.noise.pink_noise_tile`,
-equal-ish amplitude per octave from 256 m down to two texels) modulates every land class,
+equal amplitude per octave from 256 m down to one texel) modulates every land class,
 so rendered frames have the ``k^-2``-like power spectrum of aerial images (see
 ``benchmarks/realism.py``). Fields: irregular parcels (a domain-warped Voronoi partition,
 split by roads, rivers and, on slopes, by contour bands), tramlines along the nearest
-road's direction (or across it), soil-moisture and growth patches, grassland instead of
-crops on slopes above :data:`CROP_MAX_SLOPE`, per-parcel borders (tracks, hedges or none).
-Forest: tree crowns (a lattice of blobs) with their own shading on the sun side, gaps and
-clearings. Water: a wind-streaked, very low-contrast wave texture. Roads cross rivers on
-bridges. Villages line the roads, their streets follow the road's direction.
+road's direction (or across it), growth and soil variation at every scale down to a texel,
+soil-moisture patches, headlands, grassland instead of crops on slopes above
+:data:`CROP_MAX_SLOPE`, per-parcel borders (tracks, hedgerows or shelterbelts of trees, or
+none) and single trees. Forest: a closed canopy seen at a few metres a texel, dark and of low
+contrast: crowns of about one texel (7 m) and faint stand-scale variation, gaps and clearings
+(none in a forced forest). Water: a wind-streaked, very low-contrast wave texture. Roads cross
+rivers on bridges. Villages line the roads, their streets follow the road's direction.
 
 Shading: the renderer draws the texture flat (unlit), so by default the relief's shading
 is baked in: Lambert shading of the heightfield under a sun at azimuth 315 deg
@@ -38,11 +40,31 @@ HILLSHADE_WEIGHT = 0.45
 #: Contrast of the every-scale detail on land (x its standard deviation, about 0.45), and its
 #: octave gain (1 = equal amplitude per octave, the k^-2 of natural images).
 DETAIL_AMP = 0.09
-DETAIL_GAIN = 0.95
+DETAIL_GAIN = 1.0
 #: Contrast of the texel-scale grain on open land (soil, stubble, crop clumps: white noise).
-GRAIN_AMP = 0.05
-#: Contrast of the tree crowns (kept low: dense forest stays poor in stable corners).
-CROWN_AMP = 0.07
+GRAIN_AMP = 0.08
+#: Closed canopy: crowns about ``CROWN_M`` across (one texel at 7 m: no blob of several texels
+#: for a corner detector to hold on to), of low contrast (x the lattice's standard deviation,
+#: about 0.45), and the every-scale detail, fainter still (dense forest stays poor in stable corners).
+CROWN_AMP = 0.03
+CROWN_M = 7.0
+CANOPY_DETAIL_AMP = 0.01
+#: Fields seen at a few metres a texel (what an aerial image of farmland shows at 7 m): growth and
+#: soil variation inside the parcel at every scale down to a texel (contrast, x its standard
+#: deviation of about 0.45), tramlines (the sprayer's wheel tracks, every 18..36 m: a dark
+#: strip ``TRAMLINE_W_M`` wide, drawn by its share of each texel), headlands (the strip along the
+#: border where the machines turn, worked apart: brighter or darker) and trees: hedgerows
+#: broken by gaps along some borders, and single trees or shrubs in the fields.
+GROWTH_AMP = 0.2
+TRAMLINE_W_M = 2.0
+TRAMLINE_DARK = 0.35
+HEADLAND_AMP = 0.10
+#: Single field trees: one candidate per ``FIELD_TREE_CELL_M`` cell, present with this probability.
+FIELD_TREE_CELL_M = 60.0
+FIELD_TREE_P = 0.25
+#: Share of the tree-lined borders that carry a shelterbelt (the rest: a hedgerow).
+SHELTERBELT_SHARE = 0.5
+TREE_RGB = np.array([34.0, 50.0, 26.0])  # a crown with its own shade
 #: Ground steeper than this (rise over run) carries grassland, not crops (about 8.5 deg).
 CROP_MAX_SLOPE = 0.15
 #: Villages lie within this distance of a road, m.
@@ -62,7 +84,6 @@ STREET_RGB = np.array([128.0, 124.0, 116.0])
 GARDEN_RGB = np.array([92.0, 108.0, 64.0])
 BRIDGE_RGB = np.array([150.0, 148.0, 142.0])  # concrete deck
 GAP_RGB = np.array([70.0, 84.0, 44.0])  # forest clearings (grass, shrubs)
-HEDGE_RGB = np.array([48.0, 66.0, 36.0])
 GRASS_RGB = np.array([[96.0, 120.0, 60.0], [110.0, 124.0, 70.0], [84.0, 106.0, 54.0], [122.0, 128.0, 80.0]])
 TRACK_RGB = np.array([150.0, 140.0, 110.0])
 ROOF_RGB = np.array([[158.0, 72.0, 52.0], [118.0, 58.0, 48.0], [150.0, 150.0, 150.0], [96.0, 88.0, 84.0]])
@@ -153,8 +174,9 @@ def build_texture(heightfield, seed: int, config, x0: float, y0: float, size_m: 
     def up(a):
         return _upsample(a, mapx, mapy)
 
-    def pink(s_, longest, shortest=2.0 * texel_m, gain=0.95, **kw):
-        return noise.pink_noise_tile(x0, y_top, n, texel_m, s_, longest, max(shortest, 2.0 * texel_m), gain, **kw)
+    def pink(s_, longest, shortest=2.0 * texel_m, gain=0.95, min_texels=2.0, **kw):
+        return noise.pink_noise_tile(x0, y_top, n, texel_m, s_, longest, max(shortest, min_texels * texel_m), gain,
+                                     **kw)
 
     h_t = up(fields["h_m"])
     slope = up(slope_c)
@@ -170,7 +192,7 @@ def build_texture(heightfield, seed: int, config, x0: float, y0: float, size_m: 
     road = (da < half_road) | (db < half_road * 0.8)
     shoulder = ((da < half_road + 2.5) | (db < half_road * 0.8 + 2.0)) & ~road
     waterm = lake | river
-    detail = pink(seed + 409, 256.0, gain=DETAIL_GAIN)  # every scale, down to two texels
+    detail = pink(seed + 409, 256.0, texel_m, gain=DETAIL_GAIN, min_texels=1.0)  # every scale, down to a texel
     patch = pink(seed + 421, 512.0, 24.0, gain=0.7)  # soil moisture, growth
 
     rgb = np.empty(X.shape + (3,), dtype=np.float64)
@@ -202,6 +224,11 @@ def build_texture(heightfield, seed: int, config, x0: float, y0: float, size_m: 
     fade = np.clip((period / texel_m - 2.0) / 2.0, 0.0, 1.0)  # no rows finer than the texels can carry
     stripe_amp = 0.11 * (u8(40) > 0.25) * fade
     stripes = 1.0 + stripe_amp * np.sin((2.0 * math.pi) * proj / period)
+    # tramlines along the rows, every 18..36 m (the sprayer's boom), on most crop parcels
+    tram_every = 18.0 + 6.0 * np.floor(4.0 * u8(44))
+    q = np.abs(np.mod(proj, tram_every) - 0.5 * tram_every)  # distance to the tramline, m
+    tram = line_share(0.5 * tram_every - q, TRAMLINE_W_M, texel_m) * (u8(52) > 0.2)
+    stripes = stripes * (1.0 - TRAMLINE_DARK * tram)
     # half of the parcels are cut into long strips (60..140 m wide) along the rows
     split = u8(48) < 0.5
     width = 60.0 + 80.0 * u8(56)
@@ -211,8 +238,13 @@ def build_texture(heightfield, seed: int, config, x0: float, y0: float, size_m: 
     bright = np.where(split, 0.86 + 0.28 * ((sub >> np.uint64(8)) & np.uint64(255)).astype(np.float64) / 255.0,
                       bright)
     col = FIELD_RGB[pal]
-    # moisture / growth patches: darker, greener where wetter, within the parcel
-    col = col * (1.0 + 0.16 * patch)[..., None] + (12.0 * np.clip(patch, 0, None))[..., None] * np.array([-1, 0.6, -0.8])
+    # moisture / growth patches: darker, greener where wetter, within the parcel; the crop's growth
+    # varies at every scale down to a texel (soil, water, weeds, lodging)
+    col = col * (1.0 + 0.16 * patch + GROWTH_AMP * detail)[..., None] \
+        + (12.0 * np.clip(patch, 0, None))[..., None] * np.array([-1, 0.6, -0.8])
+    # headlands: the border strip (12..24 m) where the machines turn, worked apart
+    headland = (border < 12.0 + 12.0 * u8(0)) & ~split
+    col = col * (1.0 + HEADLAND_AMP * (2.0 * u8(4) - 1.0) * headland)[..., None]
     # no crops on steep ground: grassland (with shrubs)
     steep = slope > CROP_MAX_SLOPE
     col[steep] = GRASS_RGB[(pid[steep] >> np.uint64(3) & np.uint64(3)).astype(np.intp)] * (
@@ -222,17 +254,22 @@ def build_texture(heightfield, seed: int, config, x0: float, y0: float, size_m: 
     # borders: a track, a hedge or nothing, by parcel
     style = (pid >> np.uint64(60)) & np.uint64(3)
     track_w = np.where(style == 0, 2.0, np.where(style == 1, 1.0, 0.0))
-    hedge = (style == 2) & (border < 2.5)
-    track = ((border < track_w) | (split & (proj - strip * width < 1.2) & ~steep)) & ~hedge
+    track = ((border < track_w) | (split & (proj - strip * width < 1.2) & ~steep)) & (style != 2)
     rgb[track] = TRACK_RGB * (1.0 + 0.08 * detail[track])[:, None]
-    rgb[hedge] = HEDGE_RGB
+    # hedgerows: trees and shrubs 3..6 m deep along the border, broken by gaps; single trees in the fields
+    # (southern steppe farmland: shelterbelts, 10..20 m strips of trees, along many parcels' borders)
+    gaps = lattice(x0, y_top, n, texel_m, seed + 443, 9.0, min_texels=1.0) > -0.35
+    belt = u8(12) < SHELTERBELT_SHARE
+    belt_w = np.where(belt, 10.0 + 10.0 * u8(20), 3.0 + 3.0 * u8(20))
+    trees = np.maximum(np.where(style == 2, line_share(border - 0.5 * belt_w, belt_w, texel_m) * (gaps | belt), 0.0),
+                       lc.scattered_trees(X, Y, seed + 445, FIELD_TREE_CELL_M, FIELD_TREE_P, texel_m))
+    rgb[:] = rgb * (1.0 - trees)[..., None] + trees[..., None] * TREE_RGB * (1.0 + 0.1 * detail)[..., None]
 
-    # forest: crowns (blobs of a 7 m lattice) shaded on the sun side, gaps and clearings
+    # forest: crowns (a lattice of one texel or 7 m) shaded on the sun side, gaps and clearings
     fmask = forest & ~village
     if fmask.any():
-        crown = lattice(x0, y_top, n, texel_m, seed + 401, 7.0)
-        crown2 = lattice(x0, y_top, n, texel_m, seed + 403, 4.0, 0.7)
-        canopy = 1.0 + CROWN_AMP * (crown + 0.6 * crown2 + 0.7 * detail) + 0.10 * up(sm["stand"])
+        crown = lattice(x0, y_top, n, texel_m, seed + 401, CROWN_M, min_texels=1.0)
+        canopy = 1.0 + CROWN_AMP * crown + CANOPY_DETAIL_AMP * detail + 0.10 * up(sm["stand"])
         if hillshade:  # the crown's sun side (north-west) lighter, the far side darker
             ce = np.gradient(crown, axis=1)
             cn = -np.gradient(crown, axis=0)
@@ -297,9 +334,18 @@ def build_texture(heightfield, seed: int, config, x0: float, y0: float, size_m: 
     return np.clip(np.rint(rgb), 0, 255).astype(np.uint8), cls
 
 
-def lattice(x0, y_top, n, texel_m, seed, wavelength_m, stretch=1.0):
-    """One value-noise octave on the tile's texel grid, float64 (see :func:`oins.terrain.noise.lattice_noise_tile`)."""
+def line_share(d_m, width_m, texel_m):
+    """Share (0..1) of a texel covered by a strip ``width_m`` wide whose centre line is ``d_m`` from the
+    texel's centre (arrays; a box of one texel across the strip: no staircase, no sub-texel loss)."""
+    lo = np.maximum(d_m - 0.5 * texel_m, -0.5 * width_m)
+    hi = np.minimum(d_m + 0.5 * texel_m, 0.5 * width_m)
+    return np.clip(hi - lo, 0.0, None) / texel_m
+
+
+def lattice(x0, y_top, n, texel_m, seed, wavelength_m, stretch=1.0, min_texels=2.0):
+    """One value-noise octave on the tile's texel grid, float64 (see :func:`oins.terrain.noise.lattice_noise_tile`),
+    its lattice never finer than ``min_texels`` texels."""
     ang = 0.61803398875 * (seed % 97)
-    return noise.lattice_noise_tile(x0, y_top, n, texel_m, seed, max(wavelength_m, 2.0 * texel_m), ang,
+    return noise.lattice_noise_tile(x0, y_top, n, texel_m, seed, max(wavelength_m, min_texels * texel_m), ang,
                                     stretch).astype(np.float64)
 

@@ -71,9 +71,10 @@ def test_dem_terrain_refuses_cover():
         load_scenario("demo", ["terrain.source=dem", "terrain.dem_path=x.tif", f"terrain.cover=[{WATER}]"])
 
 
-@pytest.mark.xfail(strict=True, reason="measured after merging the render-time light + sensor (h10) and the crown "
-                   "texture (h11): the forced forest keeps 322 tracks seen twice (lake 0, fields 410); raw Harris "
-                   "corners there: 46 with the sensor off, 503 with it on. The forest is not feature-poor any more.")
+@pytest.mark.xfail(strict=True, reason="the forced forest keeps 31 tracks seen twice at 1200 s (lake 0, fields 369; "
+                   "322 before the one-texel canopy of branch img), and still 23 with no canopy texture at all: what "
+                   "is left is the relief's cast shadows (lit per mesh vertex, so their edges step every 32 m) and "
+                   "the forced lake's square corner in view, not the forest's texture")
 def test_seed_male_water_frames_over_the_cover_have_too_few_tracks():
     """The rendered frames of seed-male-water, four frames at 2 Hz each: over the forced lake
     (990 s) and the forced forest (1200 s) the front end keeps fewer tracked points (seen at
