@@ -233,9 +233,17 @@ def file_digest(path: str | os.PathLike) -> str:
     return h.hexdigest()
 
 
+#: Modules of ``oins.terrain`` that rendering never imports (the truth's ray caster, the realism
+#: benchmark's spectrum; tested): they cannot change a pixel, so they stay out of
+#: :func:`code_digest` and editing them keeps the cached frames. (``onboard_map`` stays in: the
+#: scenario schema imports its ``[height_map]`` section.)
+PIXEL_FREE_MODULES = frozenset({"oins.terrain.raycast", "oins.terrain.spectrum"})
+
+
 @functools.cache
 def code_digest() -> str:
-    """SHA-256 of the source files of ``oins.render`` and ``oins.terrain`` (computed once)."""
+    """SHA-256 of the source files of ``oins.render`` and ``oins.terrain`` but
+    :data:`PIXEL_FREE_MODULES` (computed once)."""
     import oins.render
     import oins.terrain
 
@@ -243,6 +251,8 @@ def code_digest() -> str:
     for pkg in (oins.render, oins.terrain):
         root = Path(pkg.__file__).parent
         for f in sorted(root.glob("*.py")):
+            if f"{pkg.__name__}.{f.stem}" in PIXEL_FREE_MODULES:
+                continue
             h.update(f"{pkg.__name__}/{f.name}\0".encode())
             h.update(f.read_bytes())
     return h.hexdigest()

@@ -4,6 +4,7 @@ frames, corrupt files re-rendered, effects applied after the cache, its location
 import dataclasses
 import json
 import logging
+import os
 
 import numpy as np
 import pytest
@@ -195,3 +196,33 @@ def test_no_frame_cache_and_unwritable_folder(cheap_toml, tmp_path, monkeypatch,
     assert not (tmp_path / "o2").exists()
     with pytest.raises(Exception, match="cannot write"):
         FrameCache(blocker / "sub")
+
+
+def test_rendering_a_frame_never_imports_the_modules_left_out_of_the_code_digest(tmp_path):
+    """The frame cache's key leaves out :data:`oins.render.cache.PIXEL_FREE_MODULES`: a fresh
+    process that renders a frame (sun, sensor, a tile built from scratch) must not import them."""
+    import subprocess
+    import sys
+
+    from oins.render import cache
+
+    code = (
+        "import sys, dataclasses\n"
+        "from oins.scenarios.schema import load_scenario\n"
+        "from oins.scenarios.trajectory import generate\n"
+        "from oins.render.renderer import ScenarioRenderer\n"
+        "sc = load_scenario('demo')\n"
+        "truth = generate(dataclasses.replace(sc.route.spec(), time_step_s=0.5), duration_s=3.0)\n"
+        "r = ScenarioRenderer(sc)\n"
+        "f = r.render_time(truth, 1.0)\n"
+        "r.close()\n"
+        "assert f.rgb.std() > 0\n"
+        "print(','.join(sorted(m for m in sys.modules if m.startswith('oins.'))))\n"
+    )
+    env = dict(os.environ, OINS_TILE_CACHE="off", OINS_FRAME_CACHE="off")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    loaded = set(out.stdout.strip().splitlines()[-1].split(","))
+    assert "oins.terrain.texture" in loaded and "oins.render.renderer" in loaded
+    assert not (loaded & cache.PIXEL_FREE_MODULES), loaded & cache.PIXEL_FREE_MODULES
+    assert all(m.rsplit(".", 1)[0] in ("oins.render", "oins.terrain") for m in cache.PIXEL_FREE_MODULES)
