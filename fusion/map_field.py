@@ -108,10 +108,11 @@ class CorrectedMap:
         return self.map.slope(lat_rad, lon_rad)
 
 
-def ensure_nodes(filt, grid: MapErrorGrid, ij, sigma_m: float) -> np.ndarray:
+def ensure_nodes(filt, grid: MapErrorGrid, ij, sigma_m: float, counts: dict | None = None) -> np.ndarray:
     """Start the lattice nodes ``ij`` (4, 2) of one cell where they are not yet states; returns
     their slots (4,). A full block gives up the started node farthest from this cell (never one
-    of its four)."""
+    of its four). ``counts`` (optional): ``map_nodes_started`` and ``map_nodes_dropped`` are
+    incremented."""
     ij = np.asarray(ij, np.int64)
     slots = node_slots(filt.nominal, ij)
     for q in np.flatnonzero(slots < 0).tolist():
@@ -124,7 +125,11 @@ def ensure_nodes(filt, grid: MapErrorGrid, ij, sigma_m: float) -> np.ndarray:
             d[slots[slots >= 0]] = -1.0
             s = int(np.argmax(d))
             filt.drop_map_node(s)
+            if counts is not None:
+                counts["map_nodes_dropped"] = counts.get("map_nodes_dropped", 0) + 1
         filt.start_map_node(s, ij[q], sigma_m)
+        if counts is not None:
+            counts["map_nodes_started"] = counts.get("map_nodes_started", 0) + 1
         slots[q] = s
     return slots
 

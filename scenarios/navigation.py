@@ -378,7 +378,7 @@ class CameraAiding:
                 terms = None
                 if nom.n_map:  # the cell's nodes become states (value 0 where new: X is unchanged)
                     ij, w = self.map_grid.corners(np.atleast_1d(lat)[q], np.atleast_1d(lon)[q])
-                    node = ensure_nodes(filt, self.map_grid, ij[0], cfg.map_bias_sigma_m)
+                    node = ensure_nodes(filt, self.map_grid, ij[0], cfg.map_bias_sigma_m, self.stats)
                     terms = (filt.nominal.block("map").start + node, w[0])
                 filt.start_landmark(s, X[q], lambda P, n, act, s=s, u=uv[j], sl=slope, mt=terms: initialize_landmark(
                     P, n, cam, s, u, act, sl, cfg.pixel_sigma_px, cfg.map_sigma_m, map_height_m=self.map.height_m,

@@ -86,8 +86,9 @@ def test_nodes_start_once_and_the_farthest_gives_way():
     filt.P[i0:i0 + 6, :] = 0.0
     filt.P[:, i0:i0 + 6] = 0.0
     ij, _ = grid.corners(*_geodetic(grid, np.array([500.0]), np.array([500.0])))
-    s1 = ensure_nodes(filt, grid, ij[0], 5.0)
-    assert sorted(s1.tolist()) == [0, 1, 2, 3]
+    counts = {}
+    s1 = ensure_nodes(filt, grid, ij[0], 5.0, counts)
+    assert sorted(s1.tolist()) == [0, 1, 2, 3] and counts == {"map_nodes_started": 4}
     np.testing.assert_allclose(np.diag(filt.P)[i0 + s1], 25.0)
     assert not filt.P[np.ix_(i0 + s1, np.arange(N_X))].any()
     np.testing.assert_array_equal(ensure_nodes(filt, grid, ij[0], 5.0), s1)
@@ -95,8 +96,8 @@ def test_nodes_start_once_and_the_farthest_gives_way():
     # the other two replace the farthest: the west nodes (0, *), i.e. neither of (1, *))
     filt.nominal.map_bias_m[s1[0]] = 1.5
     ij2, _ = grid.corners(*_geodetic(grid, np.array([20500.0]), np.array([500.0])))
-    s2 = ensure_nodes(filt, grid, ij2[0], 5.0)
-    assert len(set(s2.tolist())) == 4
+    s2 = ensure_nodes(filt, grid, ij2[0], 5.0, counts)
+    assert len(set(s2.tolist())) == 4 and counts == {"map_nodes_started": 8, "map_nodes_dropped": 2}
     kept = {tuple(x) for x in filt.nominal.map_node.tolist() if x[0] != FREE}
     assert kept == {(1, 0), (1, 1), (10, 0), (11, 0), (10, 1), (11, 1)}
     assert np.all(node_slots(filt.nominal, ij2[0]) == s2)
