@@ -137,6 +137,8 @@ class ErrorStateFilter:
             raise ValidationError("P0", f"shape ({self.n}, {self.n})", self.P.shape)
         self.sat_bias_tau_s = sat_bias_tau_s
         self.sat_sigma_m = np.zeros(nominal.n_sat)
+        #: (sigma m, tau s) of the signal-in-space states (block ``sis``, when the nominal has it)
+        self.sis_gm = (0.6, 7200.0)
         #: states in use: the core and calibration always; satellites and landmark slots when
         #: started. The others are decoupled (zero rows of P) and left out of the products.
         self.active = np.zeros(self.n, bool)
@@ -218,6 +220,11 @@ class ErrorStateFilter:
         if sat.size:
             F[sat, sat] = -1.0 / self.sat_bias_tau_s
             GQG[sat, sat] = 2.0 * self.sat_sigma_m[dyn[sat] - N_X] ** 2 / self.sat_bias_tau_s
+        sb = self.nominal.block("sis")
+        ss = np.flatnonzero((dyn >= sb.start) & (dyn < sb.stop))
+        if ss.size:
+            F[ss, ss] = -1.0 / self.sis_gm[1]
+            GQG[ss, ss] = 2.0 * self.sis_gm[0] ** 2 / self.sis_gm[1]
         wb = self.nominal.block("wave")
         wv = np.flatnonzero((dyn >= wb.start) & (dyn < wb.stop))
         if wv.size:  # (e, e', e''): e' = e', e'' ' = white noise of PSD wave_accel_psd
@@ -260,6 +267,24 @@ class ErrorStateFilter:
     def drop_satellite(self, col: int) -> None:
         """Stop the state of a satellite no longer tracked (restarted by :meth:`reset_satellite`)."""
         i = N_X + int(col)
+        self.P[i, :] = 0.0
+        self.P[:, i] = 0.0
+        self.active[i] = False
+
+    def start_sis(self, col: int) -> None:
+        """(Re)start the signal-in-space state of satellite column ``col`` (block ``sis``): zero
+        estimate, prior ``sis_gm[0]``, independent of the rest."""
+        i = self.nominal.block("sis").start + int(col)
+        self.P[i, :] = 0.0
+        self.P[:, i] = 0.0
+        self.P[i, i] = self.sis_gm[0] ** 2
+        self.active[i] = True
+        self.nominal.sis_m[col] = 0.0
+        self.nominal._cache.clear()
+
+    def drop_sis(self, col: int) -> None:
+        """Stop the signal-in-space state of a satellite no longer tracked."""
+        i = self.nominal.block("sis").start + int(col)
         self.P[i, :] = 0.0
         self.P[:, i] = 0.0
         self.active[i] = False
@@ -473,7 +498,8 @@ def pseudorange_split(meas, k: int, cols, cfg):
     ``cols`` at epoch ``k``, from the filter's own error model (``cfg``: FilterConfig, datasheet
     values) and the receiver's outputs (C/N0, elevation, its model delays): code noise (C/N0,
     the DLL) and multipath are the fast part; signal in space and the per-satellite parts of
-    the iono / tropo model residuals the slow one (the common parts are states)."""
+    the iono / tropo model residuals the slow one (the common parts are states; with
+    ``satellite_sis_states`` the signal in space is a state of its own and leaves the slow part)."""
     from oins.sensors.gnss import multipath, signal
     from oins.sensors.gnss.receiver import SYSTEM_ID
 
@@ -485,7 +511,8 @@ def pseudorange_split(meas, k: int, cols, cfg):
                            cfg.multipath_low_m)
     si = cfg.iono_residual * math.sqrt(1.0 - cfg.iono_common_share)
     st = cfg.tropo_residual * math.sqrt(1.0 - cfg.tropo_common_share)
-    slow2 = cfg.sis_sigma_m**2 + (si * meas.iono_corr_m[k, cols]) ** 2 + (st * meas.tropo_corr_m[k, cols]) ** 2
+    sis2 = 0.0 if cfg.satellite_sis_states else cfg.sis_sigma_m**2
+    slow2 = sis2 + (si * meas.iono_corr_m[k, cols]) ** 2 + (st * meas.tropo_corr_m[k, cols]) ** 2
     return np.sqrt(code**2 + mp**2), np.sqrt(slow2)
 
 
@@ -602,8 +629,11 @@ def _run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, 
     n_wave = int(cfg.max_wave_satellites) if cfg.integrity else 0
     if n_wave:
         blocks.update(wave_m=np.zeros((n_wave, 3)), wave_sat=np.full(n_wave, -1))
-    nom0 = Nominal(nav0, ellipsoid, sat_bias_m=np.zeros(S) if sat_states else None, **blocks)
-    P0 = linalg.block_diag(np.asarray(P0, float), np.zeros((S, S)), np.zeros((3 * n_wave, 3 * n_wave)),
+    n_sis = S if cfg.satellite_sis_states else 0
+    nom0 = Nominal(nav0, ellipsoid, sat_bias_m=np.zeros(S) if sat_states else None,
+                   sis_m=np.zeros(n_sis) if n_sis else None, **blocks)
+    P0 = linalg.block_diag(np.asarray(P0, float), np.zeros((S, S)), np.zeros((n_sis, n_sis)),
+                           np.zeros((3 * n_wave, 3 * n_wave)),
                            np.eye(nom0.n_radalt) * (radalt_gm[0] ** 2 if nom0.n_radalt else 0.0),
                            np.zeros((nom0.n_map, nom0.n_map)),
                            np.asarray(P_cal, float) if nom0.n_calib else np.zeros((0, 0)),
@@ -616,6 +646,7 @@ def _run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, 
         filt.calib_psd = np.asarray(calib_psd, float)
     if radalt_gm is not None:
         filt.radalt_gm = tuple(radalt_gm)
+    filt.sis_gm = (cfg.sis_sigma_m, cfg.sis_tau_s)
     filt.wave_accel_psd = cfg.wave_accel_psd_m2ps5
     ilog = IntegrityLog()
     monitor = None
@@ -731,6 +762,7 @@ def _run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, 
                                        tropo_scale=nm.tropo_scale * math.exp(-T / cfg.tropo_tau_s),
                                        sat_bias_m=None if nm.sat_bias_m is None
                                        else nm.sat_bias_m * math.exp(-T / cfg.satellite_bias_tau_s),
+                                       sis_m=None if nm.sis_m is None else nm.sis_m * math.exp(-T / cfg.sis_tau_s),
                                        radalt_bias_m=None if nm.radalt_bias_m is None
                                        else nm.radalt_bias_m * math.exp(-T / filt.radalt_tau_s()),
                                        wave_m=None if nm.wave_m is None else _wave_step(nm.wave_m, T), _cache={})
@@ -748,11 +780,15 @@ def _run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, 
                     for c, sg in zip(cols, slow):
                         if not was_tracked[c]:
                             filt.reset_satellite(c, max(sg, 1e-3))
+                            if filt.nominal.n_sis:
+                                filt.start_sis(c)
                         else:
                             filt.sat_sigma_m[c] = max(sg, 1e-3)
                 for c in np.flatnonzero(was_tracked):
                     if c not in cols:
                         filt.drop_satellite(c)
+                        if filt.nominal.n_sis:
+                            filt.drop_sis(c)
                 was_tracked[:] = False
                 was_tracked[cols] = True
             if models and not clock_ready and any(isinstance(m, PseudorangeModel) for m in models):

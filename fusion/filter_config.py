@@ -72,6 +72,13 @@ class FilterConfig(Section):
     #: per-satellite iono / tropo residuals), the rows keeping code noise and multipath
     satellite_bias_states: bool = True
     satellite_bias_tau_s: float = Field(default=600.0, gt=0.0)
+    #: one more state per satellite for its signal-in-space error (broadcast orbit and clock:
+    #: ``sis_sigma_m``, correlated over ``sis_tau_s``, the hours between ephemeris uploads); the
+    #: ``satellite_bias_tau_s`` state then keeps only the iono / tropo residuals, which change in
+    #: minutes. Without it the whole slow error decorrelates in 600 s and the filter averages a
+    #: satellite's orbit error away over an hour's pass
+    satellite_sis_states: bool = False
+    sis_tau_s: float = Field(default=7200.0, gt=0.0)
     #: re-open the position/clock covariance when GNSS returns from a gap and its pseudoranges,
     #: consistent among themselves, all fail the gate (oins.fusion.reacquisition)
     reacquisition: bool = True

@@ -29,6 +29,12 @@ slice, :meth:`Nominal.block`):
     (``Nominal.sat_bias_m`` not None) one state per satellite column ``j`` of the
     receiver: the slowly varying pseudorange error of that satellite (signal-in-space
     error, the per-satellite parts of the iono / tropo model errors), m.
+``sis``
+    (``Nominal.sis_m`` not None) one more state per satellite column: the signal-in-space part
+    of its pseudorange error (broadcast orbit and clock), correlated over hours (Gauss-Markov
+    with ``[filter] sis_tau_s``), which the ``sat`` state, correlated over minutes, would
+    average away; the ``sat`` state then keeps the per-satellite iono / tropo residuals. It
+    runs beside the wave states too (a wave is another error on top of it).
 ``wave``
     (``Nominal.wave_m`` not None) 3 states per wave-error slot ``w`` (seed eq 19-23): the
     wave-structure pseudorange error of the satellite column ``Nominal.wave_sat[w]`` (-1: the
@@ -94,6 +100,7 @@ class Nominal:
     baro_bias_m : indicated-minus-true baro height, m
     iono_scale, tropo_scale : estimated common relative errors of the receiver's iono / tropo models
     sat_bias_m : (S,) estimated per-satellite pseudorange errors, m, or None (no such states)
+    sis_m : (S,) estimated signal-in-space errors of the satellites, m, or None
     cam_intr_px : (3,) estimated focal-length and principal-point corrections (px) of the
         nominal camera, or None (no calibration states); cam_R : (3, 3) estimated boresight
         correction (camera axes, right of the nominal ``C_bc``)
@@ -115,6 +122,7 @@ class Nominal:
     iono_scale: float = 0.0
     tropo_scale: float = 0.0
     sat_bias_m: np.ndarray | None = None
+    sis_m: np.ndarray | None = None
     cam_intr_px: np.ndarray | None = None
     cam_R: np.ndarray | None = None
     landmark_e_m: np.ndarray | None = None
@@ -128,6 +136,10 @@ class Nominal:
     @property
     def n_sat(self) -> int:
         return 0 if self.sat_bias_m is None else len(self.sat_bias_m)
+
+    @property
+    def n_sis(self) -> int:
+        return 0 if self.sis_m is None else len(self.sis_m)
 
     @property
     def n_calib(self) -> int:
@@ -168,15 +180,16 @@ class Nominal:
         return 0 if self.landmark_e_m is None else len(self.landmark_e_m)
 
     def block(self, name: str) -> slice:
-        """Slice of the error state owned by block ``name``: "core", "sat", "wave", "radalt", "map",
-        "calib" or "landmark" (in this order; the first four evolve in time, the last three are constants)."""
+        """Slice of the error state owned by block ``name``: "core", "sat", "sis", "wave", "radalt", "map",
+        "calib" or "landmark" (in this order; the first five evolve in time, the last three are constants)."""
         i_sat = N_X
-        i_wave = i_sat + self.n_sat
+        i_sis = i_sat + self.n_sat
+        i_wave = i_sis + self.n_sis
         i_ra = i_wave + 3 * self.n_wave
         i_map = i_ra + self.n_radalt
         i_cal = i_map + self.n_map
         i_lm = i_cal + self.n_calib
-        return {"core": slice(0, N_X), "sat": slice(i_sat, i_wave), "wave": slice(i_wave, i_ra), "radalt": slice(i_ra, i_map),
+        return {"core": slice(0, N_X), "sat": slice(i_sat, i_sis), "sis": slice(i_sis, i_wave), "wave": slice(i_wave, i_ra), "radalt": slice(i_ra, i_map),
                 "map": slice(i_map, i_cal), "calib": slice(i_cal, i_lm),
                 "landmark": slice(i_lm, i_lm + 3 * self.n_landmarks)}[name]
 
@@ -187,9 +200,9 @@ class Nominal:
 
     @property
     def n_states(self) -> int:
-        """Length of the error state: N_X plus the optional blocks (satellites, wave slots, radar
-        altimeter, map, calibration, landmarks)."""
-        return N_X + self.n_sat + 3 * self.n_wave + self.n_radalt + self.n_map + self.n_calib + 3 * self.n_landmarks
+        """Length of the error state: N_X plus the optional blocks (satellites, signal in space,
+        wave slots, radar altimeter, map, calibration, landmarks)."""
+        return N_X + self.n_sat + self.n_sis + 3 * self.n_wave + self.n_radalt + self.n_map + self.n_calib + 3 * self.n_landmarks
 
     def ecef(self):
         """(position (3,) m, velocity (3,) m/s, C_en (3, 3)) in ECEF of the ellipsoid's datum."""
@@ -231,6 +244,7 @@ def apply_error(nom: Nominal, dx) -> Nominal:
                    isb_m=nom.isb_m + dx[IISB], baro_bias_m=nom.baro_bias_m + dx[IBARO],
                    iono_scale=nom.iono_scale + dx[IIONO], tropo_scale=nom.tropo_scale + dx[ITROPO],
                    sat_bias_m=None if nom.sat_bias_m is None else nom.sat_bias_m + dx[nom.block("sat")],
+                   sis_m=None if nom.sis_m is None else nom.sis_m + dx[nom.block("sis")],
                    cam_intr_px=None if nom.cam_intr_px is None else nom.cam_intr_px + cal[:3],
                    cam_R=None if nom.cam_R is None else nom.cam_R @ _rotation(cal[3:]),
                    landmark_e_m=None if nom.landmark_e_m is None else nom.landmark_e_m + lm.reshape(-1, 3),
@@ -282,6 +296,8 @@ class PseudorangeModel:
                + nom.tropo_scale * self.tropo_m)
         if nom.sat_bias_m is not None:  # (stopped for a satellite with wave states)
             out = out + np.where(nom.wave_slot_of(self.sat_cols) < 0, nom.sat_bias_m[self.sat_cols], 0.0)
+        if nom.sis_m is not None:
+            out = out + nom.sis_m[self.sat_cols]
         return out + _wave(nom, self.sat_cols, 0)
 
     def predict(self, nom: Nominal) -> np.ndarray:
@@ -298,6 +314,8 @@ class PseudorangeModel:
         if nom.sat_bias_m is not None:  # a satellite with wave states has its Gauss-Markov state stopped
             gm = nom.wave_slot_of(self.sat_cols) < 0
             H[np.flatnonzero(gm), N_X + self.sat_cols[gm]] = 1.0
+        if nom.sis_m is not None:
+            H[np.arange(len(self.z)), nom.block("sis").start + self.sat_cols] = 1.0
         _wave_columns(H, nom, self.sat_cols, 0)
         H[:, IPOS3] = -u_n
         H[:, ICB] = 1.0

@@ -282,3 +282,41 @@ def test_nominal_runs_raise_no_alarm_and_the_protection_levels_bound_the_error(s
         k = res.solution.t_s < 100.0
         assert np.all(err["horizontal_m"][k] <= res.protection_m[k, 0])
         assert np.all(np.abs(err["up_m"][k]) <= res.protection_m[k, 1])
+
+
+def test_signal_in_space_states_enter_the_pseudoranges_beside_the_wave_states():
+    """The ``sis`` block: one state per satellite column, in every pseudorange row of its
+    satellite (the wave satellite's too), none in the rates; H matches finite differences; it is
+    a Gauss-Markov state of ``sis_gm`` (sigma, tau): after tau alone its variance from 0 is
+    sigma^2 (1 - e^-2)."""
+    base = _nominal()
+    nom = Nominal(base.nav, base.ellipsoid, 1000.0, 5.0, 15.0, -130.0, 0.05, -0.02, sat_bias_m=base.sat_bias_m,
+                  sis_m=np.linspace(0.7, -0.4, 6), wave_m=base.wave_m, wave_sat=base.wave_sat)
+    sat, vel, rng = _sky(nom, 5)
+    cols = np.array([0, 2, 3, 4, 5])
+    pr = PseudorangeModel(sat, rng.normal(size=5) + 2.2e7, np.zeros(5, bool), np.eye(5), sat_cols=cols)
+    rr = RangeRateModel(sat, vel, rng.normal(size=5), np.eye(5), sat_cols=cols)
+    sb = nom.block("sis")
+    for m in (pr, rr):
+        _, H, _ = m(nom)
+        np.testing.assert_allclose(H, numerical_jacobian(m, nom), rtol=1e-6, atol=1e-8)
+    H = pr(nom)[1]
+    np.testing.assert_array_equal(H[:, sb], np.eye(6)[cols])  # the wave satellite (column 3) too
+    assert not rr(nom)[1][:, sb].any()
+    no_sis = Nominal(nom.nav, nom.ellipsoid, 1000.0, 5.0, 15.0, -130.0, 0.05, -0.02, sat_bias_m=base.sat_bias_m,
+                     wave_m=base.wave_m, wave_sat=base.wave_sat)
+    np.testing.assert_allclose(pr.predict(nom) - pr.predict(no_sis), nom.sis_m[cols])
+    f = ErrorStateFilter(nom, np.zeros((nom.n_states, nom.n_states)), em.noise_psd(imu_model.GRADES["tactical"]),
+                         (1e-2, 1e-3), 1e-6, 1e-2)
+    f.sis_gm = (0.6, 7200.0)
+    f.active[:] = False
+    f.active[:N_X] = True
+    f.start_sis(2)
+    i = sb.start + 2
+    assert f.P[i, i] == pytest.approx(0.36) and f.nominal.sis_m[2] == 0.0
+    f.P[i, i] = 0.0
+    for _ in range(72):
+        f.propagate(nom.nav, np.array([0.0, 0.0, 9.8]), np.zeros(3), 100.0)
+    assert f.P[i, i] == pytest.approx(0.36 * (1 - math.exp(-2.0)), rel=1e-3)
+    f.drop_sis(2)
+    assert not f.active[i] and not f.P[i].any()
