@@ -94,6 +94,9 @@ class FilterConfig(Section):
     correlator_spacing_chips: float = Field(default=0.5, gt=0.0, le=1.0)
     multipath_zenith_m: float = Field(default=0.2, ge=0.0)  #: assumed multipath, 1 sigma at zenith
     multipath_low_m: float = Field(default=1.6, ge=0.0)  #: ... extra towards the horizon (e-folding 10 deg)
+    #: its correlation time (an airborne antenna's multipath: tens of seconds), for the spoofing
+    #: test's window (oins.fusion.gnss_integrity)
+    multipath_tau_s: float = Field(default=20.0, gt=0.0, le=3600.0)
     sis_sigma_m: float = Field(default=0.6, ge=0.0)  #: signal in space (orbit + clock), GPS SPS typical
     iono_residual: float = Field(default=0.25, ge=0.0, le=1.0)  #: rms fraction of the delay left by the broadcast model
     iono_common_share: float = Field(default=0.8, ge=0.0, le=1.0)  #: of its variance, common to all satellites
@@ -172,7 +175,8 @@ class FilterConfig(Section):
         if k == 1.0:
             return self
         upd = {name: getattr(self, name) * k for name in type(self).model_fields
-               if (("sigma" in name or "random_walk" in name or "residual" in name or name.startswith("multipath"))
+               if (("sigma" in name or "random_walk" in name or "residual" in name
+                    or (name.startswith("multipath") and name.endswith("_m")))
                    and isinstance(getattr(self, name), float))}
         upd["iono_residual"] = min(1.0, upd["iono_residual"])
         upd["tropo_residual"] = min(1.0, upd["tropo_residual"])

@@ -38,8 +38,15 @@ Spoofing (coherent counterfeit)
     ``theta_pv`` (position and velocity, 6) is ``N(0, C)``, ``C = ((G^T S^-1 G)^-1)_pv``: a
     counterfeit that moves every signal consistently shows as a GNSS solution inconsistent with
     the INS + camera + altimeters prediction. Tests: ``T_1 = theta^T C^-1 theta`` of the epoch
-    and ``T_W`` of the mean over ``spoofing_window_s`` (covariance ``sum C_k / n^2``), each
-    against ``chi2_6^-1(1 - spoofing_false_alarm / 2)``. On an alarm every GNSS row is excluded
+    and ``T_W`` of the mean over ``spoofing_window_s``, each against
+    ``chi2_6^-1(1 - spoofing_false_alarm / 2)``. The mean's covariance is not ``sum C_k / n^2``:
+    the multipath left in the pseudorange rows is correlated over ``multipath_tau_s`` (the
+    filter's assumption, as its ``multipath_*`` sigmas), longer than the window, so the epochs'
+    fits share it: ``(sum_jk A_j D_jk A_k^T) / n^2`` with ``A_k`` the fit's gain on its rows,
+    ``D_jk`` the rows' covariance across epochs (``S_k`` on the diagonal, ``exp(-|t_j - t_k| /
+    tau) s_a s_b`` between the pseudoranges of one satellite). Taken as independent, the whole
+    seed route's ``T_W`` averaged 7.5 for 6 dof (``T_1`` 5.3) and crossed its threshold once
+    (seed 3, 2989 s) with nothing spoofed. On an alarm every GNSS row is excluded
     (the filter coasts on the INS and its other aiding) until both tests pass for
     ``spoofing_readmit_s`` running.
 
@@ -236,17 +243,17 @@ class GnssIntegrityMonitor:
         ok_cols = np.any(G != 0.0, axis=0)
         if int(ok_cols.sum()) < 7 or len(y) < int(ok_cols.sum()) + 2:
             return [m for i, m in enumerate(models) if i not in gn] if self.excluded else models
-        theta, C, _ = common_mode_test(y, S, G[:, ok_cols], self.k_gate, int(ok_cols.sum()) + 2)
+        theta, C, kept = common_mode_test(y, S, G[:, ok_cols], self.k_gate, int(ok_cols.sum()) + 2)
         pv = np.flatnonzero(ok_cols)[:6] if ok_cols[:6].all() else None
         if pv is None:
             return [m for i, m in enumerate(models) if i not in gn] if self.excluded else models
         th, Cp = theta[:6], C[:6, :6]
         T1 = float(th @ np.linalg.solve(Cp, th))
-        self.theta_hist.append((th, Cp))
+        self.theta_hist.append((th, Cp, t_s) + self._multipath_rows(models, gn, blocks, sats, S, G[:, ok_cols], kept,
+                                                                       C, t_s))
         n = len(self.theta_hist)
         mean = sum(h[0] for h in self.theta_hist) / n
-        Cm = sum(h[1] for h in self.theta_hist) / n**2
-        TW = float(mean @ np.linalg.solve(Cm, mean))
+        TW = float(mean @ np.linalg.solve(self._window_cov(), mean))
         self.stats["spoofing_T1"].append(T1)
         self.stats["spoofing_TW"].append(TW)
         alarm = max(T1, TW) > self.spoof_thr and t_s >= self.spoof_hold_until
@@ -264,6 +271,41 @@ class GnssIntegrityMonitor:
             self.last = {}
             return [m for i, m in enumerate(models) if i not in gn]
         return models
+
+    def _multipath_rows(self, models, gn, blocks, sats, S, G, kept, C, t_s):
+        """(A (6, p), satellite columns (p,), multipath sigmas (p,) m) of the epoch's kept
+        pseudorange rows: the common-mode fit's gain on them (position and velocity) and the
+        filter's assumed multipath (``multipath_zenith_m``, ``multipath_low_m``) at their elevation."""
+        from oins.sensors.gnss import multipath
+
+        kinds = np.concatenate([np.full(len(b[0]), isinstance(models[i], PseudorangeModel)) for i, b in zip(gn, blocks)])
+        cols = np.concatenate([np.asarray(sats[i], int) for i in gn])
+        idx = np.flatnonzero(kept)
+        A = (C @ G[idx].T @ np.linalg.inv(S[np.ix_(idx, idx)]))[:6]
+        pr = kinds[idx]
+        k = int(np.argmin(np.abs(self.meas.t_s - t_s)))
+        el = np.maximum(self.meas.el_rad[k, cols[idx][pr]], math.radians(1.0))
+        sig = multipath.sigma_m(el, self.cfg.multipath_zenith_m, self.cfg.multipath_low_m)
+        return A[:, pr], cols[idx][pr], np.asarray(sig, float)
+
+    def _window_cov(self) -> np.ndarray:
+        """(6, 6) covariance of the window's mean fit: the epochs' own ``C_k`` plus the multipath
+        they share across epochs (module docstring)."""
+        h = list(self.theta_hist)
+        n = len(h)
+        out = sum(x[1] for x in h)
+        tau = self.cfg.multipath_tau_s
+        for j in range(n):
+            for k in range(j + 1, n):
+                Aj, cj, sj = h[j][3:]
+                Ak, ck, sk = h[k][3:]
+                same = cj[:, None] == ck[None, :]
+                if not same.any():
+                    continue
+                D = np.where(same, math.exp(-abs(h[k][2] - h[j][2]) / tau) * np.outer(sj, sk), 0.0)
+                X = Aj @ D @ Ak.T
+                out = out + X + X.T
+        return out / n**2
 
     # -- after the update: wave-structure errors ----------------------------------------------
     def after_update(self, filt, models, info, t_s: float, tracked_cols, reset_sigma) -> None:
