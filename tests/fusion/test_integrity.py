@@ -320,3 +320,40 @@ def test_signal_in_space_states_enter_the_pseudoranges_beside_the_wave_states():
     assert f.P[i, i] == pytest.approx(0.36 * (1 - math.exp(-2.0)), rel=1e-3)
     f.drop_sis(2)
     assert not f.active[i] and not f.P[i].any()
+
+
+def test_spoofing_window_covariance_counts_the_shared_multipath():
+    """The window's mean fit: its covariance (``_window_cov``) equals the scatter of the mean of
+    ``A_k m_k`` over 20000 draws of multipath ``m_k`` that is a Gauss-Markov sequence per
+    satellite (``multipath_tau_s``); with no satellite common to two epochs it is sum C_k / n^2."""
+    from collections import deque
+
+    from oins.fusion.filter_config import FilterConfig
+    from oins.fusion.gnss_integrity import GnssIntegrityMonitor
+
+    rng = np.random.default_rng(5)
+    p, n, tau = 8, 10, 20.0
+    mon = object.__new__(GnssIntegrityMonitor)
+    mon.cfg = FilterConfig(multipath_tau_s=tau)
+    mon.theta_hist = deque()
+    cols, sig = np.arange(p), rng.uniform(0.3, 1.5, p)
+    A0 = rng.normal(size=(6, p)) * 0.3
+    A = [A0 + rng.normal(size=(6, p)) * 0.02 for _ in range(n)]  # the geometry changes little in 10 s
+    for k in range(n):
+        mon.theta_hist.append((np.zeros(6), A[k] @ np.diag(sig**2) @ A[k].T, float(k), A[k], cols, sig))
+    C_pred = mon._window_cov()
+    rho = math.exp(-1.0 / tau)
+    draws = 20000
+    m = rng.standard_normal((draws, p)) * sig
+    total = np.zeros((draws, 6))
+    for k in range(n):
+        if k:
+            m = rho * m + math.sqrt(1 - rho**2) * rng.standard_normal((draws, p)) * sig
+        total += m @ A[k].T
+    C_mc = np.cov((total / n).T)
+    tol = 5 * np.sqrt((np.outer(np.diag(C_pred), np.diag(C_pred)) + C_pred**2) / draws)
+    assert np.all(np.abs(C_mc - C_pred) < tol)
+    independent = sum(h[1] for h in mon.theta_hist) / n**2
+    assert np.trace(C_pred) > 5 * np.trace(independent)  # tau >> window: hardly any averaging (n = 10)
+    mon.theta_hist = deque((h[0], h[1], h[2], h[3], h[4] + 100 * k, h[5]) for k, h in enumerate(mon.theta_hist))
+    np.testing.assert_allclose(mon._window_cov(), independent, rtol=1e-12)
