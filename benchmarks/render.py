@@ -2,7 +2,7 @@
 
 For 640 x 480 and 1920 x 1280 (the seed's TV channel):
 
-* ``oins``: :meth:`ScenarioRenderer.render_time` with everything on (the sun's light per vertex,
+* ``oins``: :meth:`ScenarioRenderer.render_time` with everything on (the sun's light per texel,
   aerial perspective, vignetting, auto exposure, motion blur, shot and read noise; colour +
   depth, tile selection, frustum culling, per-tile float64 poses), tiles and their light built;
 * ``oins clean``: the lit render alone (:meth:`ScenarioRenderer.render_clean`, no cache);

@@ -9,9 +9,9 @@ OpenCV pixel convention of :class:`oins.render.camera.PinholeCamera` exactly (GL
 centres sit at half-integers). Depth is pyrender's linearised depth buffer: z_c, m, 0
 where no terrain is hit.
 Shading: flat (unlit, ``RenderFlags.FLAT``), ``metallicFactor = 0``, the texture mip-mapped (no
-aliasing at 8 m pixels). With ``[light] model = "sun"`` (default) the texture is the bare albedo
-and each vertex carries the sun's light of the frame's time (:mod:`oins.render.lighting`: shading
-from the normals, cast shadows, sky light), which the flat shader multiplies in; with
+aliasing at 8 m pixels). With ``[light] model = "sun"`` (default) the texture uploaded is the bare
+albedo times the light map of the frame's sun time (:mod:`oins.render.lighting`: shading from the
+normals, cast shadows, sky light, per texel), a new upload per tile and ``sun_step_s``; with
 ``"baked"`` the texture's fixed hill-shade is all. After the frame cache: aerial perspective
 (:mod:`oins.render.atmosphere`), motion blur and rolling shutter (:mod:`oins.render.motion`),
 vignetting, exposure and noise in electrons (:mod:`oins.render.sensor`), then the legacy
@@ -109,31 +109,36 @@ def gl_max_size_px(offscreen) -> int | None:
         return None
 
 
-def tile_texture(pyrender, tile):
-    """A pyrender Texture of a tile's colour image (mip-mapped, clamped at the edges)."""
+def tile_texture(pyrender, source: np.ndarray):
+    """A pyrender Texture of a tile's (n, n, 3) uint8 colour image (mip-mapped, clamped at the edges)."""
     from pyrender.constants import GLTF
 
     return pyrender.Texture(
-        source=tile.texture, source_channels="RGB",
+        source=source, source_channels="RGB",
         sampler=pyrender.Sampler(magFilter=GLTF.LINEAR, minFilter=GLTF.LINEAR_MIPMAP_LINEAR,
                                  wrapS=GLTF.CLAMP_TO_EDGE, wrapT=GLTF.CLAMP_TO_EDGE))
 
 
-def tile_mesh(pyrender, tile, light: np.ndarray | None = None, texture=None):
+def tile_mesh(pyrender, tile, light_map: np.ndarray | None = None):
     """A pyrender Mesh of a tile (float32 positions in the tile frame, flat textured material).
 
-    ``light`` (V,) multiplies the texture per vertex (the vertex colour of the flat shader: see
-    :mod:`oins.render.lighting`); ``texture`` reuses an uploaded :func:`tile_texture`.
+    ``light_map`` (n, n) multiplies the albedo texture per texel (see :mod:`oins.render.lighting`):
+    the texture uploaded is the lit one at full 8-bit range, its gain the vertex colour.
     """
     from pyrender.constants import GLTF
 
-    tex = texture if texture is not None else tile_texture(pyrender, tile)
-    mat = pyrender.MetallicRoughnessMaterial(baseColorTexture=tex, metallicFactor=0.0, roughnessFactor=1.0,
-                                             baseColorFactor=[1.0, 1.0, 1.0, 1.0], doubleSided=False)
+    from oins.render.lighting import lit_texture
+
     color = None
-    if light is not None:
-        color = np.ones((len(tile.vertices_t_m), 4), np.float32)
-        color[:, :3] = np.asarray(light, np.float32)[:, None]
+    if light_map is None:
+        source = tile.texture
+    else:
+        source, gain = lit_texture(tile.texture, light_map)
+        color = np.full((len(tile.vertices_t_m), 4), gain, np.float32)
+        color[:, 3] = 1.0
+    mat = pyrender.MetallicRoughnessMaterial(baseColorTexture=tile_texture(pyrender, source),
+                                             metallicFactor=0.0, roughnessFactor=1.0,
+                                             baseColorFactor=[1.0, 1.0, 1.0, 1.0], doubleSided=False)
     prim = pyrender.Primitive(positions=tile.vertices_t_m.astype(np.float32), indices=tile.faces,
                               texcoord_0=tile.uv, material=mat, mode=GLTF.TRIANGLES, color_0=color)
     return pyrender.Mesh([prim])
@@ -240,16 +245,16 @@ class TileRenderer:
 
     # -- tiles ------------------------------------------------------------------------------------
     def _node_for(self, tile, light=None):
-        """The scene node of a tile; ``light`` = (stamp, (V,) multiplier) or None (unlit)."""
+        """The scene node of a tile; ``light`` = (stamp, (n, n) light map) or None (unlit albedo)."""
         entry = self._nodes.pop(tile.index, None)
         stamp = None if light is None else light[0]
         node = None if entry is None else entry[0]
-        if node is None or node.mesh is None or node.mesh.primitives[0].positions.shape[0] != len(tile.vertices_t_m):
+        stale = (node is None or node.mesh is None or entry[1] != stamp
+                 or node.mesh.primitives[0].positions.shape[0] != len(tile.vertices_t_m))
+        if stale:  # a new light: a new texture (the old one leaves the GL context with its mesh)
+            if node is not None:
+                self.scene.remove_node(node)
             node = self.scene.add(tile_mesh(self.pyrender, tile, None if light is None else light[1]))
-        elif entry[1] != stamp:  # new light: a new primitive, the uploaded texture kept
-            tex = node.mesh.primitives[0].material.baseColorTexture
-            self.scene.remove_node(node)
-            node = self.scene.add(tile_mesh(self.pyrender, tile, None if light is None else light[1], texture=tex))
         self._nodes[tile.index] = (node, stamp)  # most recently used last
         return node
 
@@ -283,8 +288,8 @@ class TileRenderer:
     def render(self, tiles, cam_pos_e_m, C_ec, light=None) -> tuple[np.ndarray, np.ndarray]:
         """Render ``tiles`` (list of :class:`oins.terrain.tiles.Tile`) from a camera pose.
 
-        ``light``: None (unlit, the texture as it is) or a function ``tile -> (stamp, (V,) vertex
-        multiplier)`` (the stamp says when the multiplier changed).
+        ``light``: None (unlit, the texture as it is) or a function ``tile -> (stamp, (n, n) light
+        map)`` (the stamp says when the light map changed).
         Returns ``rgb`` (H, W, 3) uint8 and ``depth_m`` (H, W) float32 (z_c, 0 = no terrain).
         """
         cam = np.asarray(cam_pos_e_m, dtype=np.float64)
@@ -496,7 +501,7 @@ class ScenarioRenderer:
                         -math.degrees(el), when.isoformat(), w.lat_deg, w.lon_deg)
 
     def tile_light(self, tile, t_s: float | None):
-        """(stamp, (V,) vertex multiplier) of a tile at scenario time ``t_s`` (cached per sun time)."""
+        """(stamp, (n, n) light map of its texels) of a tile at scenario time ``t_s`` (cached per sun time)."""
         from oins.render.lighting import tile_light
 
         when = self.sun_time_utc(t_s)
@@ -507,7 +512,7 @@ class ScenarioRenderer:
         self._lights[key] = got
         while len(self._lights) > 2 * self.terrain.config.max_tiles:
             self._lights.pop(next(iter(self._lights)))
-        return when, got.multiplier
+        return when, got.light_map
 
     def frame_sun(self, cam_pos_e_m, t_s: float | None):
         """``(az, el, E_h)`` of the frame: the sun (rad) seen below the camera at :meth:`sun_time_utc`,
