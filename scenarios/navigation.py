@@ -125,7 +125,7 @@ class ExactFrontEnd:
         cover = getattr(getattr(self.map.terrain, "heightfield", None), "cover", None)
         if cover:
             x, y = ii * self.map.spacing_m, jj * self.map.spacing_m
-            seen = (cover.inside_m(x, y, "water") <= 0) & (cover.inside_m(x, y, "forest") <= 0)
+            seen = (cover.cover_m(x, y, "water") <= 0) & (cover.cover_m(x, y, "forest") <= 0)
             ii, jj = ii[seen], jj[seen]
         X = self._nodes_e_m(ii, jj, nom.ellipsoid)
         uv, z = self.camera.project_points(nom, X)

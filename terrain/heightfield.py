@@ -13,8 +13,9 @@ Model::
     river    = |fbm_river| / |grad fbm_river| < w / 2      zero-contours: meandering lines
     h        = base + relief * r * s_lake * s_river         s_* -> 0 at the shore, 1 inland
 
-Forced water (``[[terrain.cover]]``, :mod:`oins.terrain.cover`) is a lake over its box, with
-``s`` rising from 0 at its edge to 1 at :data:`oins.terrain.cover.SHORE_M` outside.
+Forced water (``[[terrain.cover]]``, :mod:`oins.terrain.cover`) is a lake over its box and the
+natural margin round it (:meth:`oins.terrain.cover.ForcedCover.cover_m`), with ``s`` rising from 0
+at its shore to 1 at :data:`oins.terrain.cover.SHORE_M` beyond (:func:`smootherstep`: no crease).
 """
 
 from __future__ import annotations
@@ -48,6 +49,14 @@ def smoothstep(e0, e1, x):
     """Hermite step from 0 at ``e0`` to 1 at ``e1`` (arrays)."""
     t = np.clip((np.asarray(x, dtype=np.float64) - e0) / (e1 - e0), 0.0, 1.0)
     return t * t * (3.0 - 2.0 * t)
+
+
+def smootherstep(e0, e1, x):
+    """Quintic step from 0 at ``e0`` to 1 at ``e1`` (arrays), with no jump of curvature at its ends:
+    a slope that starts there shows no crease (interpolated on the mesh, a curvature jump along
+    a line across the grid shades as a row of teeth one mesh cell apart)."""
+    t = np.clip((np.asarray(x, dtype=np.float64) - e0) / (e1 - e0), 0.0, 1.0)
+    return t * t * t * (t * (6.0 * t - 15.0) + 10.0)
 
 
 class ProceduralHeightfield:
@@ -136,10 +145,10 @@ class ProceduralHeightfield:
         if self.cover is not None:
             from oins.terrain.cover import SHORE_M
 
-            d = self.cover.inside_m(x, y, "water")
+            d = self.cover.cover_m(x, y, "water")
             lake = lake | (d > 0)
             lake_v = np.minimum(lake_v, -d)
-            s = s * smoothstep(0.0, SHORE_M, -d)
+            s = s * smootherstep(0.0, SHORE_M, -d)
         h = cfg.base_height_m + cfg.relief_m * r * s
         return {"h_m": h, "water": lake | river, "lake": lake, "river": river, "relief": r,
                 "lake_v": lake_v, "river_d": river_d}

@@ -36,8 +36,8 @@ def smooth_fields(x, y, seed: int, relief, forest_fraction: float, village_fract
                   cover=None) -> dict[str, np.ndarray]:
     """Coarse land-cover fields at plane points (float64 arrays, m).
 
-    ``cover`` (:class:`oins.terrain.cover.ForcedCover` or None): inside its forest regions
-    the ground is forest, without villages or roads.
+    ``cover`` (:class:`oins.terrain.cover.ForcedCover` or None): inside its forest regions (their
+    natural outlines round the boxes) the ground is forest, without villages or roads.
 
     Returns ``forest_v`` (forest where > 0), ``stand`` (tree-stand brightness, about +-1), ``village_v`` (village where > 0), ``road_a_d``
     and ``road_b_d`` (signed distances to two road networks, m; roads where ``|d| < w/2``).
@@ -57,7 +57,7 @@ def smooth_fields(x, y, seed: int, relief, forest_fraction: float, village_fract
         g0, gx, gy = _road_field(x, y, seed, net)
         out[key] = _signed_line_distance(g0, gx, gy)
     if cover:
-        d = cover.inside_m(x, y, "forest")
+        d = cover.cover_m(x, y, "forest")
         out["forest_v"] = np.maximum(out["forest_v"], d)
         out["village_v"] = np.minimum(out["village_v"], -d)
         for key in ("road_a_d", "road_b_d"):  # roads end at the region's edge

@@ -278,7 +278,7 @@ def build_texture(heightfield, seed: int, config, x0: float, y0: float, size_m: 
         gap = gaps > 0.75
         cover = getattr(heightfield, "cover", None)
         if cover:  # a forced forest ([[terrain.cover]]) is dense: no clearings
-            gap &= ~(cover.inside_m(X, Y, "forest") > 0)
+            gap &= ~(cover.cover_m(X, Y, "forest") > 0)
         rgb[fmask] = FOREST_RGB * canopy[fmask][:, None]
         g = fmask & gap
         rgb[g] = GAP_RGB * (1.0 + 0.12 * detail[g])[:, None]

@@ -231,7 +231,7 @@ class TerrainModel:
         else:
             from oins.terrain.cover import ForcedCover
 
-            cover = ForcedCover(config.cover, self.geodetic_to_plane) if config.cover else None
+            cover = ForcedCover(config.cover, self.geodetic_to_plane, self.seed) if config.cover else None
             self.heightfield = ProceduralHeightfield(self.seed, config, cover=cover)
             self.height_range_m = (config.base_height_m, config.base_height_m + config.relief_m)
             self._water = True
