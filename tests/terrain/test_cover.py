@@ -71,10 +71,12 @@ def test_dem_terrain_refuses_cover():
         load_scenario("demo", ["terrain.source=dem", "terrain.dem_path=x.tif", f"terrain.cover=[{WATER}]"])
 
 
-@pytest.mark.xfail(strict=True, reason="the forced forest keeps 31 tracks seen twice at 1200 s (lake 0, fields 369; "
-                   "322 before the one-texel canopy of branch img), and still 23 with no canopy texture at all: what "
-                   "is left is the relief's cast shadows (lit per mesh vertex, so their edges step every 32 m) and "
-                   "the forced lake's square corner in view, not the forest's texture")
+@pytest.mark.xfail(strict=True, reason="the forced forest keeps 60 tracks seen twice at 1200 s (lake 0, fields 365): "
+                   "the relief's own shading, lit per texel (ridge crests, a knoll and its shadow, the lake's shore, a "
+                   "river's banks); 51 with no cast shadows, 111 with the baked hill-shade. The 31 of the per-vertex "
+                   "light came with shadow edges stepping every 32 m, whose strong corners raised Harris's relative "
+                   "threshold; the frame's 99.9 % response fell 1.3e-6 -> 2.8e-8 (max 2.7e-5 -> 5.5e-6), so what "
+                   "is tracked now sits at the detector's absolute floor (threshold_abs 1e-8)")
 def test_seed_male_water_frames_over_the_cover_have_too_few_tracks():
     """The rendered frames of seed-male-water, four frames at 2 Hz each: over the forced lake
     (990 s) and the forced forest (1200 s) the front end keeps fewer tracked points (seen at
