@@ -156,3 +156,68 @@ def test_clear_sky_irradiance():
     low_b, _ = clear_sky_irradiance(math.radians(10), 0.7)
     assert low_b < 0.2
     assert clear_sky_irradiance(math.radians(-5), 0.7) == (0.0, 0.0)
+
+
+def test_cast_shadows_per_texel_match_a_ray_march():
+    """The shadow scan (a running maximum along rows towards the sun, oins.render.lighting) against a
+    ray march from each texel in 1 m steps over the same heights, for a knoll and a ridge under a
+    low sun: the same share of the sun's disc but on a texel or so of the shadow's edge, so the
+    edge follows the relief and not the 32 m mesh."""
+    from scipy.ndimage import map_coordinates
+
+    from oins.render.lighting import SUN_DISC_RAD, _sun_lit
+
+    t, s = 8.0, 2048.0
+    fx0 = fy0 = -1024.0 + 0.5 * t
+    fx = fx0 + t * np.arange(int(4096 / t))
+    X, Y = np.meshgrid(fx, fx)  # rows northwards
+    H = (200.0 + 300.0 * np.exp(-((X - 1500.0) ** 2 + (Y - 1700.0) ** 2) / (2 * 180.0 ** 2))
+         + 150.0 * np.exp(-((X - 0.6 * Y - 300.0) ** 2) / (2 * 120.0 ** 2)))
+    az, el = math.radians(130.0), math.radians(18.0)  # the sun in the south-east, low
+    ux, uy = math.sin(az), math.cos(az)
+    reach = 1500.0
+    tx = (np.arange(int(s / t)) + 0.5) * t
+    ty = s - (np.arange(int(s / t)) + 0.5) * t
+    lit = _sun_lit(H.astype(np.float32), fx0, fy0, t, 0.0, 0.0, s, ux, uy, el, reach, tx, ty)
+
+    rng = np.random.default_rng(3)
+    i, j = rng.integers(0, len(ty), 1500), rng.integers(0, len(tx), 1500)
+    px, py = tx[j], ty[i]
+    d = np.arange(1.0, reach + 1.0, 1.0)
+    cx = (px[:, None] + d * ux - fx0) / t
+    cy = (py[:, None] + d * uy - fy0) / t
+    hk = map_coordinates(H, [cy.ravel(), cx.ravel()], order=1, mode="nearest").reshape(cx.shape)
+    h0 = map_coordinates(H, [(py - fy0) / t, (px - fx0) / t], order=1, mode="nearest")
+    horizon = np.arctan(((hk - h0[:, None]) / d).max(axis=1))
+    want = np.clip(0.5 + (el - horizon) / SUN_DISC_RAD, 0.0, 1.0)
+    got = lit[i, j]
+    shadowed = want < 0.5
+    assert 0.1 < shadowed.mean() < 0.6  # the knoll and the ridge cast shadows on the tile
+    # measured: 0.13 % of the texels on the other side of 0.5, mean |difference| 0.0015
+    assert np.mean(np.abs(got - want) > 0.5) < 0.01
+    assert np.mean(np.abs(got - want)) < 0.01
+
+
+def test_light_maps_of_neighbour_tiles_meet_at_their_edge(demo_scenario):
+    """The light maps of two neighbouring tiles (normals of the interpolated heights with the
+    neighbours' vertices, shadows over a mosaic) continue across their shared edge: the change of
+    the step from texel to texel across the edge is no larger than beside it, inside the tiles
+    (measured: 0.0033 across, 0.0021-0.0031 beside, north-south)."""
+    from oins.render.lighting import tile_light
+
+    r = ScenarioRenderer(_at(demo_scenario, MORNING), effects=False)
+    try:
+        T = r.terrain
+        when = r.sun_time_utc(0.0)
+        for a, b in (((0, 0), (1, 0)), ((0, 0), (0, 1))):
+            la = tile_light(T, T.tile(*a), when, r.light_config).light_map.astype(np.float64)
+            lb = tile_light(T, T.tile(*b), when, r.light_config).light_map.astype(np.float64)
+            if b[1] == a[1]:  # b east of a: six texel columns westwards of the edge, six eastwards
+                lines = [la[:, k] for k in range(-6, 0)] + [lb[:, k] for k in range(6)]
+            else:  # b north of a: a's first rows (its north edge), then b's last (its south edge)
+                lines = [la[k] for k in range(5, -1, -1)] + [lb[-1 - k] for k in range(6)]
+            curv = np.abs(np.diff(np.stack(lines), n=2, axis=0)).mean(axis=1)  # 10 positions, 4 and 5 at the edge
+            across, beside = curv[4:6].mean(), np.delete(curv, [4, 5]).mean()
+            assert across < 1.5 * beside + 1e-4, (a, b, curv)
+    finally:
+        r.close()
