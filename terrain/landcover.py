@@ -21,6 +21,8 @@ CLASS_NAMES = {WATER: "water", FIELD: "field", FOREST: "forest", VILLAGE: "villa
 
 #: Parcel (field) cell size of the jittered Voronoi grid, m.
 PARCEL_CELL_M = 230.0
+#: Cell of the small plots some parcels are divided into (household plots, allotments), m.
+PLOT_CELL_M = 45.0
 #: Village block size and house lattice, m.
 VILLAGE_BLOCK_M = 240.0
 HOUSE_CELL_M = 24.0
@@ -91,13 +93,15 @@ def road_normal(x, y, seed: int, net: int = 0):
     return gx / nrm, gy / nrm
 
 
-def parcels(x, y, seed: int, x_min: float, y_min: float, x_max: float, y_max: float):
+def parcels(x, y, seed: int, x_min: float, y_min: float, x_max: float, y_max: float,
+            cell_m: float = PARCEL_CELL_M):
     """Field parcels: a jittered-grid Voronoi partition of the plane.
 
     Parameters
     ----------
-    x, y : (H, W) float64, plane coordinates of the texels, m.
+    x, y : (H, W) (or any shape) float64, plane coordinates of the texels, m.
     x_min .. y_max : bounds of the points (to gather the cell sites once).
+    cell_m : the grid's cell, m (the parcels' typical size)
 
     Returns
     -------
@@ -107,7 +111,7 @@ def parcels(x, y, seed: int, x_min: float, y_min: float, x_max: float, y_max: fl
     site : (H, W) int64 index of the parcel's site in ``site_x``, ``site_y``
     site_x, site_y : (S,) float64 plane coordinates of the sites, m
     """
-    c = PARCEL_CELL_M
+    c = float(cell_m)
     i0 = int(math.floor(x_min / c)) - 2
     j0 = int(math.floor(y_min / c)) - 2
     i1 = int(math.floor(x_max / c)) + 2

@@ -69,6 +69,11 @@ TREE_RGB = np.array([34.0, 50.0, 26.0])  # a crown with its own shade
 CROP_MAX_SLOPE = 0.15
 #: Villages lie within this distance of a road, m.
 VILLAGE_ROAD_M = 220.0
+#: Share of the parcels divided into small plots (:data:`oins.terrain.landcover.PLOT_CELL_M`), far
+#: from and next to a village; how far round a village (in its field's units) plots are likelier.
+PLOT_SHARE = 0.25
+PLOT_SHARE_VILLAGE = 0.7
+PLOT_VILLAGE_V = 0.12
 #: Contour band of the parcels on slopes (terraces follow the contour lines), m.
 PARCEL_CONTOUR_M = 40.0
 #: Coarse-grid spacing for the smooth fields: 4 texels, within 16..32 m (never finer than a texel).
@@ -210,6 +215,17 @@ def build_texture(heightfield, seed: int, config, x0: float, y0: float, size_m: 
     side = (road_a > 0).astype(np.int64) + 2 * (road_b > 0) + 4 * (river_d > 0)
     band = np.where(slope > 0.05, np.floor((h_t + 8.0 * patch) / PARCEL_CONTOUR_M).astype(np.int64), -1)
     pid = noise.hash_cells(pid.astype(np.int64), side * 100003 + band, seed + 207)
+    # small plots (household plots, allotments: a finer Voronoi) in some parcels, most of those
+    # round the villages: parcel sizes spread from the plots' ~55 m through strips to ~230 m
+    near_village = np.clip((up(sm["village_v"]) + PLOT_VILLAGE_V) / PLOT_VILLAGE_V, 0.0, 1.0)
+    plot_u = noise.hash_uniform(pid.astype(np.int64), np.zeros(pid.shape, np.int64), seed + 213)
+    plots = plot_u < PLOT_SHARE + (PLOT_SHARE_VILLAGE - PLOT_SHARE) * near_village
+    if plots.any():
+        ppid, pborder, _, _, _ = lc.parcels((X + 0.3 * wx)[plots], (Y + 0.3 * wy)[plots], seed + 11,
+                                            float(tx[0]) - 80.0, float(ty[-1]) - 80.0, float(tx[-1]) + 80.0,
+                                            float(ty[0]) + 80.0, cell_m=lc.PLOT_CELL_M)
+        pid[plots] = noise.hash_cells(pid[plots].astype(np.int64), ppid.astype(np.int64), seed + 215)
+        border[plots] = np.minimum(border[plots], pborder)
     u8 = lambda shift: ((pid >> np.uint64(shift)) & np.uint64(255)).astype(np.float64) / 255.0  # noqa: E731
     pal = (pid & np.uint64(7)).astype(np.intp)
     bright = 0.86 + 0.28 * u8(8)
@@ -227,10 +243,10 @@ def build_texture(heightfield, seed: int, config, x0: float, y0: float, size_m: 
     # tramlines along the rows, every 18..36 m (the sprayer's boom), on most crop parcels
     tram_every = 18.0 + 6.0 * np.floor(4.0 * u8(44))
     q = np.abs(np.mod(proj, tram_every) - 0.5 * tram_every)  # distance to the tramline, m
-    tram = line_share(0.5 * tram_every - q, TRAMLINE_W_M, texel_m) * (u8(52) > 0.2)
+    tram = line_share(0.5 * tram_every - q, TRAMLINE_W_M, texel_m) * ((u8(52) > 0.2) & ~plots)
     stripes = stripes * (1.0 - TRAMLINE_DARK * tram)
     # half of the parcels are cut into long strips (60..140 m wide) along the rows
-    split = u8(48) < 0.5
+    split = (u8(48) < 0.5) & ~plots
     width = 60.0 + 80.0 * u8(56)
     strip = np.floor(proj / width).astype(np.int64)
     sub = noise.hash_cells(strip, (pid >> np.uint64(1)).astype(np.int64), seed + 211)
@@ -243,7 +259,7 @@ def build_texture(heightfield, seed: int, config, x0: float, y0: float, size_m: 
     col = col * (1.0 + 0.16 * patch + GROWTH_AMP * detail)[..., None] \
         + (12.0 * np.clip(patch, 0, None))[..., None] * np.array([-1, 0.6, -0.8])
     # headlands: the border strip (12..24 m) where the machines turn, worked apart
-    headland = (border < 12.0 + 12.0 * u8(0)) & ~split
+    headland = (border < 12.0 + 12.0 * u8(0)) & ~split & ~plots
     col = col * (1.0 + HEADLAND_AMP * (2.0 * u8(4) - 1.0) * headland)[..., None]
     # no crops on steep ground: grassland (with shrubs)
     steep = slope > CROP_MAX_SLOPE
