@@ -4,7 +4,8 @@ Detail at every scale: a sum of hashed-lattice noise octaves (:func:`oins.terrai
 equal amplitude per octave from 256 m down to one texel) modulates every land class,
 so rendered frames have the ``k^-2``-like power spectrum of aerial images (see
 ``benchmarks/realism.py``). Fields: irregular parcels (a domain-warped Voronoi partition,
-split by roads, rivers and, on slopes, by contour bands), tramlines along the nearest
+split by roads, rivers and, on slopes, by contour bands; some cut into strips, some, most of
+those next to villages, into small plots), tramlines along the nearest
 road's direction (or across it), growth and soil variation at every scale down to a texel,
 soil-moisture patches, headlands, grassland instead of crops on slopes above
 :data:`CROP_MAX_SLOPE`, per-parcel borders (tracks, hedgerows or shelterbelts of trees, or
