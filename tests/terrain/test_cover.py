@@ -71,7 +71,7 @@ def test_dem_terrain_refuses_cover():
         load_scenario("demo", ["terrain.source=dem", "terrain.dem_path=x.tif", f"terrain.cover=[{WATER}]"])
 
 
-@pytest.mark.xfail(strict=True, reason="the forced forest keeps 60 tracks seen twice at 1200 s (lake 0, fields 365): "
+@pytest.mark.xfail(strict=True, reason="the forced forest keeps 60 tracks seen twice at 1200 s (lake 0, fields 378): "
                    "the relief's own shading, lit per texel (ridge crests, a knoll and its shadow, the lake's shore, a "
                    "river's banks); 51 with no cast shadows, 111 with the baked hill-shade. The 31 of the per-vertex "
                    "light came with shadow edges stepping every 32 m, whose strong corners raised Harris's relative "
