@@ -66,6 +66,41 @@ def test_forced_water_is_flat_and_water_and_forced_forest_is_forest():
     np.testing.assert_array_equal(t.height_at(lat_o, lon_o), plain.height_at(lat_o, lon_o))
 
 
+def test_forced_cover_has_a_natural_outline():
+    """The cover's ground is the box with a hash-seeded outline: along an edge the shore wanders in
+    and out (within OUTLINE_M, by tens of metres, differently for another seed), and the corners
+    are rounded (a box corner itself is outside)."""
+    from oins.terrain.cover import CORNER_M, OUTLINE_M
+
+    t = TerrainModel.from_scenario(load_scenario("demo"))
+    region = CoverRegion(kind="water", lat_min_deg=45.0, lat_max_deg=45.02, lon_min_deg=45.0, lon_max_deg=45.03)
+
+    def offsets(seed):
+        fc = ForcedCover([region], t.geodetic_to_plane, seed)
+        q = fc.quads[0]
+        a, b = q[3], q[2]  # the north edge, west to east
+        along = (b - a) / np.linalg.norm(b - a)
+        out = np.array([-along[1], along[0]])  # outwards (north)
+        u = np.linspace(400.0, np.linalg.norm(b - a) - 400.0, 60)  # clear of the rounded corners
+        v = np.linspace(-1.5 * OUTLINE_M, 1.5 * OUTLINE_M, 301)
+        P = a + u[:, None, None] * along + v[None, :, None] * out
+        inside = fc.cover_m(P[..., 0], P[..., 1], "water") > 0
+        return v[np.argmin(inside, axis=1)], fc, q  # the first point outside, from inside out
+
+    off, fc, q = offsets(t.seed)
+    assert np.all(np.abs(off) <= OUTLINE_M + 1.0)
+    assert off.std() > 20.0 and off.max() - off.min() > 80.0
+    other, _, _ = offsets(t.seed + 1)
+    assert np.abs(other - off).mean() > 10.0
+    np.testing.assert_array_equal(offsets(t.seed)[0], off)  # a function of the seed alone
+    # the corners are rounded: the box's corner is outside, a point CORNER_M inside it along the diagonal in
+    c = q[2]
+    inward = (q[0] - q[2]) / np.linalg.norm(q[0] - q[2])
+    assert fc.cover_m(np.array([c[0]]), np.array([c[1]]), "water")[0] < 0
+    deep = c + inward * (2.0 * CORNER_M + 2.0 * OUTLINE_M)
+    assert fc.cover_m(np.array([deep[0]]), np.array([deep[1]]), "water")[0] > 0
+
+
 def test_dem_terrain_refuses_cover():
     with pytest.raises(ScenarioError, match="procedural"):
         load_scenario("demo", ["terrain.source=dem", "terrain.dem_path=x.tif", f"terrain.cover=[{WATER}]"])
