@@ -71,7 +71,8 @@ class LightConfig(Section):
                                  # from the terrain normals and the sun of the frame's UTC time;
                                  # "baked": the texture's fixed hill-shade (sun from the north-west)
         sun_step_s = 60.0        # the sun is evaluated on this time grid (0.25 deg of azimuth a minute)
-        shadow_range_m = 4000.0  # how far a ridge may cast its shadow (longer shadows are cut)
+        shadow_range_m = 4000.0  # how far beyond a tile a ridge may cast its shadow onto it (longer
+                                 # shadows are cut, some up to a tile's width further than that)
         turbidity = 0.7          # atmospheric transmittance at zenith for the direct sun (0.6 hazy .. 0.8 clear)
         visibility_km = 30.0     # meteorological visibility at sea level (aerosol haze, scale height 1.2 km)
         haze = true              # aerial perspective: haze grows with the range through the air
