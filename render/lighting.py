@@ -4,9 +4,13 @@ texture's grid, multiplied into the albedo before upload: :func:`lit_texture`).
 
 Per tile, on the texture's texel centres (``[terrain] texel_m``):
 
-- heights and slopes of the Catmull-Rom (C1) interpolant of the mesh's vertex heights, with the
+- heights and slopes of the cubic B-spline (C2) through the mesh's vertex heights, with the
   neighbours' vertices (so the normals vary smoothly within a mesh cell and the shading is
-  seamless across tile edges);
+  seamless across tile edges). An approximating spline, not an interpolating one: the relief's
+  crests are creases the 32 m lattice cannot carry, and an interpolating (Catmull-Rom) spline
+  rings at them, one mesh cell apart, in the shading and in the edges of the shadows they cast
+  (teeth that Harris tracked); the B-spline departs from the vertices by a sixth of their second
+  difference (metres on a crest);
 - the sun's direction at the tile centre (:mod:`oins.render.sun`) turned into the terrain
   plane's axes (the transverse Mercator grid's north differs from true north by the meridian
   convergence);
@@ -114,20 +118,21 @@ def _height_mosaic(terrain, ix0: int, ix1: int, iy0: int, iy1: int) -> np.ndarra
 
 
 def cubic_weights(pos: np.ndarray, n: int, derivative: bool = False):
-    """(len(pos), n) sparse matrix of Catmull-Rom interpolation weights (or of their derivative, per
+    """(len(pos), n) sparse matrix of uniform cubic B-spline weights (or of their derivative, per
     sample spacing) at fractional sample positions ``pos`` of a row of ``n`` samples (clamped at its
-    ends): ``W @ f`` interpolates ``f`` with a continuous first derivative."""
+    ends): ``W @ f`` is the spline with control points ``f``, continuous to its second derivative
+    (exact for linear ``f``, its slope exact for quadratic ``f``)."""
     from scipy import sparse
 
     pos = np.asarray(pos, np.float64)
     k = np.floor(pos).astype(np.int64)
     f = pos - k
+    g = 1.0 - f
     if derivative:
-        w = (0.5 * (-3 * f * f + 4 * f - 1), 0.5 * (9 * f * f - 10 * f), 0.5 * (-9 * f * f + 8 * f + 1),
-             0.5 * (3 * f * f - 2 * f))
+        w = (-0.5 * g * g, 0.5 * (3 * f * f - 4 * f), 0.5 * (-3 * f * f + 2 * f + 1), 0.5 * f * f)
     else:
         f2, f3 = f * f, f * f * f
-        w = (0.5 * (-f3 + 2 * f2 - f), 0.5 * (3 * f3 - 5 * f2 + 2), 0.5 * (-3 * f3 + 4 * f2 + f), 0.5 * (f3 - f2))
+        w = (g * g * g / 6.0, (3 * f3 - 6 * f2 + 4) / 6.0, (-3 * f3 + 3 * f2 + 3 * f + 1) / 6.0, f3 / 6.0)
     cols = np.clip(k[:, None] + np.arange(-1, 3), 0, n - 1)
     rows = np.repeat(np.arange(len(pos)), 4)
     return sparse.csr_matrix((np.stack(w, 1).ravel(), (rows, cols.ravel())), shape=(len(pos), n))  # duplicates add

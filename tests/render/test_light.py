@@ -202,7 +202,7 @@ def test_light_maps_of_neighbour_tiles_meet_at_their_edge(demo_scenario):
     """The light maps of two neighbouring tiles (normals of the interpolated heights with the
     neighbours' vertices, shadows over a mosaic) continue across their shared edge: the change of
     the step from texel to texel across the edge is no larger than beside it, inside the tiles
-    (measured: 0.0033 across, 0.0021-0.0031 beside, north-south)."""
+    (measured: 0.0019-0.0022 across, 0.0017-0.0021 beside, north-south)."""
     from oins.render.lighting import tile_light
 
     r = ScenarioRenderer(_at(demo_scenario, MORNING), effects=False)

@@ -106,12 +106,13 @@ def test_dem_terrain_refuses_cover():
         load_scenario("demo", ["terrain.source=dem", "terrain.dem_path=x.tif", f"terrain.cover=[{WATER}]"])
 
 
-@pytest.mark.xfail(strict=True, reason="the forced forest keeps 60 tracks seen twice at 1200 s (lake 0, fields 378): "
-                   "the relief's own shading, lit per texel (ridge crests, a knoll and its shadow, the lake's shore, a "
-                   "river's banks); 51 with no cast shadows, 111 with the baked hill-shade. The 31 of the per-vertex "
-                   "light came with shadow edges stepping every 32 m, whose strong corners raised Harris's relative "
-                   "threshold; the frame's 99.9 % response fell 1.3e-6 -> 2.8e-8 (max 2.7e-5 -> 5.5e-6), so what "
-                   "is tracked now sits at the detector's absolute floor (threshold_abs 1e-8)")
+@pytest.mark.xfail(strict=True, reason="the forced forest keeps 27 tracks seen twice at 1200 s (lake 0, fields 376): "
+                   "the relief's own shading, lit per texel from a B-spline of the mesh (the lake's shore, a shadow's "
+                   "edge, ridge crests); 27 too with no cast shadows, 111 with the baked hill-shade. The 31 of the "
+                   "per-vertex light came with shadow edges stepping every 32 m, whose strong corners raised Harris's "
+                   "relative threshold (60 with a Catmull-Rom light, whose ringing at the crests Harris tracked); the "
+                   "frame's 99.9 % response is 1.5e-8 (1.3e-6 before), so what is tracked sits at the detector's "
+                   "absolute floor (threshold_abs 1e-8)")
 def test_seed_male_water_frames_over_the_cover_have_too_few_tracks():
     """The rendered frames of seed-male-water, four frames at 2 Hz each: over the forced lake
     (990 s) and the forced forest (1200 s) the front end keeps fewer tracked points (seen at
