@@ -436,7 +436,7 @@ def replay(run_dir: str | Path, overrides: Sequence[str] = (), out_dir: str | Pa
                     ctx.metrics["filter"]["camera"] = cam.summary()
                 stage_outputs(ctx)
                 metrics = copy.deepcopy(rr.metrics)
-                for key in ("filter", "outputs", "mapping") + (("vision",) if rerun else ()):
+                for key in ("filter", "outputs", "mapping", "integrity") + (("vision",) if rerun else ()):
                     if key in ctx.metrics:
                         metrics[key] = ctx.metrics[key]
                 if cam is None:  # no camera rows in the replay: no landmarks of its own

@@ -71,6 +71,21 @@ def test_replay_with_another_filter_setting_changes_the_figures(recorded, tmp_pa
     assert f"{new['filter_horizontal_rms_m'] - old['filter_horizontal_rms_m']:+.4g}" in line
 
 
+def test_replay_scores_its_own_integrity(recorded, tmp_path):
+    """metrics.json ``integrity`` is the replayed filter's (it was the run's, carried over): with
+    another pixel sigma the protection levels (from the filter's covariance) change, and with the
+    monitor off there are none."""
+    run, m = recorded
+    out = tmp_path / "rep"
+    assert main(["replay", str(run), "--set", "filter.pixel_sigma_px=1.5", "--out", str(out)]) == 0
+    r = json.loads((out / "metrics.json").read_text())
+    assert r["integrity"]["protection"]["epochs"] == m["integrity"]["protection"]["epochs"] > 0
+    assert r["integrity"]["protection"]["hpl_median_m"] != m["integrity"]["protection"]["hpl_median_m"]
+    off = tmp_path / "off"
+    assert main(["replay", str(run), "--set", "filter.integrity=false", "--out", str(off)]) == 0
+    assert json.loads((off / "metrics.json").read_text())["integrity"]["protection"] == {"epochs": 0}
+
+
 def _refused(args, capsys, *words):
     code = main(["replay", *map(str, args)])
     err = capsys.readouterr().err.strip()
