@@ -253,41 +253,38 @@ class ErrorStateFilter:
         self.t_s += T
 
     # -- update --------------------------------------------------------------------------
-    def reset_satellite(self, col: int, sigma_m: float) -> None:
-        """(Re)start the pseudorange-error state of satellite column ``col``: zero estimate, prior ``sigma_m``."""
-        i = N_X + int(col)
-        self.P[i, :] = 0.0
-        self.P[:, i] = 0.0
-        self.P[i, i] = sigma_m**2
-        self.sat_sigma_m[col] = sigma_m
-        self.active[i] = True
-        self.nominal.sat_bias_m[col] = 0.0
-        self.nominal._cache.clear()
-
-    def drop_satellite(self, col: int) -> None:
-        """Stop the state of a satellite no longer tracked (restarted by :meth:`reset_satellite`)."""
-        i = N_X + int(col)
+    def _release(self, i) -> None:
+        """Take state(s) ``i`` out of use: their rows and columns of P zeroed (marginalized)."""
         self.P[i, :] = 0.0
         self.P[:, i] = 0.0
         self.active[i] = False
+
+    def _start(self, i: int, var: float) -> None:
+        """Put state ``i`` in use with variance ``var``, independent of every other state."""
+        self._release(i)
+        self.P[i, i] = var
+        self.active[i] = True
+        self.nominal._cache.clear()
+
+    def reset_satellite(self, col: int, sigma_m: float) -> None:
+        """(Re)start the pseudorange-error state of satellite column ``col``: zero estimate, prior ``sigma_m``."""
+        self.nominal.sat_bias_m[col] = 0.0
+        self._start(N_X + int(col), sigma_m**2)
+        self.sat_sigma_m[col] = sigma_m
+
+    def drop_satellite(self, col: int) -> None:
+        """Stop the state of a satellite no longer tracked (restarted by :meth:`reset_satellite`)."""
+        self._release(N_X + int(col))
 
     def start_sis(self, col: int) -> None:
         """(Re)start the signal-in-space state of satellite column ``col`` (block ``sis``): zero
         estimate, prior ``sis_gm[0]``, independent of the rest."""
-        i = self.nominal.block("sis").start + int(col)
-        self.P[i, :] = 0.0
-        self.P[:, i] = 0.0
-        self.P[i, i] = self.sis_gm[0] ** 2
-        self.active[i] = True
         self.nominal.sis_m[col] = 0.0
-        self.nominal._cache.clear()
+        self._start(self.nominal.block("sis").start + int(col), self.sis_gm[0] ** 2)
 
     def drop_sis(self, col: int) -> None:
         """Stop the signal-in-space state of a satellite no longer tracked."""
-        i = self.nominal.block("sis").start + int(col)
-        self.P[i, :] = 0.0
-        self.P[:, i] = 0.0
-        self.active[i] = False
+        self._release(self.nominal.block("sis").start + int(col))
 
     # -- wave-error slots (seed eq 23) --------------------------------------------------------
     def start_wave(self, slot: int, col: int, sigma) -> None:
@@ -330,10 +327,7 @@ class ErrorStateFilter:
     def stop_wave(self, slot: int) -> int:
         """Marginalize the wave-error states of ``slot`` out; returns the satellite column it held."""
         nom = self.nominal
-        cols = nom.wave_cols(slot)
-        self.P[cols, :] = 0.0
-        self.P[:, cols] = 0.0
-        self.active[cols] = False
+        self._release(nom.wave_cols(slot))
         col = int(nom.wave_sat[slot])
         nom.wave_sat[slot] = -1
         nom.wave_m[slot] = 0.0
@@ -365,31 +359,20 @@ class ErrorStateFilter:
     def start_map_node(self, slot: int, ij, sigma_m: float) -> None:
         """Start map-node ``slot`` at lattice index ``ij`` (2,): zero estimate, prior ``sigma_m``,
         independent of every other state."""
-        i = self.nominal.block("map").start + int(slot)
         self.nominal.map_node[slot] = np.asarray(ij, np.int64)
         self.nominal.map_bias_m[slot] = 0.0
-        self.nominal._cache.clear()
-        self.P[i, :] = 0.0
-        self.P[:, i] = 0.0
-        self.P[i, i] = float(sigma_m) ** 2
-        self.active[i] = True
+        self._start(self.nominal.block("map").start + int(slot), float(sigma_m) ** 2)
 
     def drop_map_node(self, slot: int) -> None:
         """Marginalize map-node ``slot`` out."""
         from oins.fusion.map_field import FREE
 
-        i = self.nominal.block("map").start + int(slot)
-        self.P[i, :] = 0.0
-        self.P[:, i] = 0.0
-        self.active[i] = False
+        self._release(self.nominal.block("map").start + int(slot))
         self.nominal.map_node[slot] = FREE
 
     def drop_landmark(self, slot: int) -> None:
         """Marginalize landmark ``slot`` out (its rows and columns of P are removed from use)."""
-        cols = self.nominal.landmark_cols([slot])[0]
-        self.P[cols, :] = 0.0
-        self.P[:, cols] = 0.0
-        self.active[cols] = False
+        self._release(self.nominal.landmark_cols([slot])[0])
 
     def update(self, models) -> tuple[np.ndarray, UpdateInfo]:
         """Gate, then Joseph-update with the rows of ``models``; returns ``(dx (n,), info)``.

@@ -20,7 +20,7 @@ whose origin is the filter's position at the first landmark start; nothing of th
 error field is read.
 
 The node values are constants (the map does not change): the filter's block ``map`` holds
-``map_nodes`` slots (:class:`oins.fusion.measurements.Nominal` ``map_bias_m`` (K,) values, the
+``map_field_nodes`` slots (:class:`oins.fusion.measurements.Nominal` ``map_bias_m`` (K,) values, the
 map's height above the ground, m, and ``map_node`` (K, 2) lattice indices, :data:`FREE` where
 unused). A node is started (zero estimate, prior ``sigma``, no cross-covariance: nodes are
 independent a priori) when a landmark is started in one of its cells, and dropped
