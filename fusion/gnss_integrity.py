@@ -44,8 +44,7 @@ Spoofing (coherent counterfeit)
     filter's assumption, as its ``multipath_*`` sigmas), longer than the window, so the epochs'
     fits share it: ``(sum_jk A_j D_jk A_k^T) / n^2`` with ``A_k`` the fit's gain on its rows,
     ``D_jk`` the rows' covariance across epochs (``S_k`` on the diagonal, ``exp(-|t_j - t_k| /
-    tau) s_a s_b`` between the pseudoranges of one satellite), the cross terms' sum kept only where
-    it adds (its positive part: never more certain than independent epochs). Taken as independent, the whole
+    tau) s_a s_b`` between the pseudoranges of one satellite). Taken as independent, the whole
     seed route's ``T_W`` averaged 7.5 for 6 dof (``T_1`` 5.3) and crossed its threshold once
     (seed 3, 2989 s) with nothing spoofed. On an alarm every GNSS row is excluded
     (the filter coasts on the INS and its other aiding) until both tests pass for
@@ -294,8 +293,7 @@ class GnssIntegrityMonitor:
         they share across epochs (module docstring)."""
         h = list(self.theta_hist)
         n = len(h)
-        own = sum(x[1] for x in h)
-        out = np.zeros((6, 6))
+        out = sum(x[1] for x in h)
         tau = self.cfg.multipath_tau_s
         for j in range(n):
             for k in range(j + 1, n):
@@ -307,12 +305,7 @@ class GnssIntegrityMonitor:
                 D = np.where(same, math.exp(-abs(h[k][2] - h[j][2]) / tau) * np.outer(sj, sk), 0.0)
                 X = Aj @ D @ Ak.T
                 out = out + X + X.T
-        # only what the shared multipath adds: where the fits' gains change (satellites set or
-        # rise, a turn masks some) the cross terms can be negative in some direction, and a
-        # window that trusts the assumed correlation to be MORE certain than independent epochs
-        # alarmed falsely (seed-male-water seed 0, 1158 s, after satellites were masked)
-        w, V = np.linalg.eigh(0.5 * (out + out.T))
-        return (own + (V * np.maximum(w, 0.0)) @ V.T) / n**2
+        return out / n**2
 
     # -- after the update: wave-structure errors ----------------------------------------------
     def after_update(self, filt, models, info, t_s: float, tracked_cols, reset_sigma) -> None:
