@@ -54,6 +54,7 @@ from oins.errors import ValidationError
 from oins.fusion import error_model as em
 from oins.fusion.discretize import discretize
 from oins.fusion.integrity_events import IntegrityLog
+from oins.fusion.map_field import FREE
 from oins.fusion.measurements import (ICB, ICD, IBARO, IIONO, IISB, ITROPO, N_X, BaroHeightModel, Nominal, PseudorangeModel,
                                       RangeRateModel, apply_error)
 from oins.fusion.strapdown import NavSolution, NavState, Strapdown, segment_carry
@@ -365,8 +366,6 @@ class ErrorStateFilter:
 
     def drop_map_node(self, slot: int) -> None:
         """Marginalize map-node ``slot`` out."""
-        from oins.fusion.map_field import FREE
-
         self._release(self.nominal.block("map").start + int(slot))
         self.nominal.map_node[slot] = FREE
 

@@ -113,9 +113,9 @@ def jamming_js_from_loss_db(loss_db, chip_rate_hz):
 def common_mode_test(y, S, G, k_snoop: float, min_rows: int):
     """Common-mode fit of innovations ``y`` (m,) of covariance ``S`` (m, m) on ``G`` (m, q).
 
-    Returns ``(theta (q,), C (q, q), kept (m,) bool)``: the WLS estimate and its covariance under
-    H0, after removing, one at a time, the rows whose standardized post-fit residual exceeds
-    ``k_snoop`` (while more than ``min_rows`` remain).
+    Returns ``(theta (q,), C (q, q), kept (m,) bool, gain (q, kept rows))``: the WLS estimate and
+    its covariance under H0, after removing, one at a time, the rows whose standardized post-fit
+    residual exceeds ``k_snoop`` (while more than ``min_rows`` remain); ``theta = gain @ y[kept]``.
     """
     keep = np.ones(len(y), bool)
     while True:
@@ -123,13 +123,14 @@ def common_mode_test(y, S, G, k_snoop: float, min_rows: int):
         Si = np.linalg.inv(S[np.ix_(idx, idx)])
         Gk = G[idx]
         C = np.linalg.inv(Gk.T @ Si @ Gk)
-        theta = C @ (Gk.T @ Si @ y[idx])
+        gain = C @ Gk.T @ Si
+        theta = gain @ y[idx]
         r = y[idx] - Gk @ theta
         var = np.diag(S[np.ix_(idx, idx)] - Gk @ C @ Gk.T)
         w = np.abs(r) / np.sqrt(np.maximum(var, 1e-12))
         j = int(np.argmax(w))
         if w[j] <= k_snoop or len(idx) <= min_rows:
-            return theta, C, keep
+            return theta, C, keep, gain
         keep[idx[j]] = False
 
 
@@ -243,14 +244,13 @@ class GnssIntegrityMonitor:
         ok_cols = np.any(G != 0.0, axis=0)
         if int(ok_cols.sum()) < 7 or len(y) < int(ok_cols.sum()) + 2:
             return [m for i, m in enumerate(models) if i not in gn] if self.excluded else models
-        theta, C, kept = common_mode_test(y, S, G[:, ok_cols], self.k_gate, int(ok_cols.sum()) + 2)
+        theta, C, kept, gain = common_mode_test(y, S, G[:, ok_cols], self.k_gate, int(ok_cols.sum()) + 2)
         pv = np.flatnonzero(ok_cols)[:6] if ok_cols[:6].all() else None
         if pv is None:
             return [m for i, m in enumerate(models) if i not in gn] if self.excluded else models
         th, Cp = theta[:6], C[:6, :6]
         T1 = float(th @ np.linalg.solve(Cp, th))
-        self.theta_hist.append((th, Cp, t_s) + self._multipath_rows(models, gn, blocks, sats, S, G[:, ok_cols], kept,
-                                                                       C, t_s))
+        self.theta_hist.append((th, Cp, t_s) + self._multipath_rows(models, gn, blocks, sats, kept, gain, t_s))
         n = len(self.theta_hist)
         mean = sum(h[0] for h in self.theta_hist) / n
         TW = float(mean @ np.linalg.solve(self._window_cov(), mean))
@@ -272,7 +272,7 @@ class GnssIntegrityMonitor:
             return [m for i, m in enumerate(models) if i not in gn]
         return models
 
-    def _multipath_rows(self, models, gn, blocks, sats, S, G, kept, C, t_s):
+    def _multipath_rows(self, models, gn, blocks, sats, kept, gain, t_s):
         """(A (6, p), satellite columns (p,), multipath sigmas (p,) m) of the epoch's kept
         pseudorange rows: the common-mode fit's gain on them (position and velocity) and the
         filter's assumed multipath (``multipath_zenith_m``, ``multipath_low_m``) at their elevation."""
@@ -281,7 +281,7 @@ class GnssIntegrityMonitor:
         kinds = np.concatenate([np.full(len(b[0]), isinstance(models[i], PseudorangeModel)) for i, b in zip(gn, blocks)])
         cols = np.concatenate([np.asarray(sats[i], int) for i in gn])
         idx = np.flatnonzero(kept)
-        A = (C @ G[idx].T @ np.linalg.inv(S[np.ix_(idx, idx)]))[:6]
+        A = gain[:6]
         pr = kinds[idx]
         k = int(np.argmin(np.abs(self.meas.t_s - t_s)))
         el = np.maximum(self.meas.el_rad[k, cols[idx][pr]], math.radians(1.0))

@@ -113,7 +113,8 @@ def test_common_mode_statistic_is_chi_square_and_keeps_a_coherent_bias():
     T = []
     for _ in range(2000):
         y = L @ rng.standard_normal(m)
-        th, C, keep = common_mode_test(y, S, G, 1e9, q + 2)
+        th, C, keep, gain = common_mode_test(y, S, G, 1e9, q + 2)
+        np.testing.assert_allclose(gain @ y, th, rtol=1e-9, atol=1e-12)
         T.append(th[:6] @ np.linalg.solve(C[:6, :6], th[:6]))
     T = np.array(T)
     # the mean of 2000 chi2(6) draws: 6 +- 4.9 sigma of sqrt(12 / 2000)
@@ -123,7 +124,7 @@ def test_common_mode_statistic_is_chi_square_and_keeps_a_coherent_bias():
     theta[3] = 50.0 * math.sqrt(np.linalg.inv(G.T @ np.linalg.solve(S, G))[3, 3])
     y = L @ rng.standard_normal(m) + G @ theta
     y[7] += 40.0 * math.sqrt(S[7, 7])
-    th, C, keep = common_mode_test(y, S, G, 3.29, q + 2)
+    th, C, keep, _ = common_mode_test(y, S, G, 3.29, q + 2)
     assert not keep[7] and keep.sum() >= m - 2
     assert th[:6] @ np.linalg.solve(C[:6, :6], th[:6]) > stats.chi2.isf(1e-6, 6)
 
