@@ -187,7 +187,7 @@ def _cmd_replay(args) -> int:
 
     old = RunFolder(args.run_dir).metrics if (args.run_dir / "metrics.json").is_file() else {}
     new = replay(args.run_dir, args.set, args.out, progress=tqdm_progress, frontend=args.frontend,
-                 frame_cache=args.frame_cache)
+                 frame_cache=args.frame_cache, accept_terrain_change=args.accept_terrain_change)
     out = args.out if args.out is not None else args.run_dir / "replay"
     t = new["timing"]
     orig = t.get("original_wall_s")
@@ -231,6 +231,9 @@ def register_replay(sub) -> None:
     s.add_argument("--frame-cache", type=Path, default=None, metavar="DIR",
                    help="with --frontend rerun: the folder of the run's cached frames (default: the one the run "
                         "used, from its metrics.json)")
+    s.add_argument("--accept-terrain-change", action="store_true",
+                   help="replay a run flown with other terrain or render code than this oins's (refused by "
+                        "default where the replay rebuilds the onboard map: its frames showed other ground)")
 
 
 # --- oins regress --------------------------------------------------------------------------

@@ -505,9 +505,12 @@ REPLAY_RECORD = "replay.json"
 
 
 def write_replay_record(ctx, nav0) -> None:
-    """``replay.json``: the filter's initial state (exact floats), and the run's requested
-    duration and truth rate (so that a replay's scoring regenerates the same truth grid)."""
+    """``replay.json``: the filter's initial state (exact floats), the run's requested
+    duration and truth rate (so that a replay's scoring regenerates the same truth grid), and
+    the digest of the terrain and render code (``terrain_code``: a replay rebuilds the onboard
+    map with today's code, which must be the code the run's frames came from)."""
     from oins import io
+    from oins.render.cache import code_digest
 
     io.write_json(ctx.out_dir / REPLAY_RECORD, {
         "initial_state": {"lat_rad": float(nav0.lat_rad), "lon_rad": float(nav0.lon_rad), "h_m": float(nav0.h_m),
@@ -515,6 +518,7 @@ def write_replay_record(ctx, nav0) -> None:
                           "q_nb_wxyz": [float(q) for q in nav0.q_nb_wxyz]},
         "duration_s": ctx.duration_s,
         "truth_rate_hz": ctx.truth_rate_hz,
+        "terrain_code": code_digest(),
     })
 
 

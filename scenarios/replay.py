@@ -35,7 +35,14 @@ Design points:
   Nothing is rendered: a frame missing from the cache refuses the replay before anything is
   written. With nothing changed it reproduces the run bit for bit as well.
 - **What is not simulated.** The onboard height map is rebuilt from the scenario (it is
-  the aircraft's database, a pure function of the terrain seed, as in the run); the GNSS
+  the aircraft's database, a pure function of the terrain seed, as in the run) with this
+  oins's terrain code: a run whose ``replay.json`` ``terrain_code`` (the digest of the terrain
+  and render modules it flew with) is another, or missing (older runs), is refused when the
+  replay uses the map (camera or radar-altimeter rows), because its tracks came from frames
+  of other ground than the map it would be given (a replay of a seed-male-water run across
+  the forced covers' change raised a false spoofing alarm). ``accept_terrain_change=True``
+  (``--accept-terrain-change``) replays it anyway, logs a warning and marks
+  ``metrics["replay"]["terrain_code_changed"]``. The GNSS
   satellite columns from the scenario's almanacs (the receiver's own); the epochs and camera
   frame times from the configured rates over the run's clock. Nothing is drawn at random.
 - **Truth for scoring only.** The errors, NEES and outage segments of ``metrics["filter"]``
@@ -109,8 +116,10 @@ class RecordedRun:
     Every check runs here, before any output is written (:func:`open_run`).
     """
 
-    def __init__(self, path: Path, scenario, metrics: dict, record: dict, tables: dict, overrides: list[str]):
+    def __init__(self, path: Path, scenario, metrics: dict, record: dict, tables: dict, overrides: list[str],
+                 terrain_code_changed: bool = False):
         self.path = path
+        self.terrain_code_changed = terrain_code_changed
         self.scenario = scenario
         self.metrics = metrics
         self.record = record
@@ -175,8 +184,12 @@ def _covers(p: Path, t_last: float, duration_s: float, step_s: float) -> None:
         raise DataFormatError(p, None, f"ends at {t_last:g} s, the run lasted {duration_s:g} s (truncated log?)")
 
 
-def open_run(run_dir: str | Path, overrides: Sequence[str] = (), frontend: str = "recorded") -> RecordedRun:
+def open_run(run_dir: str | Path, overrides: Sequence[str] = (), frontend: str = "recorded",
+             accept_terrain_change: bool = False) -> RecordedRun:
     """Check a finished run folder for a replay and read what the estimator needs.
+
+    ``accept_terrain_change``: replay a run flown with other terrain or render code (module
+    docstring) instead of refusing it.
 
     Raises
     ------
@@ -221,6 +234,7 @@ def open_run(run_dir: str | Path, overrides: Sequence[str] = (), frontend: str =
     if not ok:
         raise DataFormatError(run / REPLAY_RECORD, None, "key 'initial_state': expected lat_rad, lon_rad, h_m, "
                                                          "v_n_mps (3), q_nb_wxyz (4)")
+    changed = _terrain_code_changed(run, rec, sc, accept_terrain_change)
     if sc.filter.camera_measurements == "exact" and sc.camera is not None and sc.filter.camera:
         raise ScenarioError(f"{source}: key 'filter.camera_measurements': a replay needs recorded tracks "
                             f"(\"tracker\"); the \"exact\" test mode records none")
@@ -256,7 +270,28 @@ def open_run(run_dir: str | Path, overrides: Sequence[str] = (), frontend: str =
             # the last frames may have no tracks (water): allow a few seconds before the end
             _covers(p, float(np.max(d[:, 0])), min(D, (frames - 1) / rate), 10.0 / rate)
         tables["features"] = (c, d)
-    return RecordedRun(run, sc, metrics, rec, tables, overrides)
+    return RecordedRun(run, sc, metrics, rec, tables, overrides, changed)
+
+
+def _terrain_code_changed(run: Path, record: dict, sc, accept: bool) -> bool:
+    """Whether the run flew other terrain or render code than this oins's, where the replay
+    rebuilds the onboard map from it (camera or radar-altimeter rows); refused unless ``accept``."""
+    from oins.render.cache import code_digest
+
+    uses_map = (sc.filter.camera and sc.camera is not None) or (sc.filter.radar_altimeter
+                                                                and sc.radar_altimeter is not None)
+    recorded = record.get("terrain_code")
+    if not uses_map or recorded == code_digest():
+        return False
+    what = ("was flown by an oins that did not record its terrain code" if recorded is None
+            else f"was flown with other terrain or render code (digest {str(recorded)[:12]}, this oins "
+                 f"{code_digest()[:12]})")
+    if not accept:
+        raise InputError(f"{run / 'replay.json'}: the run {what}: the onboard map a replay rebuilds would not be "
+                         f"the ground its frames showed; fly it again, or pass --accept-terrain-change "
+                         f"(or --set filter.camera=false --set filter.radar_altimeter=false, which need no map)")
+    log.warning("%s: the run %s; replaying it anyway (--accept-terrain-change)", run, what)
+    return True
 
 
 def _products(rr: RecordedRun) -> dict[str, Any]:
@@ -357,7 +392,7 @@ def _rerun_renderer(rr: RecordedRun, frame_cache):
 
 def replay(run_dir: str | Path, overrides: Sequence[str] = (), out_dir: str | Path | None = None,
            progress: Callable[[str], Callable[[float], None]] | None = None, frontend: str = "recorded",
-           frame_cache: str | Path | None = None) -> dict[str, Any]:
+           frame_cache: str | Path | None = None, accept_terrain_change: bool = False) -> dict[str, Any]:
     """Replay the estimator of a finished run on its logs; returns the new metrics (also written).
 
     ``overrides``: ``filter.KEY=VALUE`` texts (and ``vision.KEY=VALUE`` with ``frontend="rerun"``);
@@ -378,7 +413,7 @@ def replay(run_dir: str | Path, overrides: Sequence[str] = (), out_dir: str | Pa
     from oins.scenarios.runner import RunContext, _no_progress
 
     t0 = time.perf_counter()
-    rr = open_run(run_dir, overrides, frontend)
+    rr = open_run(run_dir, overrides, frontend, accept_terrain_change)
     out = Path(out_dir) if out_dir is not None else rr.path / REPLAY_DIR
     if out.resolve() == rr.path.resolve():
         raise InputError(f"--out {out}: the run folder itself (its files would be overwritten); give another folder")
@@ -454,6 +489,8 @@ def replay(run_dir: str | Path, overrides: Sequence[str] = (), out_dir: str | Pa
                     metrics["timing"].update(cam.timing())
                 metrics["replay"] = {"run": str(rr.path), "overrides": rr.overrides,
                                      "frontend": "rerun" if rerun else "recorded"}
+                if rr.terrain_code_changed:
+                    metrics["replay"]["terrain_code_changed"] = True
                 metrics["files"] = sorted(set(manifest.names()) | {"metrics.json", "manifest.json"})
                 io.write_json(out / "metrics.json", metrics)
     finally:

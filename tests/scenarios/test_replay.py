@@ -129,6 +129,33 @@ def test_bad_input_is_refused_before_anything_is_written(recorded, tmp_path, cap
     _refused([bad], capsys, "replay.json")
 
 
+@pytest.mark.parametrize("recorded_code", ["0" * 64, None])
+def test_a_run_of_other_terrain_code_is_refused_unless_accepted(recorded, tmp_path, capsys, recorded_code):
+    """The replay rebuilds the onboard map with this oins's terrain code: a run whose
+    ``replay.json`` records another digest (or none, an older run) is refused where the map is
+    used, replayed where it is not (camera and radar altimeter off), and replayed with a
+    warning and a mark under --accept-terrain-change."""
+    run, m = recorded
+    rec = json.loads((run / "replay.json").read_text())
+    assert len(rec["terrain_code"]) == 64  # the run recorded its digest
+    bad = _copy(run, tmp_path)
+    if recorded_code is None:
+        rec.pop("terrain_code")
+    else:
+        rec["terrain_code"] = recorded_code
+    (bad / "replay.json").write_text(json.dumps(rec))
+    _refused([bad, "--out", tmp_path / "o1"], capsys, "replay.json", "terrain")
+    assert not (tmp_path / "o1").exists()
+    no_map = ["--set", "filter.camera=false", "--set", "filter.radar_altimeter=false"]
+    assert main(["replay", str(bad), *no_map, "--out", str(tmp_path / "o2")]) == 0
+    r = json.loads((tmp_path / "o2" / "metrics.json").read_text())
+    assert "terrain_code_changed" not in r["replay"]
+    assert main(["replay", str(bad), "--accept-terrain-change", "--out", str(tmp_path / "o3")]) == 0
+    r = json.loads((tmp_path / "o3" / "metrics.json").read_text())
+    assert r["replay"]["terrain_code_changed"] is True
+    assert r["filter"] == m["filter"]  # the same code here in fact: the same figures
+
+
 def test_recorded_front_end_gives_the_rows_of_each_frame_in_order(recorded):
     from oins.scenarios.replay import RecordedFrontEnd
 
