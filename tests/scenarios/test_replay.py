@@ -217,3 +217,34 @@ def test_front_end_rerun_refuses_missing_frames_before_writing(recorded, tmp_pat
                    "1 of the run's", "not cached")
     assert "frames" in err
     assert not any((tmp_path / f"o{i}").exists() for i in (1, 2, 3))
+
+
+def test_error_ablation_copy_replays_without_the_removed_source(recorded, tmp_path):
+    """benchmarks/error_ablation.py: the copy's pseudoranges lack exactly the removed
+    components (the logged truth), and the copy replays (another estimate)."""
+    import importlib.util
+    from pathlib import Path
+
+    import pyarrow.parquet as pq
+
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "error_ablation.py"
+    spec = importlib.util.spec_from_file_location("error_ablation", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    run, m = recorded
+    out = tmp_path / "noiono"
+    assert mod.main([str(run), "--remove", "iono,multipath", "--out", str(out)]) == 0
+    old, new = pq.read_table(run / "gnss.parquet"), pq.read_table(out / "gnss.parquet")
+    col = lambda t, c: t.column(c).to_numpy(zero_copy_only=False).astype(float)  # noqa: E731
+    part = col(old, "truth_iono_m") - col(old, "iono_corr_m") + col(old, "truth_multipath_m")
+    ok = np.isfinite(col(old, "pr_m"))
+    assert ok.sum() > 100 and np.sqrt(np.mean(part[ok] ** 2)) > 0.5
+    np.testing.assert_allclose(col(new, "pr_m")[ok], (col(old, "pr_m") - part)[ok], rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(col(new, "truth_iono_m")[ok], col(old, "iono_corr_m")[ok])
+    assert not col(new, "truth_multipath_m")[ok].any()
+    assert new.schema == old.schema
+    with pytest.raises(SystemExit):
+        mod.main([str(run), "--remove", "ionosphere", "--out", str(tmp_path / "x")])
+    assert not (tmp_path / "x").exists()
+    r = replay(out, out_dir=tmp_path / "rep")
+    assert r["filter"]["horizontal_error_m"] != m["filter"]["horizontal_error_m"]
