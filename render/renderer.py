@@ -8,8 +8,9 @@ Projection: ``pyrender.IntrinsicsCamera(fx, fy, cx + 0.5, cy + 0.5)`` reproduces
 OpenCV pixel convention of :class:`oins.render.camera.PinholeCamera` exactly (GL pixel
 centres sit at half-integers). Depth is pyrender's linearised depth buffer: z_c, m, 0
 where no terrain is hit.
-Shading: flat (unlit, ``RenderFlags.FLAT``), ``metallicFactor = 0``, the texture mip-mapped (no
-aliasing at 8 m pixels). With ``[light] model = "sun"`` (default) the texture uploaded is the bare
+Shading: flat (unlit, ``RenderFlags.FLAT``), ``metallicFactor = 0``, the texture mip-mapped with a
+level-of-detail bias of -0.5 (:data:`TEXTURE_LOD_BIAS`: a minified texture is averaged over about
+the pixel's own footprint, as a square pixel does, not over twice it). With ``[light] model = "sun"`` (default) the texture uploaded is the bare
 albedo times the light map of the frame's sun time (:mod:`oins.render.lighting`: shading from the
 normals, cast shadows, sky light, per texel), a new upload per tile and ``sun_step_s``; with
 ``"baked"`` the texture's fixed hill-shade is all. After the frame cache: aerial perspective
@@ -22,6 +23,7 @@ the distorted field of view, then resampled (colour bilinear, depth nearest).
 
 from __future__ import annotations
 
+import functools
 import logging
 import os
 import weakref
@@ -109,11 +111,42 @@ def gl_max_size_px(offscreen) -> int | None:
         return None
 
 
+#: Level-of-detail bias of the tile textures' mip-map filter, in octaves. OpenGL picks the mip level
+#: whose texels are as large as the pixel's footprint, filters it bilinearly (a tent two of those
+#: texels wide) and blends in the next, twice coarser level: a pixel then averages a minified texture
+#: over about twice its own footprint (white-noise texels of half a pixel lost 0.16 dex more power at
+#: 0.2..0.35 cycles/px than square pixels integrating them do, tests/render/test_texture_filter.py;
+#: the demo's frames over a 3.4 m texture at 6.8 m pixels: land slope -2.68, against -2.55 for its
+#: 6.8 m texture). -0.5 matches the square pixel (0.02 dex in that test; -0.75 is 0.05 dex sharper,
+#: -1 0.1 dex); the demo over the 3.4 m texture then measures -2.52. A texture magnified (texels at
+#: least a pixel, the automatic texel of :func:`oins.terrain.tiles.auto_texel_m`) is read as before,
+#: save where its pixels are larger than the texels (the frame's edges, a bank): no trilinear blend there.
+TEXTURE_LOD_BIAS = -0.5
+
+
+@functools.cache
+def _biased_texture(pyrender):
+    """A subclass of ``pyrender.Texture`` whose OpenGL texture has ``GL_TEXTURE_LOD_BIAS`` =
+    :data:`TEXTURE_LOD_BIAS` (pyrender's sampler has no such field)."""
+
+    class BiasedTexture(pyrender.Texture):
+        def _add_to_context(self):
+            from OpenGL.GL import GL_TEXTURE_LOD_BIAS, glBindTexture, glTexParameterf
+
+            super()._add_to_context()
+            glBindTexture(self.tex_type, self._texid)
+            glTexParameterf(self.tex_type, GL_TEXTURE_LOD_BIAS, TEXTURE_LOD_BIAS)
+            glBindTexture(self.tex_type, 0)
+
+    return BiasedTexture
+
+
 def tile_texture(pyrender, source: np.ndarray):
-    """A pyrender Texture of a tile's (n, n, 3) uint8 colour image (mip-mapped, clamped at the edges)."""
+    """A pyrender Texture of a tile's (n, n, 3) uint8 colour image (mip-mapped with the level-of-detail
+    bias :data:`TEXTURE_LOD_BIAS`, clamped at the edges)."""
     from pyrender.constants import GLTF
 
-    return pyrender.Texture(
+    return _biased_texture(pyrender)(
         source=source, source_channels="RGB",
         sampler=pyrender.Sampler(magFilter=GLTF.LINEAR, minFilter=GLTF.LINEAR_MIPMAP_LINEAR,
                                  wrapS=GLTF.CLAMP_TO_EDGE, wrapT=GLTF.CLAMP_TO_EDGE))

@@ -100,9 +100,10 @@ def auto_texel_m(config: TerrainConfig, camera_gsd_m: float | None) -> float:
     same frame differed.)
 
     A texel close to the pixel's footprint: a texture much finer than the pixels is averaged
-    away by the renderer's mip-map filter (a 4 m texture seen at 6.8 m pixels lost its fine
-    detail: power spectrum slope -2.8 in the frames against -2.3 in the texture) and costs
-    build time for nothing.
+    over the pixel's footprint anyway (a 4 m texture seen at 6.8 m pixels lost its fine detail
+    to OpenGL's mip-map filter, slope -2.8 in the frames against -2.3 in the texture; with the
+    renderer's level-of-detail bias, :data:`oins.render.renderer.TEXTURE_LOD_BIAS`, a 3.4 m
+    texture gives the demo's land -2.52, as the 6.8 m one does) and costs build time (3 times).
     """
     if config.texel_m is not None:
         return float(config.texel_m)
