@@ -42,12 +42,15 @@ HILLSHADE_WEIGHT = 0.45
 #: octave gain (1 = equal amplitude per octave, the k^-2 of natural images).
 DETAIL_AMP = 0.09
 DETAIL_GAIN = 1.0
+#: Standard deviation of :func:`lattice` (value noise, about [-1, 1]).
+LATTICE_STD = 0.45
 #: Contrast of the texel-scale grain on open land (soil, stubble, crop clumps: white noise).
 GRAIN_AMP = 0.08
-#: Closed canopy: crowns about ``CROWN_M`` across (one texel at 7 m: no blob of several texels
-#: for a corner detector to hold on to), of low contrast (x the lattice's standard deviation,
-#: about 0.45), and the every-scale detail, fainter still (dense forest stays poor in stable corners).
-CROWN_AMP = 0.03
+#: Closed canopy: crowns about ``CROWN_M`` across, packed edge to edge (:func:`packed_crowns`: one a
+#: texel at 7 m, no blob of several texels for a corner detector to hold on to), of low contrast
+#: (``CROWN_AMP``: the standard deviation of the canopy's brightness from crown to crown), and the
+#: every-scale detail, fainter still (dense forest stays poor in stable corners).
+CROWN_AMP = 0.01
 CROWN_M = 7.0
 CANOPY_DETAIL_AMP = 0.01
 #: Fields seen at a few metres a texel (what an aerial image of farmland shows at 7 m): growth and
@@ -282,10 +285,13 @@ def build_texture(heightfield, seed: int, config, x0: float, y0: float, size_m: 
                        lc.scattered_trees(X, Y, seed + 445, FIELD_TREE_CELL_M, FIELD_TREE_P, texel_m))
     rgb[:] = rgb * (1.0 - trees)[..., None] + trees[..., None] * TREE_RGB * (1.0 + 0.1 * detail)[..., None]
 
-    # forest: crowns (a lattice of one texel or 7 m) shaded on the sun side, gaps and clearings
+    # forest: crowns (one a texel, or a 7 m lattice on finer texels) shaded on the sun side, gaps and clearings
     fmask = forest & ~village
     if fmask.any():
-        crown = lattice(x0, y_top, n, texel_m, seed + 401, CROWN_M, min_texels=1.0)
+        if texel_m >= 0.5 * CROWN_M:
+            crown = packed_crowns(x0, y_top, n, texel_m, seed + 401)
+        else:  # texels much finer than a crown: crowns of several texels (a lattice, unit deviation)
+            crown = lattice(x0, y_top, n, texel_m, seed + 401, CROWN_M) / LATTICE_STD
         canopy = 1.0 + CROWN_AMP * crown + CANOPY_DETAIL_AMP * detail + 0.10 * up(sm["stand"])
         if hillshade:  # the crown's sun side (north-west) lighter, the far side darker
             ce = np.gradient(crown, axis=1)
@@ -366,3 +372,19 @@ def lattice(x0, y_top, n, texel_m, seed, wavelength_m, stretch=1.0, min_texels=2
     return noise.lattice_noise_tile(x0, y_top, n, texel_m, seed, max(wavelength_m, min_texels * texel_m), ang,
                                     stretch).astype(np.float64)
 
+
+
+def packed_crowns(x0, y_top, n, texel_m, seed):
+    """(n, n) float64 crown pattern of a closed canopy, one crown a texel: a value per texel of the
+    plane's whole texel lattice (hashed from its global indices, so seamless across tiles) less the
+    mean of its 3 x 3 neighbourhood. Crowns packed edge to edge, each crowding its neighbours, leave
+    little variance at scales above a crown: the pattern's power rises towards the texel's Nyquist
+    frequency (``1 - box3`` filter), where a pixel integrating it aliases it, so it does not repeat
+    from frame to frame as a smooth texture does. Mean 0, standard deviation about 1."""
+    c0 = int(round(x0 / texel_m))
+    r0 = int(round(y_top / texel_m))
+    ic, ir = np.meshgrid(np.arange(c0 - 1, c0 + n + 1), np.arange(r0, r0 - n - 2, -1))
+    w = (noise.hash_uniform(ic, ir, seed) - 0.5).astype(np.float32)
+    hp = w - cv2.blur(w, (3, 3), borderType=cv2.BORDER_REPLICATE)
+    # a uniform [-0.5, 0.5) value less its 3 x 3 mean: variance (1 / 12) (1 - 1 / 9)
+    return hp[1:-1, 1:-1].astype(np.float64) / math.sqrt(8.0 / 108.0)

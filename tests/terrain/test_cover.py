@@ -106,19 +106,16 @@ def test_dem_terrain_refuses_cover():
         load_scenario("demo", ["terrain.source=dem", "terrain.dem_path=x.tif", f"terrain.cover=[{WATER}]"])
 
 
-@pytest.mark.xfail(strict=True, reason="the forced forest keeps 27 tracks seen twice at 1200 s (lake 0, fields 376): "
-                   "the relief's own shading, lit per texel from a B-spline of the mesh (the lake's shore, a shadow's "
-                   "edge, ridge crests); 27 too with no cast shadows, 111 with the baked hill-shade. The 31 of the "
-                   "per-vertex light came with shadow edges stepping every 32 m, whose strong corners raised Harris's "
-                   "relative threshold (60 with a Catmull-Rom light, whose ringing at the crests Harris tracked); the "
-                   "frame's 99.9 % response is 1.5e-8 (1.3e-6 before), so what is tracked sits at the detector's "
-                   "absolute floor (threshold_abs 1e-8)")
 def test_seed_male_water_frames_over_the_cover_have_too_few_tracks():
     """The rendered frames of seed-male-water, four frames at 2 Hz each: over the forced lake
     (990 s) and the forced forest (1200 s) the front end keeps fewer tracked points (seen at
     least twice) than the fade threshold, over the ordinary ground before it (600 s) hundreds.
     (Raw Harris corners are not the measure: the sensor's shot noise in the dark forest gives
-    corners that no frame repeats.)"""
+    corners that no frame repeats.) Measured: 367 / 0 / 9 (run seeds 1-3 at 1200 s: 9, 8, 6; at
+    1190 s: 10, 6, 11). Before the canopy's packed crowns (a smooth 7 m value-noise lattice of
+    about the same contrast) 1200 s kept 27..30 (seeds 1, 2: 30, 29; 1190 s: 35, 27): the relief's
+    shading and the lake's shore at Harris's absolute floor, which the crowns' texel-scale pattern
+    breaks up. It holds only for a faint canopy: crowns of 2 % contrast keep 24, of 3 % 42, 5 % 127."""
     from oins.render.renderer import ScenarioRenderer
     from oins.scenarios.trajectory import generate
 
