@@ -44,8 +44,12 @@ DETAIL_AMP = 0.09
 DETAIL_GAIN = 1.0
 #: Standard deviation of :func:`lattice` (value noise, about [-1, 1]).
 LATTICE_STD = 0.45
-#: Contrast of the texel-scale grain on open land (soil, stubble, crop clumps: white noise).
-GRAIN_AMP = 0.08
+#: Contrast of the texel-scale grain on open land (soil, stubble, crop clumps, weeds, bare patches:
+#: white noise, uniform in +-GRAIN_AMP, a standard deviation of 14 % from texel to texel). What a
+#: square pixel integrates of the ground finer than itself; 0.08 (4.6 %) left the frames' spectrum
+#: steeper than aerial images' (demo land -2.52, 0.16: -2.47, 0.24: -2.37), an upper-end figure
+#: for farmland at a few metres a pixel.
+GRAIN_AMP = 0.24
 #: Closed canopy: crowns about ``CROWN_M`` across, packed edge to edge (:func:`packed_crowns`: one a
 #: texel at 7 m, no blob of several texels for a corner detector to hold on to), of low contrast
 #: (``CROWN_AMP``: the standard deviation of the canopy's brightness from crown to crown), and the
