@@ -10,9 +10,10 @@ centres sit at half-integers). Depth is pyrender's linearised depth buffer: z_c,
 where no terrain is hit.
 Shading: flat (unlit, ``RenderFlags.FLAT``), ``metallicFactor = 0``, the texture mip-mapped with a
 level-of-detail bias of -0.5 (:data:`TEXTURE_LOD_BIAS`: a minified texture is averaged over about
-the pixel's own footprint, as a square pixel does, not over twice it). With ``[light] model = "sun"`` (default) the texture uploaded is the bare
-albedo times the light map of the frame's sun time (:mod:`oins.render.lighting`: shading from the
-normals, cast shadows, sky light, per texel), a new upload per tile and ``sun_step_s``; with
+the pixel's own footprint, as a square pixel does, not over twice it). With ``[light] model =
+"sun"`` (default) the texture uploaded is the bare albedo times the light map of the frame's sun
+time (:mod:`oins.render.lighting`: shading from the normals, cast shadows, sky light, per
+texel), a new upload per tile and ``sun_step_s``; with
 ``"baked"`` the texture's fixed hill-shade is all. After the frame cache: aerial perspective
 (:mod:`oins.render.atmosphere`), motion blur and rolling shutter (:mod:`oins.render.motion`),
 vignetting, exposure and noise in electrons (:mod:`oins.render.sensor`), then the legacy

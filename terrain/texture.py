@@ -10,7 +10,7 @@ road's direction (or across it), growth and soil variation at every scale down t
 soil-moisture patches, headlands, grassland instead of crops on slopes above
 :data:`CROP_MAX_SLOPE`, per-parcel borders (tracks, hedgerows or shelterbelts of trees, or
 none) and single trees. Forest: a closed canopy seen at a few metres a texel, dark and of low
-contrast: crowns of about one texel (7 m) and faint stand-scale variation, gaps and clearings
+contrast: crowns of about one texel (7 m) packed edge to edge and faint stand-scale variation, gaps and clearings
 (none in a forced forest). Water: a wind-streaked, very low-contrast wave texture. Roads cross
 rivers on bridges. Villages line the roads, their streets follow the road's direction.
 
@@ -377,14 +377,31 @@ def lattice(x0, y_top, n, texel_m, seed, wavelength_m, stretch=1.0, min_texels=2
                                     stretch).astype(np.float64)
 
 
-
 def packed_crowns(x0, y_top, n, texel_m, seed):
-    """(n, n) float64 crown pattern of a closed canopy, one crown a texel: a value per texel of the
-    plane's whole texel lattice (hashed from its global indices, so seamless across tiles) less the
-    mean of its 3 x 3 neighbourhood. Crowns packed edge to edge, each crowding its neighbours, leave
-    little variance at scales above a crown: the pattern's power rises towards the texel's Nyquist
-    frequency (``1 - box3`` filter), where a pixel integrating it aliases it, so it does not repeat
-    from frame to frame as a smooth texture does. Mean 0, standard deviation about 1."""
+    """Crown pattern of a closed canopy, one crown a texel.
+
+    A value per texel of the plane's whole texel lattice (hashed from its global indices, so
+    seamless across tiles) less the mean of its 3 x 3 neighbourhood: crowns packed edge to edge,
+    each crowding its neighbours, leave little variance at scales above a crown, and the pattern's
+    power rises towards the texel's Nyquist frequency (a ``1 - box3`` filter of white noise), where a
+    pixel's integration averages and aliases it. (A smooth 7 m value-noise lattice of about the same
+    contrast left seed-male-water's forced forest 27..30 tracks seen twice at 1200 s, this 6..9:
+    ``tests/terrain/test_cover.py``.)
+
+    Parameters
+    ----------
+    x0, y_top : float
+        West and north edges of the tile in the terrain plane, m (multiples of ``texel_m``).
+    n : int
+        Texels a side.
+    texel_m : float
+        Texel size, m.
+    seed : int
+
+    Returns
+    -------
+    (n, n) float64, mean 0, standard deviation about 1 (row 0 the north edge).
+    """
     c0 = int(round(x0 / texel_m))
     r0 = int(round(y_top / texel_m))
     ic, ir = np.meshgrid(np.arange(c0 - 1, c0 + n + 1), np.arange(r0, r0 - n - 2, -1))
