@@ -783,7 +783,7 @@ def _run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, 
                                                     excluded=monitor is not None and monitor.excluded):
                     if monitor is not None:
                         monitor.hold_spoofing(float(t_g[k]) + cfg.reacquisition_window_s)
-                use = monitor.screen(filt, models, sats, float(t_g[k])) if monitor is not None else models
+                use = monitor.screen(filt, models, sats, k, float(t_g[k])) if monitor is not None else models
                 ids = [s for m, s in zip(models, sats) if any(m is u for u in use)]
                 info = apply(use, ids) if use else None
                 if monitor is not None:

@@ -213,8 +213,8 @@ class GnssIntegrityMonitor:
         self.jammed = on
 
     # -- before the update: spoofing screen and the innovations of every GNSS row -------------
-    def screen(self, filt, models, sats, t_s: float):
-        """Test the epoch's GNSS rows; returns the models to update with (GNSS rows removed
+    def screen(self, filt, models, sats, k: int, t_s: float):
+        """Test the rows of GNSS epoch ``k`` (at ``t_s``); returns the models to update with (GNSS rows removed
         while spoofing is suspected). Keeps each row's normalized innovation for :meth:`after_update`."""
         gn = [i for i, m in enumerate(models) if isinstance(m, (PseudorangeModel, RangeRateModel))]
         self.last = {}
@@ -250,7 +250,7 @@ class GnssIntegrityMonitor:
             return [m for i, m in enumerate(models) if i not in gn] if self.excluded else models
         th, Cp = theta[:6], C[:6, :6]
         T1 = float(th @ np.linalg.solve(Cp, th))
-        self.theta_hist.append((th, Cp, t_s) + self._multipath_rows(models, gn, blocks, sats, kept, gain, t_s))
+        self.theta_hist.append((th, Cp, t_s) + self._multipath_rows(models, gn, blocks, sats, kept, gain, k))
         n = len(self.theta_hist)
         mean = sum(h[0] for h in self.theta_hist) / n
         TW = float(mean @ np.linalg.solve(self._window_cov(), mean))
@@ -272,8 +272,8 @@ class GnssIntegrityMonitor:
             return [m for i, m in enumerate(models) if i not in gn]
         return models
 
-    def _multipath_rows(self, models, gn, blocks, sats, kept, gain, t_s):
-        """(A (6, p), satellite columns (p,), multipath sigmas (p,) m) of the epoch's kept
+    def _multipath_rows(self, models, gn, blocks, sats, kept, gain, k: int):
+        """(A (6, p), satellite columns (p,), multipath sigmas (p,) m) of epoch ``k``'s kept
         pseudorange rows: the common-mode fit's gain on them (position and velocity) and the
         filter's assumed multipath (``multipath_zenith_m``, ``multipath_low_m``) at their elevation."""
         from oins.sensors.gnss import multipath
@@ -283,7 +283,6 @@ class GnssIntegrityMonitor:
         idx = np.flatnonzero(kept)
         A = gain[:6]
         pr = kinds[idx]
-        k = int(np.argmin(np.abs(self.meas.t_s - t_s)))
         el = np.maximum(self.meas.el_rad[k, cols[idx][pr]], math.radians(1.0))
         sig = multipath.sigma_m(el, self.cfg.multipath_zenith_m, self.cfg.multipath_low_m)
         return A[:, pr], cols[idx][pr], np.asarray(sig, float)
