@@ -35,26 +35,25 @@ import pyarrow.parquet as pq
 COMPONENTS = {"iono": ("truth_iono_m", "iono_corr_m"), "tropo": ("truth_tropo_m", "tropo_corr_m"),
               "multipath": ("truth_multipath_m", None), "noise": ("truth_noise_m", None),
               "sis": ("truth_sis_m", None), "fault": ("truth_fault_m", None)}
-#: sub-folders of a run that a replay does not read
-SKIP = ("frames", "replay")
 
 
 def ablate(table: pa.Table, remove: list[str]) -> tuple[pa.Table, dict[str, float]]:
     """``table`` (a run's gnss.parquet) with the components ``remove`` taken out of ``pr_m``;
     their ``truth_*`` columns set to what remains (the model correction for iono / tropo, 0
-    otherwise). Returns (new table, rms m of each removed component over finite rows)."""
+    otherwise). Returns (new table, rms m of each removed component over finite rows); ValueError
+    when the log lacks a component's column."""
     col = {c: table.column(c).to_numpy(zero_copy_only=False).astype(float) for c in table.column_names}
     pr = col["pr_m"].copy()
     rms = {}
     for name in remove:
         truth, model = COMPONENTS[name]
         if truth not in col or (model is not None and model not in col):
-            raise SystemExit(f"gnss.parquet: no column {truth!r}{f' or {model!r}' if model else ''}: "
+            raise ValueError(f"gnss.parquet: no column {truth!r}{f' or {model!r}' if model else ''}: "
                              f"the run's log lacks the {name} truth")
         part = col[truth] - (col[model] if model is not None else 0.0)
         ok = np.isfinite(part) & np.isfinite(pr)
         rms[name] = float(np.sqrt(np.mean(part[ok] ** 2))) if ok.any() else 0.0
-        pr = np.where(ok, pr - np.where(ok, part, 0.0), pr)
+        pr = pr - np.where(ok, part, 0.0)
         col[truth] = col[truth] - np.where(np.isfinite(part), part, 0.0)
     out = table
     for name in ["pr_m"] + [COMPONENTS[n][0] for n in remove]:
@@ -79,13 +78,16 @@ def main(argv=None) -> int:
         ap.error(f"{a.run}: not a finished run folder with gnss.parquet")
     if a.out.exists():
         ap.error(f"--out {a.out}: exists; give a new folder")
-    table, rms = ablate(pq.read_table(src), remove)
+    try:
+        table, rms = ablate(pq.read_table(src), remove)
+    except ValueError as exc:
+        ap.error(str(exc))
     a.out.mkdir(parents=True)
     for f in sorted(a.run.iterdir()):
         if f.is_file() and f.name != "gnss.parquet":
             shutil.copy2(f, a.out / f.name)
     pq.write_table(table, a.out / "gnss.parquet")
-    print(f"wrote {a.out} (a copy of {a.run}; {', '.join(s for s in SKIP)} not copied) without: "
+    print(f"wrote {a.out} (a copy of {a.run}'s files, not its sub-folders) without: "
           + ", ".join(f"{n} (rms {v:.3f} m)" for n, v in rms.items()))
     return 0
 
