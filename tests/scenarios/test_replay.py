@@ -248,3 +248,58 @@ def test_error_ablation_copy_replays_without_the_removed_source(recorded, tmp_pa
     assert not (tmp_path / "x").exists()
     r = replay(out, out_dir=tmp_path / "rep")
     assert r["filter"]["horizontal_error_m"] != m["filter"]["horizontal_error_m"]
+
+
+def _bench(name):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_pixel_ablation_rebuilds_the_tracked_pixels_and_replays(recorded, tmp_path):
+    """benchmarks/pixel_ablation.py: the ideal pixels are the tracker's to its accuracy, each
+    mode keeps the part of the error it names, and a copy replays."""
+    import pyarrow.parquet as pq
+
+    mod = _bench("pixel_ablation")
+    run, m = recorded
+    old = pq.read_table(run / "features.parquet")
+    uv = np.column_stack([old.column("u_px").to_numpy(), old.column("v_px").to_numpy()])
+    copies = {}
+    for mode in ("same", "white", "trackmean", "centred"):
+        out = tmp_path / mode
+        assert mod.main([str(run), "--mode", mode, "--sigma", "0.3", "--out", str(out)]) == 0
+        t = pq.read_table(out / "features.parquet")
+        assert t.schema == old.schema and t.num_rows == old.num_rows
+        copies[mode] = np.column_stack([t.column("u_px").to_numpy(), t.column("v_px").to_numpy()])
+    np.testing.assert_allclose(copies["same"], uv, rtol=0, atol=1e-9)
+    # the ideal pixel is where the tracker put the point, to its accuracy (median ~0.2 px)
+    tid = old.column("track_id").to_numpy()
+    const, varying = uv - copies["centred"], uv - copies["trackmean"]  # ebar and c, by construction
+    ideal = copies["trackmean"] - const
+    err = np.hypot(*(uv - ideal).T)
+    assert 0.02 < np.median(err) < 0.6
+    np.testing.assert_allclose(const + varying, uv - ideal, atol=1e-9)
+    for i in np.unique(tid)[:50]:  # the constant part is constant along a track, the rest has mean 0
+        k = tid == i
+        assert np.ptp(const[k], axis=0).max() < 1e-9
+        np.testing.assert_allclose(varying[k].mean(axis=0), 0.0, atol=1e-9)
+    noise = copies["white"] - ideal  # white noise of the asked sigma (N > 2000 rows: 10 % is > 5 sigma)
+    assert len(noise) > 2000 and 0.27 < noise.std() < 0.33
+    with pytest.raises(SystemExit):
+        mod.main([str(run), "--mode", "white", "--sigma", "nan", "--out", str(tmp_path / "x")])
+    with pytest.raises(SystemExit):
+        mod.main([str(run), "--mode", "bogus", "--out", str(tmp_path / "x")])
+    assert not (tmp_path / "x").exists()
+    r = replay(tmp_path / "centred", out_dir=tmp_path / "rep")
+    assert r["filter"]["attitude_error_deg"] != m["filter"]["attitude_error_deg"]
+    win = _bench("attitude_windows")
+    z = win.window_z2(tmp_path / "rep" / "nav.csv", [(0.0, 10.0), (10.0, 20.0), (30.0, 40.0)])
+    assert np.isfinite(z[:2]).all() and (z[:2] > 0).all() and np.isnan(z[2]).all()
+    with pytest.raises(SystemExit):
+        win.main([str(tmp_path / "rep"), "--windows", "10-5"])
