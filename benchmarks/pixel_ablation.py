@@ -13,6 +13,8 @@ plus, by ``--mode``:
 * ``white``: white noise of ``--sigma`` px instead of ``e`` (the filter's own model);
 * ``trackmean``: ``ebar`` only (a constant offset per track);
 * ``centred``: ``c`` only (what varies along the track);
+* ``shuffle``: the ``c`` of each frame dealt out at random to that frame's tracks (the same
+  errors, frame by frame, but no longer tied to their tracks over time);
 * ``clip``: ``c`` where ``|c| <= --threshold`` px, white noise of ``--sigma`` px elsewhere;
 * ``tail``: ``c`` where ``|c| > --threshold`` px, white noise of ``--sigma`` px elsewhere.
 
@@ -40,7 +42,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-MODES = ("same", "white", "trackmean", "centred", "clip", "tail")
+MODES = ("same", "white", "trackmean", "centred", "shuffle", "clip", "tail")
 
 
 def ideal_pixels(features: dict[str, np.ndarray], truth, camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -78,8 +80,10 @@ def split_errors(e: np.ndarray, inv: np.ndarray, ok: np.ndarray) -> tuple[np.nda
 
 
 def ablate(uv: np.ndarray, ideal: np.ndarray, inv: np.ndarray, ok: np.ndarray, mode: str, sigma_px: float,
-           threshold_px: float, rng: np.random.Generator) -> tuple[np.ndarray, dict[str, float]]:
-    """New pixels (N, 2) for ``mode`` (module docstring) and the rms px of the error parts."""
+           threshold_px: float, rng: np.random.Generator, frame: np.ndarray | None = None
+           ) -> tuple[np.ndarray, dict[str, float]]:
+    """New pixels (N, 2) for ``mode`` (module docstring) and the rms px of the error parts
+    (``frame`` (N,): the rows' frame numbers, for ``shuffle``)."""
     e = uv - ideal
     ebar, c = split_errors(e, inv, ok)
     rms = lambda a: float(np.sqrt(np.mean(np.sum(a[ok] ** 2, axis=1)))) if ok.any() else 0.0  # noqa: E731
@@ -94,6 +98,10 @@ def ablate(uv: np.ndarray, ideal: np.ndarray, inv: np.ndarray, ok: np.ndarray, m
         new[ok] = ideal[ok] + ebar[ok]
     elif mode == "centred":
         new[ok] = ideal[ok] + c[ok]
+    elif mode == "shuffle":
+        for k in np.unique(frame[ok]):
+            rows = np.flatnonzero(ok & (frame == k))
+            new[rows] = ideal[rows] + c[rng.permutation(rows)]
     else:
         big = np.hypot(c[:, 0], c[:, 1]) > threshold_px
         keep = ok & (~big if mode == "clip" else big)
@@ -130,14 +138,15 @@ def main(argv=None) -> int:
     except OinsError as exc:
         ap.error(str(exc))
     table = pq.read_table(src)
-    need = ("t_s", "track_id", "u_px", "v_px", "true_hit", "true_x_e_m", "true_y_e_m", "true_z_e_m")
+    need = ("t_s", "frame", "track_id", "u_px", "v_px", "true_hit", "true_x_e_m", "true_y_e_m", "true_z_e_m")
     missing = [c for c in need if c not in table.column_names]
     if missing:
         ap.error(f"{src}: no column(s) {', '.join(missing)}")
     cols = {c: table.column(c).to_numpy(zero_copy_only=False) for c in need}
     ideal, inv, ok = ideal_pixels(cols, scoring_truth(rr), PinholeCamera.from_config(rr.scenario.camera))
     uv = np.column_stack([cols["u_px"], cols["v_px"]]).astype(float)
-    new, parts = ablate(uv, ideal, inv, ok, a.mode, a.sigma, a.threshold, np.random.default_rng(a.seed))
+    new, parts = ablate(uv, ideal, inv, ok, a.mode, a.sigma, a.threshold, np.random.default_rng(a.seed),
+                        frame=cols["frame"])
     a.out.mkdir(parents=True)
     for f in sorted(a.run.iterdir()):
         if f.is_file() and f.name != "features.parquet":

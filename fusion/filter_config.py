@@ -13,6 +13,7 @@ Example (all keys optional; the section's presence turns the ``filter`` stage on
     camera_measurements = "tracker"  # "tracker" (rendered frames, Harris front end) | "exact" (test mode)
     max_landmarks = 24            # active reference points (3 states each)
     pixel_sigma_px = 0.5          # the front end's pixel noise, 1 sigma (its datasheet)
+    landmark_update_every = 1     # a landmark updates the filter in every N-th frame (its errors are correlated)
     map_sigma_m = 10.0            # onboard height map error at a landmark, 1 sigma (its datasheet)
     map_bias_sigma_m = 0.0        # > 0: the map error's part correlated over map_bias_correlation_m, a field of states (off)
     map_bias_correlation_m = 2000.0  # its lattice spacing (the map's correlation length)
@@ -112,6 +113,9 @@ class FilterConfig(Section):
     landmark_min_obs: int = Field(default=3, ge=1, le=1000)  #: a track seen this often may become a landmark
     landmark_births_per_frame: int = Field(default=4, ge=1, le=200)
     landmark_margin_px: float = Field(default=24.0, ge=0.0)  #: new landmarks this far inside the image
+    #: a landmark's pixels update the filter in every N-th frame only (staggered by slot); the
+    #: tracker's errors are correlated over several frames (README, Vision in the filter)
+    landmark_update_every: int = Field(default=1, ge=1, le=100)
     pixel_sigma_px: float = Field(default=0.5, gt=0.0, le=50.0)
     #: the onboard map's height error at a landmark's start, 1 sigma, m: independent from point to
     #: point, or, with ``map_bias_sigma_m``, the point's own part (grid interpolation, relief between nodes)

@@ -241,11 +241,14 @@ class CameraAiding:
         t0, c0 = time.perf_counter(), time.thread_time()
         states = self.cfg.camera_landmarks == "states"
         pos = {int(i): j for j, i in enumerate(ids.tolist())}
-        used = [(s, pos[int(tr)]) for s, tr in enumerate(self.slot_track.tolist()) if tr >= 0 and int(tr) in pos]
+        seen = [(s, pos[int(tr)]) for s, tr in enumerate(self.slot_track.tolist()) if tr >= 0 and int(tr) in pos]
+        if seen:
+            self.slot_last[np.array([u[0] for u in seen])] = self.frame
+        every = self.cfg.landmark_update_every
+        used = [u for u in seen if (u[0] + self.frame) % every == 0]
         if used:
             slots = np.array([u[0] for u in used])
             obs = np.array([u[1] for u in used])
-            self.slot_last[slots] = self.frame
             known = None if states else np.stack([self.known[int(s)] for s in slots])
             rows = CameraRows(self.camera, slots, uv[obs], self.cfg.pixel_sigma_px, known_e_m=known)
             info = apply([rows], [np.repeat(ids[obs], 2)])

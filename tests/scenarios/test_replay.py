@@ -271,7 +271,7 @@ def test_pixel_ablation_rebuilds_the_tracked_pixels_and_replays(recorded, tmp_pa
     old = pq.read_table(run / "features.parquet")
     uv = np.column_stack([old.column("u_px").to_numpy(), old.column("v_px").to_numpy()])
     copies = {}
-    for mode in ("same", "white", "trackmean", "centred"):
+    for mode in ("same", "white", "trackmean", "centred", "shuffle"):
         out = tmp_path / mode
         assert mod.main([str(run), "--mode", mode, "--sigma", "0.3", "--out", str(out)]) == 0
         t = pq.read_table(out / "features.parquet")
@@ -289,6 +289,13 @@ def test_pixel_ablation_rebuilds_the_tracked_pixels_and_replays(recorded, tmp_pa
         k = tid == i
         assert np.ptp(const[k], axis=0).max() < 1e-9
         np.testing.assert_allclose(varying[k].mean(axis=0), 0.0, atol=1e-9)
+    frame = old.column("frame").to_numpy()
+    for k in np.unique(frame)[::7]:  # shuffle: each frame's along-track errors, dealt to other tracks
+        f = frame == k
+        a, b = np.sort(varying[f], axis=0), np.sort(copies["shuffle"][f] - ideal[f], axis=0)
+        np.testing.assert_allclose(a, b, atol=1e-9)
+    moved = np.abs(copies["shuffle"] - copies["centred"]).max(axis=1) > 1e-9
+    assert moved.mean() > 0.5
     noise = copies["white"] - ideal  # white noise of the asked sigma (N > 2000 rows: 10 % is > 5 sigma)
     assert len(noise) > 2000 and 0.27 < noise.std() < 0.33
     with pytest.raises(SystemExit):
@@ -303,3 +310,15 @@ def test_pixel_ablation_rebuilds_the_tracked_pixels_and_replays(recorded, tmp_pa
     assert np.isfinite(z[:2]).all() and (z[:2] > 0).all() and np.isnan(z[2]).all()
     with pytest.raises(SystemExit):
         win.main([str(tmp_path / "rep"), "--windows", "10-5"])
+
+
+def test_landmark_update_every_spends_every_nth_frame_of_a_landmark(recorded, tmp_path):
+    """``[filter] landmark_update_every = 2``: about half the camera rows, the same landmarks
+    tracked (a landmark not updated in a frame is still seen: it is not dropped as lost)."""
+    run, m = recorded
+    r = replay(run, ["filter.landmark_update_every=2"], out_dir=tmp_path / "rep")
+    used, used0 = r["filter"]["rows"]["cam"]["used"], m["filter"]["rows"]["cam"]["used"]
+    assert 0.4 * used0 < used < 0.6 * used0
+    cam, cam0 = r["filter"]["camera"], m["filter"]["camera"]
+    assert cam["landmarks_dropped_lost"] <= cam0["landmarks_dropped_lost"] + 2
+    assert cam["mean_active_landmarks"] >= 0.9 * cam0["mean_active_landmarks"]
