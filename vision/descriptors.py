@@ -88,8 +88,8 @@ class Describer:
             return np.zeros((0, dim), dt), np.zeros(0, dtype=np.int64)
         angles = self._angles(gray, uv)
         size = float(self.params.patch_px) if self.binary else self.params.patch_px / 2.0
-        kps = [cv2.KeyPoint(float(u), float(v), size, float(a), 0.0, 0, int(i))
-               for i, ((u, v), a) in enumerate(zip(uv, angles))]
+        kps = [cv2.KeyPoint(u, v, size, a, 0.0, 0, i)  # Python floats: the same values, 3x faster
+               for i, ((u, v), a) in enumerate(zip(uv.tolist(), np.asarray(angles, float).tolist()))]
         if not self.binary:
             # SIFT describes anywhere; drop points whose support leaves the image, as for ORB.
             h, w = gray.shape

@@ -173,13 +173,18 @@ def nms_peaks(response: np.ndarray, radius_px: int, threshold: float, border_px:
     peak[-b:, :] = False
     peak[:, :b] = False
     peak[:, -b:] = False
-    rows, cols = np.nonzero(peak)
+    w = peak.shape[1]
+    code = np.flatnonzero(peak)  # row-major, increasing (np.nonzero of the 2-D mask is 15x slower)
+    rows, cols = np.divmod(code, w)
     if len(rows) < 2:
         return rows, cols
-    # plateaus: 8-connected components of the peak mask (their pixels are equal maxima)
-    n_lab, labels = cv2.connectedComponents(peak.astype(np.uint8), connectivity=8)
-    lab = labels[rows, cols]
-    if n_lab - 1 < len(rows):
+    # plateaus: 8-connected components of the peak mask (their pixels are equal maxima); none
+    # unless two peak pixels touch (then every component is one pixel and nothing changes)
+    touch = any(np.isin(code + off, code, assume_unique=True).any() for off in (1, w - 1, w, w + 1))
+    if touch:
+        n_lab, labels = cv2.connectedComponents(peak.astype(np.uint8), connectivity=8)
+        lab = labels[rows, cols]
+    if touch and n_lab - 1 < len(rows):
         cnt = np.bincount(lab, minlength=n_lab).astype(np.float64)
         cr = np.bincount(lab, weights=rows, minlength=n_lab) / np.maximum(cnt, 1)
         cc = np.bincount(lab, weights=cols, minlength=n_lab) / np.maximum(cnt, 1)
@@ -189,7 +194,12 @@ def nms_peaks(response: np.ndarray, radius_px: int, threshold: float, border_px:
         first[1:] = lab[order][1:] != lab[order][:-1]
         keep = np.sort(order[first])
         rows, cols = rows[keep], cols[keep]
-    # separate equal maxima within one window of each other: keep the first (row-major)
+    # separate equal maxima within one window of each other: keep the first (row-major); two
+    # maxima within one window are equal (each is the other's window maximum), so there are
+    # none when the peaks' responses are all distinct
+    vals = np.sort(response[rows, cols])
+    if not np.any(vals[1:] == vals[:-1]):
+        return rows, cols
     from scipy.spatial import cKDTree
 
     pairs = cKDTree(np.column_stack([rows, cols])).query_pairs(radius_px, p=np.inf, output_type="ndarray")
@@ -207,14 +217,15 @@ def refine_quadratic(response: np.ndarray, rows: np.ndarray, cols: np.ndarray) -
 
     Returns (N, 2) float64 ``(u, v)``; offsets are clipped to +-0.5 px.
     """
-    R = response.astype(np.float64)
     r, c = rows, cols
-    f0 = R[r, c]
-    fx = 0.5 * (R[r, c + 1] - R[r, c - 1])
-    fy = 0.5 * (R[r + 1, c] - R[r - 1, c])
-    fxx = R[r, c + 1] - 2.0 * f0 + R[r, c - 1]
-    fyy = R[r + 1, c] - 2.0 * f0 + R[r - 1, c]
-    fxy = 0.25 * (R[r + 1, c + 1] - R[r + 1, c - 1] - R[r - 1, c + 1] + R[r - 1, c - 1])
+    # the 3x3 neighbourhoods only, in float64 (not the whole map: the same values)
+    n = response[np.add.outer(r, (-1, 0, 1))[:, :, None], np.add.outer(c, (-1, 0, 1))[:, None, :]].astype(np.float64)
+    f0 = n[:, 1, 1]
+    fx = 0.5 * (n[:, 1, 2] - n[:, 1, 0])
+    fy = 0.5 * (n[:, 2, 1] - n[:, 0, 1])
+    fxx = n[:, 1, 2] - 2.0 * f0 + n[:, 1, 0]
+    fyy = n[:, 2, 1] - 2.0 * f0 + n[:, 0, 1]
+    fxy = 0.25 * (n[:, 2, 2] - n[:, 2, 0] - n[:, 0, 2] + n[:, 0, 0])
     det = fxx * fyy - fxy * fxy
     ok = det > 0  # a maximum has a negative-definite Hessian: det > 0 and fxx < 0
     safe = np.where(ok, det, 1.0)

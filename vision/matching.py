@@ -54,9 +54,19 @@ def pair_distances(d1: np.ndarray, d2: np.ndarray, i1: np.ndarray, i2: np.ndarra
     return np.sqrt(np.einsum("ij,ij->i", diff, diff))
 
 
-def _best_two(keys: np.ndarray, other: np.ndarray, dist: np.ndarray):
-    """Per key: index of the best row, its distance, and the second-best distance (inf if none)."""
-    order = np.lexsort((other, dist, keys))
+def _best_two(keys: np.ndarray, other: np.ndarray, dist: np.ndarray, dist_levels: int | None = None):
+    """Per key: index of the best row, its distance, and the second-best distance (inf if none).
+
+    ``dist_levels``: the distances are integers in ``[0, dist_levels)`` (Hamming): the order by
+    (key, distance, other) is then one sort of a single int64 code instead of a 3-key lexsort
+    (the same order: the (key, other) pairs are distinct, so the codes are).
+    """
+    n_other = int(other.max()) + 1 if len(other) else 1
+    if dist_levels is not None and len(keys) and (int(keys.max()) + 1) * dist_levels * n_other < 2**62:
+        code = (keys * dist_levels + dist.astype(np.int64)) * n_other + other
+        order = np.argsort(code)
+    else:
+        order = np.lexsort((other, dist, keys))
     k = keys[order]
     first = np.ones(len(k), bool)
     first[1:] = k[1:] != k[:-1]
@@ -138,13 +148,14 @@ def match(d1: np.ndarray, d2: np.ndarray, ratio: float = 0.8, mutual: bool = Tru
     else:
         return _match_dense(d1, d2, ratio, mutual, max_distance)
     dist = pair_distances(d1, d2, ii, jj)
-    rows, pos, best, second = _best_two(ii, jj, dist)
+    levels = 8 * d1.shape[1] + 1 if d1.dtype == np.uint8 else None  # Hamming: integers 0 .. 8 D
+    rows, pos, best, second = _best_two(ii, jj, dist, levels)
     cand_j = jj[pos]
     ok = best < ratio * second if ratio < 1.0 else np.ones(len(rows), bool)
     if max_distance is not None:
         ok &= best <= max_distance
     if mutual:
-        cols, cpos, _, _ = _best_two(jj, ii, dist)
+        cols, cpos, _, _ = _best_two(jj, ii, dist, levels)
         best_i_of_j = np.full(len(d2), -1, np.int64)
         best_i_of_j[cols] = ii[cpos]
         ok &= best_i_of_j[cand_j] == rows

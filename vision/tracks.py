@@ -124,8 +124,9 @@ class Tracker:
 
     def describe(self, image: np.ndarray):
         """Corners and descriptors of one image: ``(uv (M, 2) px, desc (M, D))``."""
-        corners = harris.detect(image, self.detector)
-        desc, keep = self.describer.compute(image, corners.uv)
+        gray = harris.to_gray(image)  # once for both
+        corners = harris.detect(gray, self.detector)
+        desc, keep = self.describer.compute(gray, corners.uv)
         return corners.uv[keep], desc
 
     def step(self, image: np.ndarray, t_s: float, predict: Predictor | None = None) -> FrameTracks:

@@ -113,3 +113,22 @@ def test_equal_peaks_within_the_nms_window_give_one_corner():
     R[5, 30] = 0.5  # a third, far away, stays
     rows, cols = harris.nms_peaks(R, 3, 0.0, 2)
     assert sorted(zip(rows.tolist(), cols.tolist())) == [(5, 30), (20, 18)]
+
+
+def test_quadratic_refinement_equals_the_whole_map_formula(texture):
+    # the fit reads only each peak's 3x3 neighbourhood (in float64): the values of converting the whole map
+    R = harris.harris_response(texture)
+    rows, cols = harris.nms_peaks(R, 3, 1e-8, 2)
+    F = R.astype(np.float64)
+    r, c = rows, cols
+    f0 = F[r, c]
+    fx, fy = 0.5 * (F[r, c + 1] - F[r, c - 1]), 0.5 * (F[r + 1, c] - F[r - 1, c])
+    fxx, fyy = F[r, c + 1] - 2.0 * f0 + F[r, c - 1], F[r + 1, c] - 2.0 * f0 + F[r - 1, c]
+    fxy = 0.25 * (F[r + 1, c + 1] - F[r + 1, c - 1] - F[r - 1, c + 1] + F[r - 1, c - 1])
+    det = fxx * fyy - fxy * fxy
+    ok = det > 0
+    safe = np.where(ok, det, 1.0)
+    du = np.clip(np.where(ok, -(fyy * fx - fxy * fy) / safe, 0.0), -0.5, 0.5)
+    dv = np.clip(np.where(ok, -(fxx * fy - fxy * fx) / safe, 0.0), -0.5, 0.5)
+    assert len(rows) > 50
+    np.testing.assert_array_equal(harris.refine_quadratic(R, rows, cols), np.column_stack([c + du, r + dv]))

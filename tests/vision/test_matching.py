@@ -109,3 +109,21 @@ def test_ransac_removes_injected_outliers(texture):
     assert not verify(u1[:3], u2[:3]).any()
     with pytest.raises(ValidationError):
         verify(u1, u2, "affine")
+
+
+def test_best_two_integer_code_orders_as_the_lexsort():
+    # Hamming distances are integers: the one-key sort must give the 3-key lexsort's picks, ties included
+    from oins.vision.matching import _best_two
+
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        n = int(rng.integers(1, 400))
+        pairs = np.unique(rng.integers(0, 60, (n, 2)), axis=0)
+        keys, other = pairs[:, 0], pairs[:, 1]
+        perm = rng.permutation(len(keys))
+        keys, other = keys[perm], other[perm]
+        dist = rng.integers(0, 6, len(keys)).astype(np.float64)  # many ties
+        fast = _best_two(keys, other, dist, 257)
+        slow = _best_two(keys, other, dist)
+        for a, b in zip(fast, slow):
+            np.testing.assert_array_equal(a, b)
