@@ -45,12 +45,19 @@ def _cone(half_angle_rad: float, rings: int, per_ring: int) -> np.ndarray:
     return np.concatenate(dirs)
 
 
+def _cross(a, b) -> list[float]:
+    """``np.cross`` of two 3-vectors in Python floats (the same products and differences, no array overhead)."""
+    a0, a1, a2 = a
+    b0, b1, b2 = b
+    return [a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0]
+
+
 def _frame_about(axis: np.ndarray) -> np.ndarray:
     """(3, 3) rotation whose third column is ``axis`` (unit)."""
-    helper = np.array([1.0, 0.0, 0.0]) if abs(axis[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    x = np.cross(helper, axis)
+    a = np.asarray(axis, dtype=np.float64).tolist()
+    x = np.array(_cross((1.0, 0.0, 0.0) if abs(a[0]) < 0.9 else (0.0, 1.0, 0.0), a))
     x /= np.linalg.norm(x)
-    return np.column_stack([x, np.cross(axis, x), axis])
+    return np.ascontiguousarray(np.array([x.tolist(), _cross(a, x.tolist()), a]).T)  # as column_stack
 
 
 @dataclass
@@ -110,9 +117,10 @@ class RadarAltimeter:
         if not hit.any():
             return float("nan")
         best = self._coarse[int(np.argmin(np.where(hit, t, np.inf)))] @ R.T
-        t2, hit2 = self.caster.cast_rays(pos, self._fine @ _frame_about(best).T)
+        fine = self._fine @ _frame_about(best).T
+        t2, hit2 = self.caster.cast_rays(pos, fine)
         # the fine bundle may poke outside the beam: keep the rays inside it
-        inside = (self._fine @ _frame_about(best).T) @ down >= np.cos(np.radians(self.config.beam_half_angle_deg)) - 1e-12
+        inside = fine @ down >= np.cos(np.radians(self.config.beam_half_angle_deg)) - 1e-12
         rng = float(min(np.min(np.where(hit, t, np.inf)), np.min(np.where(hit2 & inside, t2, np.inf))))
         return rng if rng <= self.config.max_range_m else float("nan")
 

@@ -79,3 +79,21 @@ def test_stage_writes_radalt(tmp_path):
     assert r["true_range_min_m"] == pytest.approx(4000.0 - 200.0, abs=0.1)
     fly(sc, tmp_path / "b", duration_s=10.0)
     assert (tmp_path / "a" / "radalt.parquet").read_bytes() == (tmp_path / "b" / "radalt.parquet").read_bytes()
+
+
+def test_frame_about_equals_the_numpy_cross_construction():
+    # the beam frame from Python-float cross products: the bits of np.cross / np.column_stack
+    from oins.sensors.radar_altimeter import _frame_about
+
+    rng = np.random.default_rng(7)
+    axes = rng.standard_normal((500, 3))
+    axes[:100, 0] += 4.0  # |x| > 0.9 once normalised: the other helper axis
+    axes /= np.linalg.norm(axes, axis=1)[:, None]
+    for a in axes:
+        helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        x = np.cross(helper, a)
+        x /= np.linalg.norm(x)
+        want = np.column_stack([x, np.cross(a, x), a])
+        got = _frame_about(a)
+        np.testing.assert_array_equal(got, want)
+        assert got.flags["C_CONTIGUOUS"]
