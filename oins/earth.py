@@ -180,6 +180,8 @@ def C_en(lat_rad, lon_rad):
     """
     sl, cl = np.sin(lat_rad), np.cos(lat_rad)
     so, co = np.sin(lon_rad), np.cos(lon_rad)
+    if all(type(x) is np.float64 for x in (sl, cl, so, co)):  # one point: the same matrix, without the stacking
+        return np.array([[-so, -sl * co, cl * co], [co, -sl * so, cl * so], [0.0, cl, sl]])
     zero = np.zeros_like(np.asarray(sl, dtype=float))
     rows = [
         [-so, -sl * co, cl * co],

@@ -154,3 +154,16 @@ def test_rates():
 def test_unknown_ellipsoid():
     with pytest.raises(ValueError, match="ellipsoid"):
         earth.get_ellipsoid("GRS67")
+
+
+def test_C_en_of_one_point_equals_its_row_of_an_array_call():
+    # the scalar fast path builds the same matrix, bit for bit, as the broadcasting one
+    rng = np.random.default_rng(4)
+    lat, lon = rng.uniform(-1.6, 1.6, 200), rng.uniform(-3.2, 3.2, 200)
+    lat[:3], lon[:3] = 0.0, -0.0
+    many = earth.C_en(lat, lon)
+    for k in range(len(lat)):
+        one = earth.C_en(float(lat[k]), float(lon[k]))
+        assert one.shape == (3, 3) and one.dtype == np.float64
+        np.testing.assert_array_equal(one, many[k])
+        np.testing.assert_array_equal(np.signbit(one), np.signbit(many[k]))
