@@ -184,7 +184,7 @@ class CameraAiding:
                  on_close=None, steer: bool = True):
         self.times_s = np.asarray(times_s, float)
         self._on_close = on_close
-        self.frame_source = None  #: the FramePrefetcher of the frames, for the run's timing (or None)
+        self.frame_source = None  #: the FrameSource of the frames, for the run's timing (or None)
         self.camera = camera
         self.map = height_map
         self.cfg = cfg
@@ -456,7 +456,7 @@ def camera_aiding(ctx, height_map):
                             rng=ctx.rng("camera.exact"))
         return (CameraAiding(times, nominal, height_map, cfg, lambda t, predict: efe.observe(t)), None,
                 lambda lmap: (efe.points_e_m([r.track_id for r in lmap.records], ctx.truth.ellipsoid), None))
-    from oins.render.prefetch import FramePrefetcher
+    from oins.scenarios.frame_source import FrameSource
     from oins.vision.frontend import FrontEndScorer, TruthCaster
 
     from oins.vision.stage import feature_writer
@@ -478,8 +478,9 @@ def camera_aiding(ctx, height_map):
                              f"{len(missing)} of the run's {len(times)} frames are not cached (the first at t = "
                              f"{missing[0]:g} s); rerunning the front end renders nothing: fly the run again with "
                              f"this --frame-cache, or replay with --frontend recorded")
-    # the simulator renders the frames ahead in a thread of its own (render/prefetch.py)
-    frames = FramePrefetcher(renderer, truth, times, depth=depth)
+    # the simulator renders the frames ahead in a thread of its own (render/prefetch.py), two
+    # threads when they are all cached (decoding and the sensor chain: scenarios/frame_source.py)
+    frames = FrameSource(renderer, truth, times, depth=depth)
 
     def observe(t_s, predict):
         # the simulator's frame: the estimator uses only its image
