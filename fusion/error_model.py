@@ -85,8 +85,11 @@ STATE_NAMES = ("dE_m", "dN_m", "dvE_mps", "dvN_mps", "phiE_rad", "phiN_rad", "ph
 N_NOISE = 12
 
 
-def _skew(v):
+def skew(v) -> np.ndarray:
+    """(3, 3) cross-product matrix ``[v x]`` of a (3,) vector."""
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
 
 
 def gravity_derivatives(lat_rad: float, h_m: float, ellipsoid: earth.Ellipsoid):
@@ -171,15 +174,15 @@ def system_matrix(lat_rad: float, h_m: float, v_n_mps, C_nb, f_ib_b_mps2, omega_
     F[IN, IN] = vu / rm
     F[IN, IH] = -vn / rm
     # attitude
-    F[IPHI, IPHI] = -_skew(w_in)
+    F[IPHI, IPHI] = -skew(w_in)
     F[IPHI, :] += Die + Den
     F[IPHI, IBG] = -C
     F[IPHI, IKG] = -C * wb[None, :]
     # velocity (E, N, U rows)
     Fv = np.zeros((3, N_STATES))
-    Fv[:, IPHI] = _skew(f_n)
-    Fv[:, IV3] = -_skew(2.0 * w_ie + w_en)
-    Fv += _skew(v) @ (2.0 * Die + Den)
+    Fv[:, IPHI] = skew(f_n)
+    Fv[:, IV3] = -skew(2.0 * w_ie + w_en)
+    Fv += skew(v) @ (2.0 * Die + Den)
     Fv[:, IBA] = C
     Fv[:, IKA] = C * fb[None, :]
     g_l, g_h = gravity_derivatives(L, h_m, ell)
@@ -206,6 +209,23 @@ def system_matrix(lat_rad: float, h_m: float, v_n_mps, C_nb, f_ib_b_mps2, omega_
     if accel_bias_tau_s is not None:
         F[IBA, IBA] = -np.diag(1.0 / np.broadcast_to(np.asarray(accel_bias_tau_s, float), (3,)))
     return F
+
+
+def misalignment_columns(C_nb, rate_b, sensor: str) -> np.ndarray:
+    """(3, 3) columns of F on a triad's misalignment ``m`` (rad; the sensor model of
+    :mod:`oins.sensors.imu`: ``x_hat = (I + [m x]) x``): the rate error it leaves is
+    ``m x x = -[x x] m``, so ``phi' = -C_nb d(omega) -> C_nb [omega x]`` (``sensor = "gyro"``,
+    rows phi_E,N,U, ``rate_b`` the angular rate) and ``dv' = C_nb d(f) -> -C_nb [f x]``
+    (``"accel"``, rows dvE, dvN, dvU, ``rate_b`` the specific force); body axes in, ENU out."""
+    C = np.asarray(C_nb, float)
+    S = skew(np.asarray(rate_b, float))
+    if sensor == "gyro":
+        return C @ S
+    if sensor == "accel":
+        return -C @ S
+    from oins.errors import ValidationError
+
+    raise ValidationError("sensor", "'gyro' or 'accel'", sensor)
 
 
 def noise_matrix(C_nb, vertical: str = "external") -> np.ndarray:

@@ -146,6 +146,7 @@ class ErrorStateFilter:
         self.active[:N_X] = True
         self.active[nominal.block("calib")] = True
         self.active[nominal.block("radalt")] = True
+        self.active[nominal.block("misalign")] = True
         #: random-walk PSD of the calibration states (6,), per second
         self.calib_psd = np.zeros(nominal.n_calib)
         #: (sigma m, tau) of the radar-altimeter range-error state: tau in s, or a function of the
@@ -165,21 +166,31 @@ class ErrorStateFilter:
         self.kg = np.zeros(3)
         self.ba = np.zeros(3)
         self.ka = np.zeros(3)
+        # IMU misalignment estimates (rad), gyro and accelerometer triads (with the ``misalign`` block)
+        self.mg = np.zeros(3)
+        self.ma = np.zeros(3)
         self.t_s = 0.0
 
     # -- propagation ---------------------------------------------------------------------
     def correct_increments(self, dt_s, dtheta_rad, dv_mps):
-        """Increments (K, 3) with the current sensor-error estimates removed (``dt_s`` (K,))."""
+        """Increments (K, 3) with the current sensor-error estimates removed (``dt_s`` (K,)): bias,
+        scale factor, then (with the ``misalign`` block) the misalignment, ``x <- (I + [m x])^-1 x``
+        (the inverse of the sensor model of :mod:`oins.sensors.imu`)."""
         dt = np.asarray(dt_s, float)[:, None]
-        return (dtheta_rad - self.bg * dt) / (1.0 + self.kg), (dv_mps - self.ba * dt) / (1.0 + self.ka)
+        dth = (dtheta_rad - self.bg * dt) / (1.0 + self.kg)
+        dv = (dv_mps - self.ba * dt) / (1.0 + self.ka)
+        if self.nominal.n_misalign:
+            dth = dth @ np.linalg.inv(np.eye(3) + em.skew(self.mg)).T
+            dv = dv @ np.linalg.inv(np.eye(3) + em.skew(self.ma)).T
+        return dth, dv
 
     def _act(self) -> np.ndarray:
         """State indices in use (core, calibration, started satellites and landmark slots)."""
         return np.flatnonzero(self.active)
 
     def _dynamic(self) -> np.ndarray:
-        """Indices in use that evolve in time (core, satellites, wave, radar altimeter); map nodes,
-        calibration and landmarks are constants."""
+        """Indices in use that evolve in time or drive the INS errors (core, satellites, wave, radar
+        altimeter, IMU misalignment); map nodes, calibration and landmarks are constants."""
         act = self._act()
         return act[act < self.nominal.block("map").start]
 
@@ -237,6 +248,11 @@ class ErrorStateFilter:
             tau = self.radalt_tau_s()
             F[i, i] = -1.0 / tau
             GQG[i, i] = 2.0 * self.radalt_gm[0] ** 2 / tau
+        if self.nominal.n_misalign:  # random constants driving the attitude and velocity errors
+            mb = self.nominal.block("misalign")
+            mis = np.flatnonzero((dyn >= mb.start) & (dyn < mb.stop))
+            F[np.ix_(np.arange(4, 7), mis[:3])] = em.misalignment_columns(C, omega_ib_b_radps, "gyro")
+            F[np.ix_(em.IV3, mis[3:])] = em.misalignment_columns(C, f_ib_b_mps2, "accel")
         Phi, Qd = discretize(F, GQG, T, "series")
         act = self._act()
         static = act[~np.isin(act, dyn)]
@@ -442,6 +458,10 @@ class ErrorStateFilter:
         self.kg = (1.0 + self.kg) * (1.0 + dx[em.IKG]) - 1.0
         self.ba = self.ba + dx[em.IBA]
         self.ka = (1.0 + self.ka) * (1.0 + dx[em.IKA]) - 1.0
+        if self.nominal.n_misalign:
+            d = dx[self.nominal.block("misalign")]
+            self.mg = self.mg + d[:3]
+            self.ma = self.ma + d[3:]
 
 
 @dataclass
@@ -473,6 +493,8 @@ class FilterResult:
     monitor: dict = field(default_factory=dict)  #: test statistics of the monitor (diagnostics)
     #: wave slots per epoch: (satellite column (N, W) -1 free, estimates (N, W, 3) m, m/s, m/s^2, 1-sigma (N, W, 3))
     wave: tuple | None = None
+    #: (N, 12) IMU misalignment estimates, gyro then accelerometer triad (rad), then their 1-sigma; None without those states
+    misalign: np.ndarray | None = None
 
 
 def pseudorange_split(meas, k: int, cols, cfg):
@@ -560,18 +582,18 @@ ROW_KINDS = ("pr", "rate", "baro", "cam", "radalt")
 
 
 def run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, imu_psd, clock_psd, baro=None,
-               progress=None, aiding=()) -> FilterResult:
+               progress=None, aiding=(), P_misalign=None) -> FilterResult:
     """The filter's loop with BLAS on one thread: its matrices (a few hundred states) gain
     nothing from threads, and on a loaded machine threaded BLAS spins (60x slower measured:
     a 160 x 160 triple product took 93 ms instead of 1.6 ms). See :func:`_run_filter`."""
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1, user_api="blas"):
-        return _run_filter(imu, meas, nav0, ellipsoid, cfg, P0, imu_psd, clock_psd, baro, progress, aiding)
+        return _run_filter(imu, meas, nav0, ellipsoid, cfg, P0, imu_psd, clock_psd, baro, progress, aiding, P_misalign)
 
 
 def _run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, imu_psd, clock_psd, baro=None,
-                progress=None, aiding=()) -> FilterResult:
+                progress=None, aiding=(), P_misalign=None) -> FilterResult:
     """Fly the filter over the IMU record, the GNSS epochs and the aiding sources, in time order.
 
     Parameters
@@ -587,6 +609,8 @@ def _run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, 
         calls ``apply(models, ids)`` (gate, Joseph update, feedback; ``ids`` per model map its
         rows to what they measure, for the rejection log) and may start or drop landmarks.
         Aiding updates do not wait for the GNSS clock to be initialized.
+    P_misalign : (6, 6) prior of the IMU misalignment states (gyro, accelerometer triads, rad^2),
+        or None: no such states (the misalignment then has to hide in the scale-factor sigmas)
 
     Every noise and error model is the filter's own (``cfg``: datasheet values), never the
     simulator's: the common iono / tropo states use :func:`common_model_sigmas` and the
@@ -613,10 +637,12 @@ def _run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, 
         blocks.update(wave_m=np.zeros((n_wave, 3)), wave_sat=np.full(n_wave, -1))
     n_sis = S if cfg.satellite_sis_states else 0
     nom0 = Nominal(nav0, ellipsoid, sat_bias_m=np.zeros(S) if sat_states else None,
-                   sis_m=np.zeros(n_sis) if n_sis else None, **blocks)
+                   sis_m=np.zeros(n_sis) if n_sis else None, imu_misalignment=P_misalign is not None, **blocks)
     P0 = linalg.block_diag(np.asarray(P0, float), np.zeros((S, S)), np.zeros((n_sis, n_sis)),
                            np.zeros((3 * n_wave, 3 * n_wave)),
                            np.eye(nom0.n_radalt) * (radalt_gm[0] ** 2 if nom0.n_radalt else 0.0),
+                           np.zeros((0, 0)) if P_misalign is None else check_covariance(np.asarray(P_misalign, float),
+                                                                                        "P_misalign"),
                            np.zeros((nom0.n_map, nom0.n_map)),
                            np.asarray(P_cal, float) if nom0.n_calib else np.zeros((0, 0)),
                            np.zeros((3 * nom0.n_landmarks, 3 * nom0.n_landmarks)))
@@ -654,6 +680,7 @@ def _run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, 
     n_rej = np.zeros(n, int)
     P_nees = np.empty((n, 9, 9))
     sensor = np.empty((n, 12))
+    misalign = np.full((n, 12), np.nan) if nom0.n_misalign else None
     calib = np.full((n, 12), np.nan)
     W = nom0.n_wave
     wave_sat = np.full((n, W), -1)
@@ -699,6 +726,8 @@ def _run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, 
         nm = filt.nominal
         clock[k] = (nm.clock_bias_m, nm.clock_drift_mps, nm.isb_m, nm.baro_bias_m)
         sensor[k] = np.concatenate([filt.bg, filt.kg, filt.ba, filt.ka])
+        if misalign is not None:
+            misalign[k] = np.concatenate([filt.mg, filt.ma, np.sqrt(np.diag(filt.P)[nm.block("misalign")])])
         if nm.n_calib:
             cal = np.arange(filt.n)[nm.block("calib")]
             calib[k] = np.concatenate([nm.cam_intr_px, rotvec_from_dcm(nm.cam_R), np.sqrt(np.diag(filt.P)[cal])])
@@ -807,7 +836,7 @@ def _run_filter(imu, meas, nav0: NavState, ellipsoid: earth.Ellipsoid, cfg, P0, 
     sol = NavSolution(np.asarray(rec["t"]), np.asarray(rec["lat"]), np.asarray(rec["lon"]), np.asarray(rec["h"]),
                       np.asarray(rec["v"]), q)
     return FilterResult(sol, sigma, clock, n_used, n_rej, rejections, P_nees, sensor, calib, protection, ilog,
-                        monitor.stats if monitor is not None else {}, (wave_sat, wave_est, wave_sig))
+                        monitor.stats if monitor is not None else {}, (wave_sat, wave_est, wave_sig), misalign)
 
 
 def _wave_step(wave_m, T: float) -> np.ndarray:

@@ -53,11 +53,13 @@ def initial_covariance(cfg, grade: imu_model.ImuGrade, tilt_sigma_rad: float, he
     s[em.IV3] = cfg.initial_velocity_sigma_mps
     s[4:6] = tilt_sigma_rad
     s[6] = heading_sigma_rad
-    # turn-on bias and bias instability together; misalignment folded into the scale factors
+    # turn-on bias and bias instability together; without misalignment states the misalignment
+    # is folded into the scale factors
+    fold = 0.0 if cfg.imu_misalignment_states else 1.0
     s[em.IBG] = np.hypot(grade.gyro_bias_radps, grade.gyro_gm_sigma_radps)
-    s[em.IKG] = np.hypot(grade.gyro_scale, grade.gyro_misalignment_rad)
+    s[em.IKG] = np.hypot(grade.gyro_scale, fold * grade.gyro_misalignment_rad)
     s[em.IBA] = np.hypot(grade.accel_bias_mps2, grade.accel_gm_sigma_mps2)
-    s[em.IKA] = np.hypot(grade.accel_scale, grade.accel_misalignment_rad)
+    s[em.IKA] = np.hypot(grade.accel_scale, fold * grade.accel_misalignment_rad)
     s[ICB] = cfg.initial_clock_bias_sigma_m
     s[ICD] = cfg.initial_clock_drift_sigma_mps
     s[IISB] = cfg.initial_isb_sigma_m
@@ -65,6 +67,16 @@ def initial_covariance(cfg, grade: imu_model.ImuGrade, tilt_sigma_rad: float, he
     s[IIONO] = iono_common
     s[ITROPO] = tropo_common
     # a floor keeps P0 positive definite for an ideal IMU
+    return np.diag(np.maximum(s, 1e-12) ** 2)
+
+
+def misalignment_covariance(cfg, grade: imu_model.ImuGrade):
+    """(6, 6) prior of the IMU misalignment states (gyro, accelerometer triads, rad^2): the grade's
+    datasheet one-sigma values; None when ``cfg.imu_misalignment_states`` is off."""
+    if not cfg.imu_misalignment_states:
+        return None
+    s = np.concatenate([np.broadcast_to(grade.gyro_misalignment_rad, (3,)),
+                        np.broadcast_to(grade.accel_misalignment_rad, (3,))])
     return np.diag(np.maximum(s, 1e-12) ** 2)
 
 
@@ -111,13 +123,16 @@ def run_scenario_filter(scenario, truth, products, rng, progress=None, aiding=()
     P0 = initial_covariance(cfg, grade, math.radians(cfg.initial_tilt_sigma_deg),
                             math.radians(cfg.initial_heading_sigma_deg), *common_model_sigmas(cfg))
     P0[7:19, 7:19] *= k_noise**2  # the grade's sensor-error sigmas are assumptions too
+    P_mis = misalignment_covariance(cfg, grade)
+    if P_mis is not None:
+        P_mis *= k_noise**2
     if nav0 is None:
         nav0 = initial_state(scenario, truth, rng)
     osc = gnss_clock.OSCILLATORS[cfg.oscillator]  # the receiver's datasheet, not the simulated clock
     baro = products.get("baro") if cfg.baro else None
     res = run_filter(data, meas, nav0, truth.ellipsoid, cfg, P0, imu_process_psd(grade, cfg.process_noise_scale),
                      tuple(k_noise**2 * v for v in gnss_clock.clock_psd(osc)), baro=baro, progress=progress,
-                     aiding=aiding)
+                     aiding=aiding, P_misalign=P_mis)
     dt_truth = float(truth.t_s[1] - truth.t_s[0])
     steps = res.solution.t_s / dt_truth
     stride = int(round(steps[1])) if len(steps) > 1 else 1
@@ -268,7 +283,25 @@ def write_outputs(ctx, res, err, nz, stride: int = 1, aiding=()) -> None:
     speed = np.linalg.norm(tr.v_n_mps, axis=1)
     dist = np.concatenate([[0.0], np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(tr.t_s))])  # flown, m
     ctx.metrics["filter"] = summarize(res, err, nz, dist[::stride][:len(nz)])
+    if res.misalign is not None:
+        ctx.metrics["filter"]["imu_misalignment"] = misalignment_summary(res.misalign, ctx.products.get("imu_errors"))
     write_integrity(ctx, res, err, aiding)
+
+
+def misalignment_summary(misalign, imu_errors=None) -> dict:
+    """``metrics["filter"]["imu_misalignment"]``: the final estimates and 1-sigma of the IMU
+    misalignment states (mrad, x y z per triad) and, scored against the simulated errors when
+    the run has them (``imu_errors``: :class:`oins.sensors.imu.ImuErrors`), the truth, the
+    normalized errors at the end and their mean square (``z2_mean``, 1 for a consistent filter)."""
+    last = np.asarray(misalign[-1], float)
+    out = {"gyro_mrad": (last[:3] * 1e3).tolist(), "accel_mrad": (last[3:6] * 1e3).tolist(),
+           "gyro_sigma_mrad": (last[6:9] * 1e3).tolist(), "accel_sigma_mrad": (last[9:12] * 1e3).tolist()}
+    if imu_errors is not None:
+        true = np.concatenate([imu_errors.gyro_misalignment_rad, imu_errors.accel_misalignment_rad])
+        z = (last[:6] - true) / last[6:12]
+        out.update(gyro_true_mrad=(true[:3] * 1e3).tolist(), accel_true_mrad=(true[3:] * 1e3).tolist(),
+                   z_final=z.tolist(), z2_mean=float(np.mean(z**2)))
+    return out
 
 
 def stage_filter(ctx, aiding=()) -> None:

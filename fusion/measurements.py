@@ -46,6 +46,13 @@ slice, :meth:`Nominal.block`):
     (``Nominal.radalt_bias_m`` not None) 1 state: the slowly varying error of the radar
     altimeter's map-predicted range (map height error along the track, terrain roughness
     between map nodes that the first return sees and the map does not), m; Gauss-Markov.
+``misalign``
+    (``Nominal.imu_misalignment`` True) 6 states: the IMU's misalignment left in the corrected
+    increments, gyro triad then accelerometer triad, small angles (rad) of each triad's axes
+    relative to the body axes as :mod:`oins.sensors.imu` defines them (``omega_hat = (I + [m_g x])
+    omega``); random constants. They enter no measurement, only the INS error dynamics
+    (:meth:`oins.fusion.filter.ErrorStateFilter.propagate`), so they are the last block that
+    evolves in time.
 ``map``
     (``Nominal.map_bias_m`` not None) one state per map-node slot: the onboard height map's
     error (the map's height above the ground it maps, m) at a node of a lattice, the field
@@ -111,6 +118,8 @@ class Nominal:
         node slot (:data:`oins.fusion.map_field.FREE` where unused)
     wave_m : (W, 3) estimated wave-error states (m, m/s, m/s^2) of the wave slots, or None;
     wave_sat : (W,) int satellite column of each slot, -1 where free
+    imu_misalignment : whether the error state has the 6 IMU misalignment states (block
+        ``misalign``; their estimates live in the filter, which applies them to the increments)
     """
 
     nav: NavState
@@ -131,6 +140,7 @@ class Nominal:
     map_node: np.ndarray | None = None
     wave_m: np.ndarray | None = None
     wave_sat: np.ndarray | None = None
+    imu_misalignment: bool = False
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
@@ -144,6 +154,10 @@ class Nominal:
     @property
     def n_calib(self) -> int:
         return 0 if self.cam_intr_px is None else 6
+
+    @property
+    def n_misalign(self) -> int:
+        return 6 if self.imu_misalignment else 0
 
     @property
     def n_radalt(self) -> int:
@@ -180,17 +194,19 @@ class Nominal:
         return 0 if self.landmark_e_m is None else len(self.landmark_e_m)
 
     def block(self, name: str) -> slice:
-        """Slice of the error state owned by block ``name``: "core", "sat", "sis", "wave", "radalt", "map",
-        "calib" or "landmark" (in this order; the first five evolve in time, the last three are constants)."""
+        """Slice of the error state owned by block ``name``: "core", "sat", "sis", "wave", "radalt",
+        "misalign", "map", "calib" or "landmark" (in this order; the first six are the dynamic part:
+        they evolve in time or drive what does; the last three are constants the dynamics do not see)."""
         i_sat = N_X
         i_sis = i_sat + self.n_sat
         i_wave = i_sis + self.n_sis
         i_ra = i_wave + 3 * self.n_wave
-        i_map = i_ra + self.n_radalt
+        i_mis = i_ra + self.n_radalt
+        i_map = i_mis + self.n_misalign
         i_cal = i_map + self.n_map
         i_lm = i_cal + self.n_calib
-        return {"core": slice(0, N_X), "sat": slice(i_sat, i_sis), "sis": slice(i_sis, i_wave), "wave": slice(i_wave, i_ra), "radalt": slice(i_ra, i_map),
-                "map": slice(i_map, i_cal), "calib": slice(i_cal, i_lm),
+        return {"core": slice(0, N_X), "sat": slice(i_sat, i_sis), "sis": slice(i_sis, i_wave), "wave": slice(i_wave, i_ra), "radalt": slice(i_ra, i_mis),
+                "misalign": slice(i_mis, i_map), "map": slice(i_map, i_cal), "calib": slice(i_cal, i_lm),
                 "landmark": slice(i_lm, i_lm + 3 * self.n_landmarks)}[name]
 
     def landmark_cols(self, slots) -> np.ndarray:
@@ -201,8 +217,9 @@ class Nominal:
     @property
     def n_states(self) -> int:
         """Length of the error state: N_X plus the optional blocks (satellites, signal in space,
-        wave slots, radar altimeter, map, calibration, landmarks)."""
-        return N_X + self.n_sat + self.n_sis + 3 * self.n_wave + self.n_radalt + self.n_map + self.n_calib + 3 * self.n_landmarks
+        wave slots, radar altimeter, IMU misalignment, map, calibration, landmarks)."""
+        return (N_X + self.n_sat + self.n_sis + 3 * self.n_wave + self.n_radalt + self.n_misalign + self.n_map + self.n_calib
+                + 3 * self.n_landmarks)
 
     def ecef(self):
         """(position (3,) m, velocity (3,) m/s, C_en (3, 3)) in ECEF of the ellipsoid's datum."""

@@ -205,3 +205,46 @@ def test_covariance_propagation_bounds_and_grows(seed_30min):
     assert len(ts) == 1801
     assert np.all(np.linalg.eigvalsh(prop.P) > -1e-9 * np.max(np.diag(prop.P)))
     assert sig[-1, em.IE] > sig[600, em.IE] > 0
+
+
+def _measured(fb, wb, m6):
+    """Specific force and rate an IMU with misalignment ``m6`` (gyro, accel; rad) reports, by the
+    simulator's own sensor model (oins.sensors.imu.apply_errors), over a 1 s interval."""
+    errs = imu.ImuErrors(gyro_misalignment_rad=np.asarray(m6[:3], float), accel_misalignment_rad=np.asarray(m6[3:], float))
+    out = imu.apply_errors(np.array([0.0, 1.0]), np.asarray(wb, float)[None, :], np.asarray(fb, float)[None, :], errs)
+    return out.dv_mps[0], out.dtheta_rad[0]
+
+
+@pytest.mark.parametrize("point", range(len(POINTS)))
+def test_misalignment_columns_match_finite_differences(point):
+    """The misalignment states' columns of F (the ``misalign`` block of the filter) against finite
+    differences of the mechanization fed with what the simulator's misaligned IMU reports."""
+    lat_deg, h, v, eul, fb, wb, ell = POINTS[point]
+    y = (math.radians(lat_deg), 0.8, h, np.array(v), C_nb_from_euler(*eul))
+    fb, wb = np.array(fb), np.array(wb)
+    d = mechanization_rhs(*y, fb, wb, ell)
+
+    def rate(m6, tau=0.5):
+        fbh, wbh = _measured(fb, wb, m6)
+        dh = mechanization_rhs(*y, fbh, wbh, ell)
+        return (_errors(_step(y, dh, tau), _step(y, d, tau), ell) - _errors(_step(y, dh, -tau), _step(y, d, -tau), ell)) / (2 * tau)
+
+    step = 1e-4
+    J = np.zeros((em.N_STATES, 6))
+    for j in range(6):
+        e = np.zeros(6)
+        e[j] = step
+        J[:, j] = (rate(e) - rate(-e)) / (2 * step)
+    F = np.zeros((em.N_STATES, 6))
+    F[em.IPHI, :3] = em.misalignment_columns(y[4], wb, "gyro")
+    F[em.IV3, 3:] = em.misalignment_columns(y[4], fb, "accel")
+    scale = max(np.abs(J).max(), 1e-12)
+    np.testing.assert_allclose(F, J, atol=1e-6 * scale, rtol=1e-5)
+    assert np.abs(F[em.IV3, 3:]).max() > 1.0  # g-sized: the test sees the accelerometer columns
+
+
+def test_misalignment_columns_refuse_unknown_sensor():
+    from oins.errors import ValidationError
+
+    with pytest.raises(ValidationError):
+        em.misalignment_columns(np.eye(3), np.zeros(3), "magnetometer")
