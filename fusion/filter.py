@@ -20,6 +20,13 @@ exclusion of bad pseudoranges by their INS-predicted values. The update is Josep
 estimate corrects the navigation state, the clock/baro states and the sensor-error
 estimates, and the error state is reset to zero.
 
+IMU misalignment (``cfg.imu_misalignment_states``, default): 6 random-constant states (block
+``misalign`` of :mod:`oins.fusion.measurements`), the small angles of the gyro and accelerometer
+triads against the body axes, prior the grade's datasheet sigma; they drive the attitude and
+velocity errors (:func:`oins.fusion.error_model.misalignment_columns`) and their estimates
+correct the increments. Without them the misalignment is folded into the scale-factor sigmas,
+which a turn shows to be wrong: the attitude turns optimistic after it (README, Filter).
+
 Pseudorange errors: the common iono / tropo model errors are states; with
 ``satellite_bias_states`` (default) so is the slow part of each tracked satellite's error
 (signal in space, per-satellite iono / tropo residuals; one Gauss-Markov state per

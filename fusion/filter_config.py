@@ -23,7 +23,7 @@ Example (all keys optional; the section's presence turns the ``filter`` stage on
     radar_altimeter = true        # radar altimeter rows against the onboard map (with [radar_altimeter])
     fade_min_tracks = 12          # fading vision: fewer tracks than this in a frame ...
     fade_frames = 4               # ... for 4 frames running raises vision_fade (as many above: vision_recovered)
-    imu_misalignment_states = false  # IMU misalignment (gyro, accelerometer triads) as 6 states
+    imu_misalignment_states = true   # IMU misalignment (gyro, accelerometer triads) as 6 states
     integrity = true              # GNSS integrity monitor: wave errors, spoofing, jamming, protection levels
     reacquisition = true          # GNSS back after a 30 s gap, all gated out but self-consistent: re-open P
 
@@ -88,8 +88,9 @@ class FilterConfig(Section):
     reacquisition_window_s: float = Field(default=120.0, gt=0.0)  #: how long it stays armed after the gap
     #: the IMU's misalignment (3 small angles per triad, gyro and accelerometer) as 6 random-constant
     #: states with the grade's datasheet sigma as prior; false: folded into the scale-factor sigmas
-    #: (the misalignment then has no state, and the attitude turns optimistic after turns)
-    imu_misalignment_states: bool = False
+    #: (the misalignment then has no state, and the attitude turns optimistic after turns:
+    #: README, Filter)
+    imu_misalignment_states: bool = True
     seed_initial_errors: bool = True  #: draw the initial position/velocity errors from the initial sigmas
     #: multiplies every noise assumption of the filter (its sigma keys, the IMU grade's sigmas,
     #: the clock's): 2 or 0.5 to study a filter whose datasheets are wrong by that factor

@@ -345,6 +345,13 @@ def scoring_truth(rr: RecordedRun):
     return truth
 
 
+def scoring_imu_errors(sc, ctx):
+    """The IMU's simulated constant errors (:class:`oins.sensors.imu.ImuErrors`), drawn again
+    from the run's seed as the inertial stage drew them (the first draws of its ``"imu"``
+    stream): for scoring only (the misalignment states' ``metrics["filter"]["imu_misalignment"]``)."""
+    return sc.imu.errors(ctx.rng("imu"))
+
+
 def _camera_aiding(sc, truth, height_map, features):
     """The run's :class:`CameraAiding` on the recorded tracks (None without a camera)."""
     from oins.render.camera import PinholeCamera
@@ -427,6 +434,8 @@ def replay(run_dir: str | Path, overrides: Sequence[str] = (), out_dir: str | Pa
     ctx = RunContext(scenario=sc, seed=seed, out_dir=out, duration_s=rr.record.get("duration_s"),
                      truth_rate_hz=float(rr.record.get("truth_rate_hz") or 10.0), progress=progress, truth=truth)
     ctx.products.update(products)
+    if sc.imu is not None:
+        ctx.products["imu_errors"] = scoring_imu_errors(sc, ctx)
     cfg = sc.filter
     want_cam = sc.camera is not None and cfg.camera
     want_radalt = cfg.radar_altimeter and "radar_altimeter" in products

@@ -97,3 +97,18 @@ def test_attitude_nees_with_misalignment_states_inside_bounds(mems_runs):
     lo, hi = stats.chi2.ppf([0.005, 0.995], 3 * len(nees)) / len(nees)
     print(f"attitude NEES per seed {np.round(nees, 2)}, mean {nees.mean():.2f} in [{lo:.2f}, {hi:.2f}]")
     assert lo < nees.mean() < hi
+
+
+def test_without_the_states_the_misalignment_is_folded_into_the_scale_factors():
+    from oins.fusion import error_model as em
+    from oins.fusion.filter_stage import initial_covariance, misalignment_covariance
+
+    g = imu.GRADES["mems"]
+    on, off = FilterConfig(), FilterConfig(imu_misalignment_states=False)
+    P_on, P_off = initial_covariance(on, g, 1e-3, 5e-3), initial_covariance(off, g, 1e-3, 5e-3)
+    np.testing.assert_allclose(np.sqrt(np.diag(P_on)[em.IKG]), g.gyro_scale)
+    np.testing.assert_allclose(np.sqrt(np.diag(P_off)[em.IKG]), np.hypot(g.gyro_scale, g.gyro_misalignment_rad))
+    np.testing.assert_allclose(np.sqrt(np.diag(P_off)[em.IKA]), np.hypot(g.accel_scale, g.accel_misalignment_rad))
+    np.testing.assert_allclose(np.sqrt(np.diag(misalignment_covariance(on, g))),
+                               np.concatenate([g.gyro_misalignment_rad, g.accel_misalignment_rad]))
+    assert misalignment_covariance(off, g) is None
