@@ -76,6 +76,7 @@ def main() -> None:
     over += list(a.set)  # last: the user's --set wins over the mode's settings
     sc = load_scenario(a.scenario, overrides=over)
     _header(f"{a.scenario}, {a.duration:g} s, {'exact pixels' if a.exact else 'rendered frames, Harris tracks'}")
+    flown = []
     with tempfile.TemporaryDirectory() as tmp:
         for seed in _seeds(a.seeds):
             t0 = time.perf_counter()
@@ -83,6 +84,8 @@ def main() -> None:
             m = (fly_exact(sc, out, seed, a.duration) if a.exact
                  else fly(sc, out, seed=seed, duration_s=a.duration, report=False))
             _row(str(seed), m, time.perf_counter() - t0)
+            flown.append(m)
+    _pooled(flown)
 
 
 def _row(label: str, m: dict, wall_s: float) -> None:
@@ -134,6 +137,36 @@ def _from_runs(dirs) -> None:
     _header("finished runs (metrics.json)")
     for name, m in runs:
         _row(name, m, float(m.get("timing", {}).get("wall_s", float("nan"))))
+    _pooled([m for _, m in runs])
+
+
+def _pooled(ms: list[dict], h95_target_m: float = 5.0) -> None:
+    """The runs together: how many meet the horizontal 95 % target and have their landmark NEES
+    inside its bounds, and the NEES pooled over the runs (each run's mean weighted by its effective
+    landmark count N_i, bounds chi2(3 sum N_i) / sum N_i: a test over seeds, not of one draw)."""
+    from scipy.stats import chi2
+
+    if len(ms) < 2:
+        return
+    nan = float("nan")
+    rows = [(m["mapping"].get("horizontal_error_95_m", nan), m["mapping"].get("nees", {})) for m in ms]
+    h_ok = sum(h <= h95_target_m for h, _ in rows)
+    inside = below = 0
+    total_n = total_w = 0.0
+    for _, n in rows:
+        lo, hi = n.get("bounds_95_effective", [nan, nan])
+        mean, n_eff = n.get("mean", nan), n.get("effective_samples", nan)
+        inside += lo <= mean <= hi
+        below += mean < lo
+        if n_eff == n_eff and mean == mean:
+            total_n += n_eff
+            total_w += n_eff * mean
+    pooled = total_w / total_n if total_n > 0 else nan
+    lo, hi = ((chi2.ppf(0.025, 3 * total_n) / total_n, chi2.ppf(0.975, 3 * total_n) / total_n)
+              if total_n > 0 else (nan, nan))
+    print(f"{len(ms)} runs: horizontal 95 % <= {h95_target_m:g} m in {h_ok} of {len(ms)}; landmark NEES inside its "
+          f"bounds in {inside} of {len(ms)} ({below} below, underconfident); pooled NEES {pooled:.2f} over "
+          f"{total_n:.0f} effective landmarks, bounds 95 % {lo:.2f}-{hi:.2f}")
 
 
 if __name__ == "__main__":
