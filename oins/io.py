@@ -229,10 +229,12 @@ def _integral(col) -> bool:
     return bool(np.all(np.isfinite(col)) and np.all(col == np.rint(col)) and np.all(np.abs(col) < 2.0**53))
 
 
-#: Rows per Parquet row group: a table is converted and written a group at a time, so writing
-#: the whole seed route's features (5 million rows x 13 columns, 0.5 GB as float64) holds about
-#: 100 MB of Arrow buffers at once instead of a second copy of the table.
-PARQUET_ROWS_PER_GROUP = 1 << 20
+#: Rows per Parquet row group: a table is converted and written a group at a time, and read
+#: back a group at a time (:func:`iter_table`), so the whole seed route's features (5 million
+#: rows x 13 columns, 0.5 GB as float64) cost about 27 MB of pending rows while they are
+#: written and a few times that while a group is converted or read (1 << 20 rows held 4x as
+#: much: 0.3 GB of the whole route's 1.77 GB peak, measured with the run's RSS sampled).
+PARQUET_ROWS_PER_GROUP = 1 << 18
 
 
 class TableWriter:
