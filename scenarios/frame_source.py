@@ -13,7 +13,9 @@ makes the loop wait. :class:`FrameSource` therefore splits the work:
   time order (the one OpenGL context that holds tiles, so the tiles are uploaded once; llvmpipe
   spreads its rasterizing over the cores itself) and hands them over in memory to
   ``producers`` chain threads (:class:`CleanHandoff`, which stands in for the frame cache on
-  their side). The render thread still reads and writes the frame cache as before.
+  their side). The render thread reads the frame cache; the frames it renders are written to
+  the cache by the chain thread that takes them (the encoding would double the render thread's
+  work: whole seed-male in flight 4.96x real time with the writes in the render thread).
 
 numpy, OpenCV, zlib and OpenGL release the GIL, so the threads run on the cores the loop leaves
 idle. Each frame is a pure function of its time, the scenario and the run seed (the image noise
@@ -65,11 +67,16 @@ class CleanHandoff(FrameCache):
 
     ``put`` waits while ``capacity`` frames are held; ``fail(exc)`` makes every waiting and later
     ``get`` raise ``exc``; ``close()`` releases every waiter (``put`` returns False, ``get`` raises).
+    A frame put with ``store=(rgb, depth or None)`` is written to ``disk`` (the run's frame cache)
+    by the thread that takes it, so the PNG and zlib encoding leave the render thread (one
+    write at a time: the cache's counts are plain integers).
     """
 
-    def __init__(self, capacity: int = HANDOFF_FRAMES, root="(frames in memory)"):  # no folder
-        self.root = root
+    def __init__(self, capacity: int = HANDOFF_FRAMES, root="(frames in memory)", disk: FrameCache | None = None):
+        self.root = root  # no folder of its own
         self.stats = CacheStats()
+        self._disk = disk
+        self._write_lock = threading.Lock()
         self._capacity = max(1, int(capacity))
         self._frames: dict[str, collections.deque] = {}
         self._held = 0
@@ -77,13 +84,13 @@ class CleanHandoff(FrameCache):
         self._error: BaseException | None = None
         self._closed = False
 
-    def put(self, key: str, rgb: np.ndarray, depth_m: np.ndarray | None) -> bool:
+    def put(self, key: str, rgb: np.ndarray, depth_m: np.ndarray | None, store=None) -> bool:
         with self._cv:
             while self._held >= self._capacity and not self._closed:
                 self._cv.wait(_POLL_S)
             if self._closed:
                 return False
-            self._frames.setdefault(key, collections.deque()).append((rgb, depth_m))
+            self._frames.setdefault(key, collections.deque()).append((rgb, depth_m, store))
             self._held += 1
             self._cv.notify_all()
             return True
@@ -97,12 +104,15 @@ class CleanHandoff(FrameCache):
                     raise OinsError("frame hand-off closed before the frame was rendered")
                 self._cv.wait(_POLL_S)
             waiting = self._frames[key]
-            rgb, dep = waiting.popleft()
+            rgb, dep, store = waiting.popleft()
             if not waiting:
                 del self._frames[key]
             self._held -= 1
             self.stats.hits += 1
             self._cv.notify_all()
+        if store is not None and self._disk is not None:
+            with self._write_lock:
+                self._disk.put(key, *store)
         return rgb, (dep if depth else None)
 
     def fail(self, exc: BaseException) -> None:
@@ -115,6 +125,28 @@ class CleanHandoff(FrameCache):
             self._closed = True
             self._frames.clear()
             self._cv.notify_all()
+
+
+class _WritesDeferred(FrameCache):
+    """The run's frame cache as the render thread sees it: reads go to it, a write is only
+    noted (:meth:`take`), for :class:`CleanHandoff` to make in the thread that takes the frame."""
+
+    def __init__(self, disk: FrameCache):  # no folder of its own: ``disk``'s
+        self.root, self.stats, self._disk = disk.root, disk.stats, disk
+        self._noted: dict[str, tuple] = {}
+
+    def path(self, key: str):
+        return self._disk.path(key)
+
+    def get(self, key: str, shape: tuple[int, int], depth: bool):
+        return self._disk.get(key, shape, depth)
+
+    def put(self, key: str, rgb: np.ndarray, depth_m: np.ndarray | None) -> None:
+        self._noted[key] = (rgb, depth_m)
+
+    def take(self, key: str):
+        """The ``(rgb, depth or None)`` to write for ``key``, or None (the frame came from the cache)."""
+        return self._noted.pop(key, None)
 
 
 class _RenderAhead:
@@ -135,6 +167,9 @@ class _RenderAhead:
         own = None
         try:
             own = base.clone()  # its own GL context, made in this thread
+            deferred = None
+            if own.frame_cache is not None:
+                own.frame_cache = deferred = _WritesDeferred(own.frame_cache)
             for t in times:
                 t0 = time.perf_counter()
                 # the pose and key of ScenarioRenderer.render_time, so the chain side finds the frame
@@ -143,7 +178,8 @@ class _RenderAhead:
                 key = own.frame_key(pos, C_ec, float(t))
                 rgb, dep = own.render_clean(pos, C_ec, depth=need_depth, t_s=float(t))
                 self.busy_s += time.perf_counter() - t0
-                if not self._handoff.put(key, rgb, dep):
+                store = deferred.take(key) if deferred is not None else None
+                if not self._handoff.put(key, rgb, dep, store=store):
                     return
         except BaseException as exc:  # raised again by the chain threads' get, then by the loop
             self._handoff.fail(exc)
@@ -184,7 +220,7 @@ class FrameSource:
             if split:
                 # the depth render_clean is asked for inside ScenarioRenderer.render
                 need_depth = depth or (renderer.effects and renderer._post and renderer._post_needs_depth)
-                self._handoff = CleanHandoff()
+                self._handoff = CleanHandoff(disk=renderer.frame_cache)
                 self._render = _RenderAhead(renderer, truth, times, need_depth, self._handoff)
                 base = copy.copy(renderer)  # clones of it read the clean renders from the hand-off
                 base.frame_cache, base.cache_only = self._handoff, False

@@ -77,8 +77,16 @@ def test_split_rendering_gives_the_frames_of_one_producer(cheap_toml, tmp_path):
             got_cached = [cold.get(float(t)) for t in times]
         finally:
             cold.close()
-        assert rc.frame_cache.stats.written == len(times)
+        assert rc.frame_cache.stats.written == len(times)  # written by the chain threads
         assert not rc.uncached_times(truth, times)
+        warm = FrameSource(rc, truth, times, producers=2)  # every frame cached now: no render thread
+        try:
+            got_warm = [warm.get(float(t)) for t in times]
+        finally:
+            warm.close()
+        assert warm.render_busy_s == 0.0 and rc.frame_cache.stats.hits == len(times)
+        for a, b in zip(got_warm, got_cached):
+            np.testing.assert_array_equal(a.rgb, b.rgb)
     finally:
         rc.close()
     for a, b, c in zip(got, want, got_cached):
