@@ -328,15 +328,17 @@ class FrontEndScorer:
         self.rows = []
         me = np.concatenate(self.match_err) if self.match_err else np.zeros(0)
         te = np.concatenate(self.track_err) if self.track_err else np.zeros(0)
+        n_matches = len(me)
         me_f = me[np.isfinite(me)]
         te_f = te[np.isfinite(te)]
+        del me, te  # the whole seed route's are 6 million each: hold one copy at a time
         nt = self.n_tracked
         metrics = {
             "frames": len(self.n_points),
             "mean_tracks": float(np.mean(nt[1:])) if len(nt) > 1 else 0.0,
             "min_tracks": int(np.min(nt[1:])) if len(nt) > 1 else 0,
             "mean_points": float(np.mean(self.n_points)) if self.n_points else 0.0,
-            "matches": int(len(me)),
+            "matches": int(n_matches),
             "match_precision": float(np.mean(me_f <= MATCH_OK_PX)) if len(me_f) else float("nan"),
             "wrong_matches": int(np.sum(me_f > MATCH_OK_PX)),
             "median_match_err_px": float(np.median(me_f)) if len(me_f) else float("nan"),
