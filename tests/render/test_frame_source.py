@@ -46,6 +46,15 @@ def test_two_producers_give_the_frames_of_one(cached):
     assert not any(th.name == "oins-render-ahead" for th in threading.enumerate())
 
 
+def _read_all(renderer, truth, times, producers):
+    """Every frame of ``times`` read through a FrameSource (closed after), and the source."""
+    src = FrameSource(renderer, truth, times, producers=producers)
+    try:
+        return [src.get(float(t)) for t in times], src
+    finally:
+        src.close()
+
+
 def test_split_rendering_gives_the_frames_of_one_producer(cheap_toml, tmp_path):
     """Frames to render: one render thread, two chain threads; same bits as one producer that
     renders and finishes every frame itself, with and without a frame cache, written to the cache."""
@@ -57,33 +66,17 @@ def test_split_rendering_gives_the_frames_of_one_producer(cheap_toml, tmp_path):
     times = np.arange(0.0, 3.5, 0.5)
     r = ScenarioRenderer(sc)  # no cache: every frame rendered
     try:
-        one = FrameSource(r, truth, times, producers=1)
-        try:
-            want = [one.get(float(t)) for t in times]
-        finally:
-            one.close()
-        split = FrameSource(r, truth, times, producers=2)  # split: no cache, so every frame is to render
-        try:
-            got = [split.get(float(t)) for t in times]
-        finally:
-            split.close()
+        want, _ = _read_all(r, truth, times, producers=1)
+        got, split = _read_all(r, truth, times, producers=2)  # split: no cache, every frame to render
         assert split.render_busy_s > 0.0 and split.delivered == len(times)
     finally:
         r.close()
     rc = ScenarioRenderer(sc, frame_cache=tmp_path / "frames")
     try:
-        cold = FrameSource(rc, truth, times, producers=2)
-        try:
-            got_cached = [cold.get(float(t)) for t in times]
-        finally:
-            cold.close()
+        got_cached, _ = _read_all(rc, truth, times, producers=2)
         assert rc.frame_cache.stats.written == len(times)  # written by the chain threads
         assert not rc.uncached_times(truth, times)
-        warm = FrameSource(rc, truth, times, producers=2)  # every frame cached now: no render thread
-        try:
-            got_warm = [warm.get(float(t)) for t in times]
-        finally:
-            warm.close()
+        got_warm, warm = _read_all(rc, truth, times, producers=2)  # every frame cached now: no render thread
         assert warm.render_busy_s == 0.0 and rc.frame_cache.stats.hits == len(times)
         for a, b in zip(got_warm, got_cached):
             np.testing.assert_array_equal(a.rgb, b.rgb)
