@@ -59,23 +59,43 @@ def _is_solution(sol) -> bool:
         and len(sol.t_s) > 0
 
 
+#: Times of :func:`truth_track` whose attitude is interpolated at once: scipy's rotations are
+#: built only over the truth samples that bracket them (the whole seed route's truth is 666 400
+#: attitude matrices at its 100 Hz step; all of them at once cost a few hundred MB).
+TRUTH_TRACK_BLOCK = 1 << 15
+
+
+def _slerp_xyzw(truth, t: np.ndarray) -> np.ndarray:
+    """(M, 4) x, y, z, w quaternions of the truth's attitude at sorted or unsorted times ``t``
+    (M,) s inside the truth, interpolated spherically between the samples that bracket each."""
+    from scipy.spatial.transform import Rotation, Slerp
+
+    n = len(truth.t_s)
+    lo = max(int(np.searchsorted(truth.t_s, t.min(), side="right")) - 1, 0)
+    hi = min(int(np.searchsorted(truth.t_s, t.max(), side="left")) + 1, n)
+    lo, hi = (min(lo, n - 2), max(hi, lo + 2)) if n >= 2 else (0, n)
+    return Slerp(truth.t_s[lo:hi], Rotation.from_matrix(truth.C_nb[lo:hi]))(t).as_quat()
+
+
 def truth_track(truth, t_s: np.ndarray) -> Track:
     """The truth at times ``t_s`` (s): positions interpolated linearly (exact on the truth's own
-    samples), attitude by spherical interpolation."""
-    from scipy.spatial.transform import Rotation, Slerp
+    samples), attitude by spherical interpolation (:data:`TRUTH_TRACK_BLOCK` times at a time)."""
+    from scipy.spatial.transform import Rotation
 
     t = np.clip(np.asarray(t_s, float), truth.t_s[0], truth.t_s[-1])
     lon_u = np.unwrap(truth.lon_rad)
     lon = (np.interp(t, truth.t_s, lon_u) + math.pi) % (2 * math.pi) - math.pi
-    rot = Rotation.from_matrix(truth.C_nb)
-    q_xyzw = Slerp(truth.t_s, rot)(t).as_quat()
+    q_xyzw = np.empty((len(t), 4))
+    for i in range(0, len(t), TRUTH_TRACK_BLOCK):
+        q_xyzw[i:i + TRUTH_TRACK_BLOCK] = _slerp_xyzw(truth, t[i:i + TRUTH_TRACK_BLOCK])
     # exact where t is a truth sample (Slerp leaves those to rounding)
     k = np.rint(np.interp(t, truth.t_s, np.arange(len(truth.t_s)))).astype(int)
     on = np.abs(truth.t_s[k] - t) < 1e-9
     lat = np.where(on, truth.lat_rad[k], np.interp(t, truth.t_s, truth.lat_rad))
     lon = np.where(on, truth.lon_rad[k], lon)
     h = np.where(on, truth.h_m[k], np.interp(t, truth.t_s, truth.h_m))
-    q_xyzw[on] = rot[k[on]].as_quat()
+    if on.any():
+        q_xyzw[on] = Rotation.from_matrix(truth.C_nb[k[on]]).as_quat()
     q = np.column_stack([q_xyzw[:, 3], q_xyzw[:, :3]])
     return Track("truth", t, lat, lon, h, truth.ellipsoid, q)
 

@@ -235,3 +235,27 @@ def test_rendered_run_writes_the_landmark_map(camera_run):
     assert len(np.atleast_1d(rows)) == mp["count"] == len(gj["features"]) == m["filter"]["camera"]["landmarks_started"] > 0
     assert mp["scored"] == mp["count"] and np.all(np.isfinite(np.atleast_1d(rows)["nees"]))
     assert mp["horizontal_error_95_m"] < 30.0 and mp["vertical_error_95_m"] < 30.0
+
+
+def test_truth_track_by_blocks_is_the_whole_interpolation_bit_for_bit(monkeypatch):
+    """The truth's attitude interpolated a block of times at a time (rotations built only over
+    the bracketing samples) equals the Slerp over the whole truth, sorted or not, on samples or not."""
+    from scipy.spatial.transform import Rotation, Slerp
+
+    from oins.scenarios import outputs
+    from oins.scenarios.schema import load_scenario
+    from oins.scenarios.trajectory import generate
+
+    truth = generate(load_scenario("demo").route.spec(), duration_s=60.0)
+    rng = np.random.default_rng(3)
+    rot = Rotation.from_matrix(truth.C_nb)
+    for t in (truth.t_s[::10], np.sort(rng.uniform(-1.0, 61.0, 800)), rng.uniform(0.0, 60.0, 500)):
+        tc = np.clip(t, truth.t_s[0], truth.t_s[-1])
+        want = Slerp(truth.t_s, rot)(tc).as_quat()
+        k = np.rint(np.interp(tc, truth.t_s, np.arange(len(truth.t_s)))).astype(int)
+        on = np.abs(truth.t_s[k] - tc) < 1e-9
+        want[on] = rot[k[on]].as_quat()
+        for block in (7, 1 << 15):
+            monkeypatch.setattr(outputs, "TRUTH_TRACK_BLOCK", block)
+            got = outputs.truth_track(truth, t).q_nb_wxyz
+            np.testing.assert_array_equal(got, np.column_stack([want[:, 3], want[:, :3]]))
