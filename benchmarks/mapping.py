@@ -144,6 +144,8 @@ def _pooled(ms: list[dict], h95_target_m: float = 5.0) -> None:
     """The runs together: how many meet the horizontal 95 % target and have their landmark NEES
     inside its bounds, and the NEES pooled over the runs (each run's mean weighted by its effective
     landmark count N_i, bounds chi2(3 sum N_i) / sum N_i: a test over seeds, not of one draw)."""
+    import math
+
     from scipy.stats import chi2
 
     if len(ms) < 2:
@@ -158,7 +160,7 @@ def _pooled(ms: list[dict], h95_target_m: float = 5.0) -> None:
         mean, n_eff = n.get("mean", nan), n.get("effective_samples", nan)
         inside += lo <= mean <= hi
         below += mean < lo
-        if n_eff == n_eff and mean == mean:
+        if math.isfinite(n_eff) and math.isfinite(mean):
             total_n += n_eff
             total_w += n_eff * mean
     pooled = total_w / total_n if total_n > 0 else nan

@@ -135,9 +135,6 @@ class _WritesDeferred(FrameCache):
         self.root, self.stats, self._disk = disk.root, disk.stats, disk
         self._noted: dict[str, tuple] = {}
 
-    def path(self, key: str):
-        return self._disk.path(key)
-
     def get(self, key: str, shape: tuple[int, int], depth: bool):
         return self._disk.get(key, shape, depth)
 

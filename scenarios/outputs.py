@@ -73,7 +73,8 @@ def _slerp_xyzw(truth, t: np.ndarray) -> np.ndarray:
     n = len(truth.t_s)
     lo = max(int(np.searchsorted(truth.t_s, t.min(), side="right")) - 1, 0)
     hi = min(int(np.searchsorted(truth.t_s, t.max(), side="left")) + 1, n)
-    lo, hi = (min(lo, n - 2), max(hi, lo + 2)) if n >= 2 else (0, n)
+    lo = min(lo, max(n - 2, 0))  # at least two samples for the Slerp
+    hi = min(max(hi, lo + 2), n)
     return Slerp(truth.t_s[lo:hi], Rotation.from_matrix(truth.C_nb[lo:hi]))(t).as_quat()
 
 
