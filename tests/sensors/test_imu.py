@@ -182,3 +182,17 @@ def test_alignment_errors_drawn_per_seed_have_the_configured_statistics():
     assert ImuSection(initial_heading_error_deg=0.1).initial_attitude_error_rad(ctx.rng("imu.alignment")) == (
         0.0, 0.0, math.radians(0.1))
     np.testing.assert_allclose(np.degrees(cfg.initial_attitude_sigma_rad()), np.hypot([0, 0, 0.1], sig))
+
+
+@pytest.mark.parametrize("name", ["demo", "demo-outage"])
+def test_consistency_scenarios_draw_the_alignment_from_the_filters_prior(name):
+    """The demo and demo-outage are the 20-seed NEES scenarios: their simulated alignment errors
+    must be a sample of the prior the filter starts from (tilt, tilt, heading one-sigma; no fixed
+    part), or the attitude NEES measures the mismatch (exact alignment against a 0.3 deg heading
+    prior read 1.96, below the 20-run bound 2.02, on demo-outage at ca3e460)."""
+    from oins.scenarios.schema import load_scenario
+
+    sc = load_scenario(name)
+    tilt, head = sc.filter.initial_tilt_sigma_deg, sc.filter.initial_heading_sigma_deg
+    assert (sc.imu.initial_roll_error_deg, sc.imu.initial_pitch_error_deg, sc.imu.initial_heading_error_deg) == (0, 0, 0)
+    assert tuple(sc.imu.initial_attitude_sigma_deg) == (tilt, tilt, head)
