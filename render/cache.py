@@ -20,10 +20,12 @@ Key
     camera mount: a change of the trajectory generator can never serve a stale frame.
 Layout and format
     ``DIR/<k[:2]>/<k>.npz`` (``k`` the hex key): an uncompressed ``np.savez`` archive with
-    ``key`` (the hex key again), ``rgb_png`` (PNG bytes, lossless) and, if stored,
-    ``depth_zlib`` (the float32 depth's four byte planes, deflated: lossless). About 150-250
-    kB colour + 250-350 kB depth per 640 x 480 frame of the default terrain (2.4 GB colour
-    for the whole 13,300-frame seed-male at 2 Hz).
+    ``key`` (the hex key again), ``rgb_zstd`` (the colour's three planes, each row's
+    differences modulo 256) and, if stored, ``depth_zstd`` (the float32 depth's bits, each
+    row's differences modulo 2**32, split into four byte planes), both Zstandard level 1
+    (pyarrow's codec): lossless, about 5 ms of CPU to write a 640 x 480 frame with its depth
+    where PNG + deflate took 26 ms (the first flight of a route writes every frame). About
+    540 kB colour + 480 kB depth per 640 x 480 frame of the default terrain.
 Concurrency and integrity
     A file is written to a temporary name in its folder and renamed into place (atomic on
     POSIX), so concurrent runs may share a folder; two runs missing the same frame write
@@ -44,11 +46,11 @@ import json
 import logging
 import os
 import zipfile
-import zlib
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 
 from oins import io
 from oins.errors import InputError
@@ -100,14 +102,44 @@ class CacheStats:
         return asdict(self)
 
 
-def _shuffle_f32(a: np.ndarray) -> bytes:
-    """Byte planes of a float32 array (all first bytes, then all second bytes, ...): deflates better."""
-    return np.ascontiguousarray(a, dtype="<f4").view(np.uint8).reshape(-1, 4).T.tobytes()
+#: The archive members of the colour and the depth (see the module docstring).
+RGB_MEMBER, DEPTH_MEMBER = "rgb_zstd", "depth_zstd"
 
 
-def _unshuffle_f32(b: bytes, shape: tuple[int, int]) -> np.ndarray:
-    planes = np.frombuffer(b, np.uint8).reshape(4, -1)
-    return np.ascontiguousarray(planes.T).view("<f4").reshape(shape).astype(np.float32)
+@functools.cache
+def _zstd() -> pa.Codec:
+    return pa.Codec("zstd", compression_level=1)
+
+
+def encode_rgb(rgb: np.ndarray) -> bytes:
+    """The ``rgb_zstd`` member of a colour image (H, W, 3) uint8."""
+    planes = np.ascontiguousarray(np.moveaxis(np.asarray(rgb, np.uint8), 2, 0))
+    d = planes.copy()
+    d[:, :, 1:] -= planes[:, :, :-1]  # modulo 256
+    return _zstd().compress(d, asbytes=True)
+
+
+def decode_rgb(b, shape: tuple[int, int]) -> np.ndarray:
+    """The (H, W, 3) uint8 colour of an ``rgb_zstd`` member; ``shape`` = (H, W)."""
+    d = np.frombuffer(_zstd().decompress(b, 3 * shape[0] * shape[1], asbytes=True), np.uint8)
+    planes = np.cumsum(d.reshape(3, *shape), axis=2, dtype=np.uint8)
+    return np.ascontiguousarray(np.moveaxis(planes, 0, 2))
+
+
+def encode_depth(depth_m: np.ndarray) -> bytes:
+    """The ``depth_zstd`` member of a depth map (H, W) float32."""
+    bits = np.ascontiguousarray(depth_m, dtype="<f4").view("<u4")
+    d = bits.copy()
+    d[:, 1:] -= bits[:, :-1]  # modulo 2**32
+    return _zstd().compress(np.ascontiguousarray(d.view(np.uint8).reshape(-1, 4).T), asbytes=True)
+
+
+def decode_depth(b, shape: tuple[int, int]) -> np.ndarray:
+    """The (H, W) float32 depth of a ``depth_zstd`` member; ``shape`` = (H, W)."""
+    n = shape[0] * shape[1]
+    planes = np.frombuffer(_zstd().decompress(b, 4 * n, asbytes=True), np.uint8).reshape(4, n)
+    d = np.ascontiguousarray(planes.T).view("<u4").reshape(shape)
+    return np.cumsum(d, axis=1, dtype="<u4").view("<f4").astype(np.float32)
 
 
 class CorruptEntry(Exception):
@@ -154,14 +186,14 @@ class FrameCache:
         try:
             with np.load(p, allow_pickle=False) as z:
                 names = set(z.files)
-                if depth and "depth_zlib" not in names:
+                if depth and DEPTH_MEMBER not in names:
                     self.stats.misses += 1
                     return None
                 rgb, dep = self._decode(z, key, shape, depth)
         except FileNotFoundError:
             self.stats.misses += 1
             return None
-        except (CorruptEntry, OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+        except (CorruptEntry, OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, pa.ArrowException) as exc:
             log.warning("frame cache: %s is corrupt (%s); rendering the frame again", p, exc)
             self.stats.rejected += 1
             self.stats.misses += 1
@@ -175,34 +207,21 @@ class FrameCache:
 
     @staticmethod
     def _decode(z, key: str, shape: tuple[int, int], depth: bool):
-        import cv2
-
         stored = bytes(z["key"]).decode("ascii", "replace")
         if stored != key:
             raise CorruptEntry(f"holds key {stored[:12]}..., expected {key[:12]}...")
-        bgr = cv2.imdecode(z["rgb_png"], cv2.IMREAD_UNCHANGED)
-        if bgr is None or bgr.shape != (shape[0], shape[1], 3) or bgr.dtype != np.uint8:
-            raise CorruptEntry("colour image does not decode to the camera's size")
-        rgb = np.ascontiguousarray(bgr[:, :, ::-1])
-        dep = None
-        if depth:
-            raw = zlib.decompress(z["depth_zlib"].tobytes())
-            if len(raw) != 4 * shape[0] * shape[1]:
-                raise CorruptEntry("depth map has the wrong size")
-            dep = _unshuffle_f32(raw, shape)
+        rgb = decode_rgb(z[RGB_MEMBER], shape)
+        dep = decode_depth(z[DEPTH_MEMBER], shape) if depth else None
         return rgb, dep
 
     # -- write ------------------------------------------------------------------------------------
     def put(self, key: str, rgb: np.ndarray, depth_m: np.ndarray | None) -> None:
         """Store a clean render (atomically). A failed write is a warning, never an error: the
         run goes on without caching that frame."""
-        import cv2
-
-        ok, png = cv2.imencode(".png", np.ascontiguousarray(rgb[:, :, ::-1]),
-                               [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE])
-        members = {"key": np.frombuffer(key.encode("ascii"), np.uint8), "rgb_png": np.asarray(png, np.uint8).ravel()}
+        members = {"key": np.frombuffer(key.encode("ascii"), np.uint8),
+                   RGB_MEMBER: np.frombuffer(encode_rgb(rgb), np.uint8)}
         if depth_m is not None:
-            members["depth_zlib"] = np.frombuffer(zlib.compress(_shuffle_f32(depth_m), 1), np.uint8)
+            members[DEPTH_MEMBER] = np.frombuffer(encode_depth(depth_m), np.uint8)
         buf = _io.BytesIO()
         np.savez(buf, **members)
         try:

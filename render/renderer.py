@@ -35,7 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from oins.errors import InputError, OinsError
-from oins.render.cache import RENDER_VERSION, FrameCache, code_digest, digest_json, file_digest, pose_key
+from oins.render.cache import (DEPTH_MEMBER, RENDER_VERSION, RGB_MEMBER, FrameCache, code_digest, digest_json, file_digest,
+                               pose_key)
 from oins.render.camera import PinholeCamera
 from oins.render.effects import apply_effects
 from oins.render.pose import camera_pose
@@ -708,7 +709,7 @@ class ScenarioRenderer:
             p = self.frame_cache.path(self.frame_key(pos, C_ec, t))
             try:
                 with np.load(p, allow_pickle=False) as z:
-                    ok = "rgb_png" in z.files and (not need_depth or "depth_zlib" in z.files)
+                    ok = RGB_MEMBER in z.files and (not need_depth or DEPTH_MEMBER in z.files)
             except (OSError, ValueError, zipfile.BadZipFile):
                 ok = False
             if not ok:

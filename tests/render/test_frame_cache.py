@@ -118,8 +118,8 @@ def test_corrupt_file_is_rendered_again_with_a_warning(cheap, renderer, tmp_path
         raw = path.read_bytes()
         if damage == "truncate":
             path.write_bytes(raw[: len(raw) // 2])
-        elif damage == "flip":  # a byte inside the stored PNG: caught by the zip CRC
-            i = raw.index(b"IDAT") + 40
+        elif damage == "flip":  # a byte inside the stored colour: caught by the zip CRC
+            i = raw.index(b"rgb_zstd.npy") + 2000
             path.write_bytes(raw[:i] + bytes([raw[i] ^ 0xFF]) + raw[i + 1:])
         elif damage == "other_key":  # another frame's file under this name
             other = r.render_time(truth, 9.0)
@@ -226,3 +226,28 @@ def test_rendering_a_frame_never_imports_the_modules_left_out_of_the_code_digest
     assert "oins.terrain.texture" in loaded and "oins.render.renderer" in loaded
     assert not (loaded & cache.PIXEL_FREE_MODULES), loaded & cache.PIXEL_FREE_MODULES
     assert all(m.rsplit(".", 1)[0] in ("oins.render", "oins.terrain") for m in cache.PIXEL_FREE_MODULES)
+
+
+def test_stored_colour_and_depth_come_back_bit_for_bit():
+    """The archive's codecs (row differences, byte planes, Zstandard) are lossless for any
+    content: white noise (differences wrap modulo 256 and 2**32), steps, and every special float
+    (0, -0, inf, nan payloads, denormals) compared as bits."""
+    from oins.render.cache import decode_depth, decode_rgb, encode_depth, encode_rgb
+
+    rng = np.random.default_rng(3)
+    rgb = rng.integers(0, 256, (37, 53, 3), dtype=np.uint8)
+    rgb[5] = 255
+    rgb[6] = 0
+    bits = rng.integers(0, 2**32, (37, 53), dtype=np.uint64).astype(np.uint32)
+    special = np.array([0.0, -0.0, np.inf, -np.inf, np.nan, 1e-45, 3.4e38, 4000.0], np.float32).view(np.uint32)
+    bits[0, :8] = special
+    bits[1, :] = np.float32(5123.25).view(np.uint32)
+    depth = bits.view(np.float32)
+    back_rgb = decode_rgb(encode_rgb(rgb), rgb.shape[:2])
+    back_depth = decode_depth(encode_depth(depth), depth.shape)
+    assert back_rgb.dtype == np.uint8 and back_rgb.flags.c_contiguous and np.array_equal(back_rgb, rgb)
+    assert back_depth.dtype == np.float32 and np.array_equal(back_depth.view(np.uint32), bits)
+    with pytest.raises(OSError):  # a wrong size or a cut member is refused, never reshaped
+        decode_rgb(encode_rgb(rgb), (37, 54))
+    with pytest.raises(OSError):
+        decode_depth(encode_depth(depth)[:-5], depth.shape)
