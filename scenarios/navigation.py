@@ -36,7 +36,7 @@ import time
 
 import numpy as np
 
-from oins import earth
+from oins import earth, heap
 from oins.errors import InputError
 from oins.fusion.camera_model import CameraRows, NominalCamera, initialize_landmark, intersect_map
 from oins.fusion.map_field import FREE, CorrectedMap, MapErrorGrid, ensure_nodes
@@ -44,6 +44,9 @@ from oins.fusion.landmark_map import END_ACTIVE, END_LOST, END_REJECTED, Calibra
 from oins.fusion.vision_fade import VisionFadeDetector
 
 log = logging.getLogger(__name__)
+
+#: Flight time between two :func:`oins.heap.release` calls of the navigation loop, s.
+HEAP_RELEASE_S = 60.0
 
 
 class MapPredictor:
@@ -485,9 +488,13 @@ def camera_aiding(ctx, height_map):
     # threads when they are all cached (decoding and the sensor chain: scenarios/frame_source.py)
     frames = FrameSource(renderer, truth, times, depth=depth)
 
+    trim_every = max(1, round(HEAP_RELEASE_S * float(renderer.camera_config.frame_rate_hz)))
+
     def observe(t_s, predict):
         # the simulator's frame: the estimator uses only its image
         fr = frames.get(float(t_s))
+        if frames.delivered % trim_every == 0:
+            heap.release()  # the frames' freed arrays stay resident otherwise (oins.heap)
         t0 = time.perf_counter()
         ft = tracker.step(fr.rgb, float(t_s), predict=predict if vcfg.predict else None)
         scorer.add(fr, ft.ids, ft.uv, 1e3 * (time.perf_counter() - t0), n_obs=ft.n_obs)

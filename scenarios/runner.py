@@ -18,7 +18,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from oins import io
+from oins import heap, io
 from oins.errors import ValidationError
 from oins.scenarios.schema import Scenario
 from oins.render.stage import stage_render, stage_render_summary
@@ -200,6 +200,7 @@ def _run_stages(ctx: RunContext, manifest, report: bool = True) -> None:
             stage_s[name] = time.perf_counter() - ts
             for key in RELEASED_AFTER.get(name, ()):
                 ctx.products.pop(key, None)
+            heap.release()  # the stage's freed temporaries leave the resident size (oins.heap)
     finally:
         # release the GL context now: left to the garbage collector, a finished run's context was
         # deleted at some allocation inside a later run's render call, leaving no context current
