@@ -33,8 +33,11 @@ def _matched(gnss):
 
 
 def _demo(demo_scenario, **filter_kw):
+    """The demo as a GNSS + baro flight, exactly aligned (the bounds below were set so; the
+    consistency tests fly the built-in's alignment drawn from the filter's prior)."""
+    imu = demo_scenario.imu.model_copy(update={"initial_attitude_sigma_deg": None})
     return demo_scenario.model_copy(update={"filter": FilterConfig(**filter_kw), "terrain": None, "camera": None,
-                                            "radar_altimeter": None, "vision": None,
+                                            "radar_altimeter": None, "vision": None, "imu": imu,
                                             "gnss": _matched(demo_scenario.gnss)})
 
 
