@@ -7,7 +7,9 @@ Usage::
     PYOPENGL_PLATFORM=osmesa /usr/bin/time -v .venv/bin/python benchmarks/run_memory.py seed-male OUT \\
         [--seed 1] [--duration S] [--frame-cache DIR]
 
-Writes ``OUT.rss`` (seconds, MB, stage, frames) beside the run folder ``OUT``.
+Writes ``OUT.rss`` (seconds, resident MB, glibc's arenas in use and free MB from ``mallinfo2``
+(-1 without glibc), stage, frames) beside the run folder ``OUT``: a resident size far above
+the arenas' use is freed memory the process still holds (see :mod:`oins.heap`).
 """
 
 from __future__ import annotations
@@ -17,6 +19,23 @@ import sys
 import threading
 import time
 import traceback
+
+
+def _arenas_mb() -> tuple[float, float]:
+    """(in use, free) MB of glibc's malloc arenas (``mallinfo2``), or (-1, -1) without glibc."""
+    import ctypes
+
+    class Mallinfo2(ctypes.Structure):
+        _fields_ = [(n, ctypes.c_size_t) for n in ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks",
+                                                   "fsmblks", "uordblks", "fordblks", "keepcost")]
+
+    try:
+        fn = ctypes.CDLL(None).mallinfo2
+    except (OSError, AttributeError):
+        return -1.0, -1.0
+    fn.restype = Mallinfo2
+    m = fn()
+    return m.uordblks / 2**20, m.fordblks / 2**20
 
 
 def _rss_mb() -> float:
@@ -47,7 +66,8 @@ def main() -> None:
             r = _rss_mb()
             if r > per_stage.get(stage[0], (0.0, ""))[0]:
                 per_stage[stage[0]] = (r, where)
-            log.write(f"{time.perf_counter() - t0:8.1f} {r:8.0f} {stage[0]:16s} {where}\n")
+            used, free = _arenas_mb()
+            log.write(f"{time.perf_counter() - t0:8.1f} {r:8.0f} {used:7.0f} {free:7.0f} {stage[0]:16s} {where}\n")
             log.flush()
             time.sleep(1.0)
 

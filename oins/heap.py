@@ -2,11 +2,13 @@
 
 A flight allocates and frees frame-sized arrays (1-4 MB) in several threads for hours. Once
 glibc's dynamic mmap threshold has grown past that size, malloc serves them from its arenas,
-and a freed block between live ones stays resident: after seed-male's first 30 minutes the
-arenas held 188 MB free beside 467 MB in use (``mallinfo2``, 4 threads), which the resident
-size counted. :func:`release` asks glibc to return the free pages (``malloc_trim(0)``, which
-also gives back whole free pages inside the arenas); the runner calls it after each stage and
-the navigation loop once a minute of flight. Nothing changes in what the process computes.
+and a freed block between live ones stays resident: after seed-male's first 30 minutes,
+before these releases, the arenas held 188 MB free beside 467 MB in use (``mallinfo2``, 4
+threads), which the resident size counted (``benchmarks/run_memory.py seed-male OUT --duration
+1800`` logs the arenas' use and free memory beside the resident size each second).
+:func:`release` asks glibc to return the free pages (``malloc_trim(0)``, which also gives back
+whole free pages inside the arenas); the runner calls it after each stage and the navigation
+loop once a minute of flight. Nothing changes in what the process computes.
 Without glibc (another C library, another system) it does nothing.
 """
 

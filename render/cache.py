@@ -139,7 +139,7 @@ def decode_depth(b, shape: tuple[int, int]) -> np.ndarray:
     n = shape[0] * shape[1]
     planes = np.frombuffer(_zstd().decompress(b, 4 * n, asbytes=True), np.uint8).reshape(4, n)
     d = np.ascontiguousarray(planes.T).view("<u4").reshape(shape)
-    return np.cumsum(d, axis=1, dtype="<u4").view("<f4").astype(np.float32)
+    return np.cumsum(d, axis=1, dtype="<u4").view("<f4").astype(np.float32, copy=False)
 
 
 class CorruptEntry(Exception):

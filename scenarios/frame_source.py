@@ -17,7 +17,7 @@ makes the loop wait. :class:`FrameSource` therefore splits the work:
   the cache by the chain thread that takes them (the encoding would double the render thread's
   work: whole seed-male in flight 4.96x real time with the writes in the render thread).
 
-numpy, OpenCV, zlib and OpenGL release the GIL, so the threads run on the cores the loop leaves
+numpy, OpenCV, pyarrow's Zstandard and OpenGL release the GIL, so the threads run on the cores the loop leaves
 idle. Each frame is a pure function of its time, the scenario and the run seed (the image noise
 is drawn from a generator seeded by the seed and the camera pose), so the frames are the same
 bits whichever thread makes them; only the order of the work changes.
@@ -68,7 +68,7 @@ class CleanHandoff(FrameCache):
     ``put`` waits while ``capacity`` frames are held; ``fail(exc)`` makes every waiting and later
     ``get`` raise ``exc``; ``close()`` releases every waiter (``put`` returns False, ``get`` raises).
     A frame put with ``store=(rgb, depth or None)`` is written to ``disk`` (the run's frame cache)
-    by the thread that takes it, so the PNG and zlib encoding leave the render thread (one
+    by the thread that takes it, so the encoding leaves the render thread (one
     write at a time: the cache's counts are plain integers).
     """
 
